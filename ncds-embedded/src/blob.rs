@@ -1,0 +1,360 @@
+//! The weight blob: a fixed prefix, a postcard header, and an aligned `f32`
+//! payload read in place. The byte layout is specified in `docs/blob-format.md`.
+
+use crate::field::MAX_DIM;
+use crate::flow::{split_sizes, MAX_LAYERS};
+use crate::mlp::mlp_param_count;
+use crate::quadrature::MAX_NODES;
+use crate::{Activation, BlobError, JacobianForm};
+use serde::{Deserialize, Serialize};
+
+/// The four magic bytes at offset 0.
+pub const MAGIC: [u8; 4] = *b"NCDS";
+/// The format version this build writes and reads.
+pub const FORMAT_VERSION: u16 = 1;
+/// Size of the fixed prefix before the header.
+pub const PREFIX_LEN: usize = 16;
+/// The payload offset is a multiple of this.
+pub const PAYLOAD_ALIGN: usize = 16;
+/// The CRC-32 used for header and payload (IEEE 802.3, as zlib's `crc32`).
+pub const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// What the model computes; decides which proofs hold (see the docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ModelKind {
+    /// The paper's NCDS: learned `x0`, `ẋ0`. No convergence guarantee.
+    Ncds,
+    /// `x0` = target, `ẋ0` = 0: global exponential convergence at rate ε.
+    Anchored,
+    /// The anchored field in the coordinates of a learned diffeomorphism `ψ`:
+    /// global convergence to the target (`‖ψ(x) − ψ(x*)‖` strictly decreasing).
+    Metric,
+}
+
+impl ModelKind {
+    /// The name as `--kind` spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Ncds => "ncds",
+            ModelKind::Anchored => "anchored",
+            ModelKind::Metric => "metric",
+        }
+    }
+}
+
+/// Where the Jacobian `J` of the field comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum FieldKind {
+    /// The Jacobian network `D → H → H → D²(+skew)`.
+    Network,
+    /// Constant `J` (and skew part): `g = −(JᵀJ + εI)(y − c)`, linear.
+    Linear,
+}
+
+/// The coupling flow's shape (kind `Metric` only).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FlowSpec {
+    /// Number of coupling layers.
+    pub layers: u8,
+    /// Hidden width of each conditioner.
+    pub hidden: u16,
+    /// Bound on each log-scale.
+    pub max_log_scale: f32,
+}
+
+/// Information about how the blob was made; not used for inference.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct TrainMeta {
+    /// Training seed.
+    pub seed: u64,
+    /// Epochs trained.
+    pub epochs: u32,
+    /// Wall time of training, milliseconds.
+    pub train_ms: u64,
+    /// Final training loss (model coordinates).
+    pub loss: f32,
+    /// Data source, e.g. `lasa:Sshape`.
+    pub source: heapless::String<64>,
+}
+
+/// The blob header (postcard-encoded after the prefix).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    /// Model kind.
+    pub kind: ModelKind,
+    /// State dimension `D`.
+    pub dim: u16,
+    /// Hidden width `H` of the Jacobian network (0 for a linear field).
+    pub hidden: u16,
+    /// Hidden activation of the Jacobian network.
+    pub activation: Activation,
+    /// Source of `J`.
+    pub field: FieldKind,
+    /// Contraction floor ε (1/s, model coordinates).
+    pub eps: f32,
+    /// Skew-symmetric part enabled.
+    pub skew: bool,
+    /// Unconstrained ablation (raw output used as `Ĵ`).
+    pub unconstrained: bool,
+    /// Gauss–Legendre nodes.
+    pub quadrature: u8,
+    /// Coupling flow (kind `Metric`).
+    pub flow: Option<FlowSpec>,
+    /// Isotropic normalization: `x_model = (x − shift) / scale`.
+    pub scale: f32,
+    /// Normalization shift; equal to the target `x*` (physical units).
+    pub shift: heapless::Vec<f32, MAX_DIM>,
+    /// Lower state bounds (physical units); states outside are rejected.
+    pub bounds_lo: heapless::Vec<f32, MAX_DIM>,
+    /// Upper state bounds.
+    pub bounds_hi: heapless::Vec<f32, MAX_DIM>,
+    /// Physical unit of a state coordinate, e.g. `mm`.
+    pub unit: heapless::String<8>,
+    /// Payload length in bytes.
+    pub payload_len: u32,
+    /// CRC-32 of the payload.
+    pub payload_crc: u32,
+    /// Training metadata.
+    pub meta: TrainMeta,
+}
+
+impl Header {
+    /// The Jacobian form (ε, skew, unconstrained).
+    pub fn form(&self) -> JacobianForm {
+        JacobianForm {
+            eps: self.eps,
+            skew: self.skew,
+            unconstrained: self.unconstrained,
+        }
+    }
+
+    /// Number of `f32` weights the header's dims imply, per section:
+    /// `(field, kind extras, flow)`.
+    pub fn section_lens(&self) -> (usize, usize, usize) {
+        let d = self.dim as usize;
+        let outs = self.form().outputs(d);
+        let field = match self.field {
+            FieldKind::Network => mlp_param_count(d, self.hidden as usize, outs),
+            FieldKind::Linear => outs,
+        };
+        let extras = match self.kind {
+            ModelKind::Ncds => 2 * d,
+            _ => 0,
+        };
+        let flow = match self.flow {
+            Some(f) => (0..f.layers as usize)
+                .map(|k| {
+                    let (na, nb) = split_sizes(k, d);
+                    mlp_param_count(na, f.hidden as usize, 2 * nb)
+                })
+                .sum(),
+            None => 0,
+        };
+        (field, extras, flow)
+    }
+
+    /// Payload bytes implied by the dims.
+    pub fn expected_payload_len(&self) -> usize {
+        let (a, b, c) = self.section_lens();
+        4 * (a + b + c)
+    }
+
+    /// Checks every field for values no model can have, and against the
+    /// capacities of this build (`D` compiled in, `hmax` scratch).
+    pub fn validate(&self, expected_dim: usize, hmax: usize) -> Result<(), BlobError> {
+        let d = self.dim as usize;
+        if d != expected_dim {
+            return Err(BlobError::DimMismatch { expected: expected_dim, found: d });
+        }
+        let bad = |field| Err(BlobError::InvalidField { field });
+        if d < 2 {
+            return bad("dim");
+        }
+        if d > MAX_DIM {
+            return Err(BlobError::TooLarge { field: "dim", value: d, max: MAX_DIM });
+        }
+        match self.field {
+            FieldKind::Network if self.hidden == 0 => return bad("hidden"),
+            _ => {}
+        }
+        if self.hidden as usize > hmax {
+            return Err(BlobError::TooLarge { field: "hidden", value: self.hidden as usize, max: hmax });
+        }
+        let q = self.quadrature as usize;
+        if q == 0 {
+            return bad("quadrature");
+        }
+        if q > MAX_NODES {
+            return Err(BlobError::TooLarge { field: "quadrature", value: q, max: MAX_NODES });
+        }
+        if !self.eps.is_finite() || self.eps < 0.0 {
+            return bad("eps");
+        }
+        if !self.scale.is_finite() || self.scale <= 0.0 {
+            return bad("scale");
+        }
+        for (name, v) in [("shift", &self.shift), ("bounds_lo", &self.bounds_lo), ("bounds_hi", &self.bounds_hi)] {
+            if v.len() != d || v.iter().any(|x| !x.is_finite()) {
+                return bad(name);
+            }
+        }
+        if self.bounds_lo.iter().zip(&self.bounds_hi).any(|(l, h)| l >= h) {
+            return bad("bounds_hi");
+        }
+        match (self.kind, self.flow) {
+            (ModelKind::Metric, None) => return bad("flow"),
+            (ModelKind::Metric, Some(f)) => {
+                if f.layers == 0 {
+                    return bad("flow.layers");
+                }
+                if f.layers as usize > MAX_LAYERS {
+                    return Err(BlobError::TooLarge { field: "flow.layers", value: f.layers as usize, max: MAX_LAYERS });
+                }
+                if f.hidden == 0 {
+                    return bad("flow.hidden");
+                }
+                if f.hidden as usize > hmax {
+                    return Err(BlobError::TooLarge { field: "flow.hidden", value: f.hidden as usize, max: hmax });
+                }
+                if !f.max_log_scale.is_finite() || f.max_log_scale <= 0.0 {
+                    return bad("flow.max_log_scale");
+                }
+            }
+            (_, Some(_)) => return bad("flow"),
+            (_, None) => {}
+        }
+        if self.kind == ModelKind::Ncds && self.field == FieldKind::Linear {
+            return bad("field");
+        }
+        Ok(())
+    }
+}
+
+/// A parsed blob: the header and the payload as `f32`s, borrowed in place.
+#[derive(Clone, Debug)]
+pub struct Blob<'a> {
+    /// The decoded header.
+    pub header: Header,
+    /// The weights, in place.
+    pub weights: &'a [f32],
+}
+
+/// Reads the 16-byte prefix: `(header_len, header_crc, payload_offset)`.
+fn read_prefix(bytes: &[u8]) -> Result<(usize, u32, usize), BlobError> {
+    if bytes.len() < PREFIX_LEN {
+        return Err(BlobError::Truncated { part: "prefix", needed: PREFIX_LEN, found: bytes.len() });
+    }
+    let magic = [bytes[0], bytes[1], bytes[2], bytes[3]];
+    if magic != MAGIC {
+        return Err(BlobError::BadMagic(magic));
+    }
+    let version = u16::from_le_bytes([bytes[4], bytes[5]]);
+    if version != FORMAT_VERSION {
+        return Err(BlobError::UnsupportedVersion(version));
+    }
+    let header_len = u16::from_le_bytes([bytes[6], bytes[7]]) as usize;
+    let header_crc = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+    let payload_offset = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]) as usize;
+    Ok((header_len, header_crc, payload_offset))
+}
+
+impl<'a> Blob<'a> {
+    /// Validates a blob for a model of dimension `dim` with scratch for
+    /// widths up to `hmax`, without copying the weights. Every defect is its
+    /// own [`BlobError`]; nothing here panics.
+    pub fn parse(bytes: &'a [u8], dim: usize, hmax: usize) -> Result<Self, BlobError> {
+        let (header_len, header_crc, payload_offset) = read_prefix(bytes)?;
+        let header_end = PREFIX_LEN + header_len;
+        let header_bytes = bytes
+            .get(PREFIX_LEN..header_end)
+            .ok_or(BlobError::Truncated { part: "header", needed: header_end, found: bytes.len() })?;
+        let computed = CRC32.checksum(header_bytes);
+        if computed != header_crc {
+            return Err(BlobError::HeaderCrc { stored: header_crc, computed });
+        }
+        let header: Header = postcard::from_bytes(header_bytes).map_err(|_| BlobError::HeaderDecode)?;
+        header.validate(dim, hmax)?;
+        if payload_offset < header_end || payload_offset % PAYLOAD_ALIGN != 0 {
+            return Err(BlobError::Misaligned { offset: payload_offset });
+        }
+        let expected = header.expected_payload_len();
+        if header.payload_len as usize != expected {
+            return Err(BlobError::PayloadLength { expected, found: header.payload_len as usize });
+        }
+        let end = payload_offset + expected;
+        let payload = bytes
+            .get(payload_offset..end)
+            .ok_or(BlobError::Truncated { part: "payload", needed: end, found: bytes.len() })?;
+        let computed = CRC32.checksum(payload);
+        if computed != header.payload_crc {
+            return Err(BlobError::PayloadCrc { stored: header.payload_crc, computed });
+        }
+        let weights: &[f32] = bytemuck::try_cast_slice(payload)
+            .map_err(|_| BlobError::Misaligned { offset: payload.as_ptr() as usize % 4 })?;
+        if let Some(index) = weights.iter().position(|w| !w.is_finite()) {
+            return Err(BlobError::NonFiniteWeight { index });
+        }
+        Ok(Self { header, weights })
+    }
+
+    /// Reads only the header (for inspection tools), checking prefix and CRC.
+    pub fn parse_header(bytes: &[u8]) -> Result<Header, BlobError> {
+        let (header_len, header_crc, _) = read_prefix(bytes)?;
+        let header_end = PREFIX_LEN + header_len;
+        let header_bytes = bytes
+            .get(PREFIX_LEN..header_end)
+            .ok_or(BlobError::Truncated { part: "header", needed: header_end, found: bytes.len() })?;
+        let computed = CRC32.checksum(header_bytes);
+        if computed != header_crc {
+            return Err(BlobError::HeaderCrc { stored: header_crc, computed });
+        }
+        postcard::from_bytes(header_bytes).map_err(|_| BlobError::HeaderDecode)
+    }
+}
+
+/// Encodes a blob (header fields `payload_len` and `payload_crc` are filled in
+/// here). Returns the bytes as `u32` words so the buffer itself is aligned.
+#[cfg(feature = "std")]
+pub fn encode(mut header: Header, weights: &[f32]) -> Result<std::vec::Vec<u8>, postcard::Error> {
+    let payload: &[u8] = bytemuck::cast_slice(weights);
+    header.payload_len = payload.len() as u32;
+    header.payload_crc = CRC32.checksum(payload);
+    let hbytes = postcard::to_stdvec(&header)?;
+    let header_end = PREFIX_LEN + hbytes.len();
+    let payload_offset = header_end.div_ceil(PAYLOAD_ALIGN) * PAYLOAD_ALIGN;
+    let mut out = std::vec::Vec::with_capacity(payload_offset + payload.len());
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.extend_from_slice(&(hbytes.len() as u16).to_le_bytes());
+    out.extend_from_slice(&CRC32.checksum(&hbytes).to_le_bytes());
+    out.extend_from_slice(&(payload_offset as u32).to_le_bytes());
+    out.extend_from_slice(&hbytes);
+    out.resize(payload_offset, 0);
+    for w in weights {
+        out.extend_from_slice(&w.to_le_bytes());
+    }
+    Ok(out)
+}
+
+/// Copies blob bytes into a 4-byte-aligned buffer (as flash would hold them)
+/// and returns it; view it with [`AlignedBytes::as_bytes`].
+#[cfg(feature = "std")]
+#[derive(Clone, Debug)]
+pub struct AlignedBytes {
+    words: std::vec::Vec<u32>,
+    len: usize,
+}
+
+#[cfg(feature = "std")]
+impl AlignedBytes {
+    /// Copies `bytes` into aligned storage.
+    pub fn new(bytes: &[u8]) -> Self {
+        let mut words = std::vec![0u32; bytes.len().div_ceil(4)];
+        bytemuck::cast_slice_mut::<u32, u8>(&mut words)[..bytes.len()].copy_from_slice(bytes);
+        Self { words, len: bytes.len() }
+    }
+    /// The bytes, starting on a 4-byte boundary.
+    pub fn as_bytes(&self) -> &[u8] {
+        &bytemuck::cast_slice::<u32, u8>(&self.words)[..self.len]
+    }
+}

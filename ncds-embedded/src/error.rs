@@ -1,0 +1,111 @@
+//! Everything that can be wrong with a weight blob, one variant per defect.
+
+use core::fmt;
+
+/// Why a weight blob was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum BlobError {
+    /// The blob ends before the named part is complete.
+    Truncated {
+        /// The part that is cut short.
+        part: &'static str,
+        /// Bytes that part needs the blob to have.
+        needed: usize,
+        /// Bytes the blob has.
+        found: usize,
+    },
+    /// The first four bytes are not `NCDS`.
+    BadMagic([u8; 4]),
+    /// A format version this build does not read.
+    UnsupportedVersion(u16),
+    /// The header bytes do not match their CRC-32.
+    HeaderCrc {
+        /// CRC stored in the prefix.
+        stored: u32,
+        /// CRC computed over the header bytes.
+        computed: u32,
+    },
+    /// The header bytes are not a valid postcard `Header`.
+    HeaderDecode,
+    /// The model's dimension is not the one this firmware was built for.
+    DimMismatch {
+        /// Dimension compiled in.
+        expected: usize,
+        /// Dimension in the header.
+        found: usize,
+    },
+    /// A width exceeds this build's scratch capacity.
+    TooLarge {
+        /// The header field.
+        field: &'static str,
+        /// Its value.
+        value: usize,
+        /// The largest supported value.
+        max: usize,
+    },
+    /// A header field has a value no model can have.
+    InvalidField {
+        /// The header field.
+        field: &'static str,
+    },
+    /// The payload length in the header differs from what the dims imply.
+    PayloadLength {
+        /// Bytes implied by the header's dims.
+        expected: usize,
+        /// Bytes the header claims.
+        found: usize,
+    },
+    /// The payload bytes do not match their CRC-32.
+    PayloadCrc {
+        /// CRC in the header.
+        stored: u32,
+        /// CRC computed over the payload.
+        computed: u32,
+    },
+    /// The payload is not 4-byte aligned in memory, so it cannot be read in place.
+    Misaligned {
+        /// Address modulo 4 (or the offset that is not a multiple of 16).
+        offset: usize,
+    },
+    /// A weight is NaN or infinite.
+    NonFiniteWeight {
+        /// Index of the first bad `f32` in the payload.
+        index: usize,
+    },
+}
+
+impl fmt::Display for BlobError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            BlobError::Truncated { part, needed, found } => {
+                write!(f, "blob truncated: {part} needs {needed} bytes, blob has {found}")
+            }
+            BlobError::BadMagic(m) => write!(f, "not an NCDS blob: magic {m:02x?}, expected \"NCDS\""),
+            BlobError::UnsupportedVersion(v) => {
+                write!(f, "unsupported blob format version {v} (this build reads {})", crate::blob::FORMAT_VERSION)
+            }
+            BlobError::HeaderCrc { stored, computed } => {
+                write!(f, "header CRC mismatch: stored {stored:#010x}, computed {computed:#010x}")
+            }
+            BlobError::HeaderDecode => write!(f, "header is not a valid postcard-encoded header"),
+            BlobError::DimMismatch { expected, found } => {
+                write!(f, "model dimension {found} does not match the {expected} this build expects")
+            }
+            BlobError::TooLarge { field, value, max } => {
+                write!(f, "header field `{field}` = {value} exceeds this build's maximum {max}")
+            }
+            BlobError::InvalidField { field } => write!(f, "header field `{field}` has an invalid value"),
+            BlobError::PayloadLength { expected, found } => {
+                write!(f, "payload length {found} bytes does not match the {expected} the header's dims imply")
+            }
+            BlobError::PayloadCrc { stored, computed } => {
+                write!(f, "payload CRC mismatch: stored {stored:#010x}, computed {computed:#010x}")
+            }
+            BlobError::Misaligned { offset } => {
+                write!(f, "payload misaligned ({offset}): weights must start on a 4-byte boundary to be read in place")
+            }
+            BlobError::NonFiniteWeight { index } => write!(f, "weight {index} of the payload is NaN or infinite"),
+        }
+    }
+}

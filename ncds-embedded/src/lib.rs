@@ -1,0 +1,33 @@
+//! `no_std`, heap-free inference for Neural Contractive Dynamical Systems.
+//!
+//! A model is read in place from a weight blob ([`blob`], specified in
+//! `docs/blob-format.md`); [`Model::velocity`](VelocityField::velocity) evaluates
+//! `ẋ = f(x)` with fixed work, [`VelocityField::jacobian`] its exact Jacobian.
+//! The same generic code runs on `f32` (target), `f64` (reference) and
+//! [`Dual`] numbers (Jacobian).
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+#[cfg(target_endian = "big")]
+compile_error!("the weight blob is little-endian and read in place: big-endian targets are not supported");
+
+pub mod activation;
+pub mod blob;
+pub mod dual;
+pub mod error;
+pub mod fast_tanh;
+pub mod field;
+pub mod flow;
+pub mod mlp;
+pub mod model;
+pub mod quadrature;
+pub mod real;
+
+pub use activation::Activation;
+pub use dual::Dual;
+pub use error::BlobError;
+pub use field::{ContractiveField, JacobianForm, JacobianSource};
+pub use mlp::MlpView;
+pub use model::{Model, VelocityField};
+pub use real::Real;

@@ -1,0 +1,102 @@
+//! The scalar abstraction the model math is written against.
+//!
+//! One definition of the model is instantiated with `f32` on the target, `f64`
+//! for reference evaluation, and [`crate::Dual`] for the exact Jacobian.
+
+use core::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
+
+/// A real scalar: the operations the NCDS math needs, and nothing else.
+pub trait Real:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+{
+    /// Lifts a stored `f32` weight or constant into this scalar.
+    fn from_f32(v: f32) -> Self;
+    /// Multiplies by a stored `f32` weight.
+    fn scale(self, w: f32) -> Self;
+    /// The primal value, for checks and output.
+    fn value(self) -> f32;
+    /// Hyperbolic tangent.
+    fn tanh(self) -> Self;
+    /// Exponential.
+    fn exp(self) -> Self;
+    /// Logistic sigmoid `1 / (1 + e^-x)`.
+    fn sigmoid(self) -> Self;
+    /// Softplus `ln(1 + e^x)`, computed without overflow.
+    fn softplus(self) -> Self;
+    /// Zero.
+    fn zero() -> Self {
+        Self::from_f32(0.0)
+    }
+}
+
+impl Real for f32 {
+    #[inline(always)]
+    fn from_f32(v: f32) -> Self {
+        v
+    }
+    #[inline(always)]
+    fn scale(self, w: f32) -> Self {
+        self * w
+    }
+    #[inline(always)]
+    fn value(self) -> f32 {
+        self
+    }
+    #[inline(always)]
+    fn tanh(self) -> Self {
+        crate::fast_tanh::tanh_f32(self)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        libm::expf(self)
+    }
+    #[inline(always)]
+    fn sigmoid(self) -> Self {
+        // 0.5 * (1 + tanh(x/2)) is exact algebra and reuses the fast tanh.
+        0.5 * (1.0 + crate::fast_tanh::tanh_f32(0.5 * self))
+    }
+    #[inline(always)]
+    fn softplus(self) -> Self {
+        // max(x, 0) + ln(1 + e^-|x|)
+        let m = if self > 0.0 { self } else { 0.0 };
+        m + libm::log1pf(libm::expf(-libm::fabsf(self)))
+    }
+}
+
+impl Real for f64 {
+    #[inline(always)]
+    fn from_f32(v: f32) -> Self {
+        v as f64
+    }
+    #[inline(always)]
+    fn scale(self, w: f32) -> Self {
+        self * w as f64
+    }
+    #[inline(always)]
+    fn value(self) -> f32 {
+        self as f32
+    }
+    #[inline(always)]
+    fn tanh(self) -> Self {
+        libm::tanh(self)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        libm::exp(self)
+    }
+    #[inline(always)]
+    fn sigmoid(self) -> Self {
+        0.5 * (1.0 + libm::tanh(0.5 * self))
+    }
+    #[inline(always)]
+    fn softplus(self) -> Self {
+        let m = if self > 0.0 { self } else { 0.0 };
+        m + libm::log1p(libm::exp(-libm::fabs(self)))
+    }
+}
