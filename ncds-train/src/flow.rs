@@ -1,0 +1,252 @@
+//! The coupling flow `ψ` for training: forward, the velocity pullback
+//! `J_ψ⁻¹ w`, and the reverse pass through both (batched, `f64`).
+//!
+//! Same maps as `ncds_embedded::flow`; the pullback needs each conditioner's
+//! JVP, so its reverse pass is a forward-over-reverse through the conditioners.
+
+use crate::nn::{gather_cols, Cache, MlpShape};
+use ncds_embedded::blob::FlowSpec;
+use ncds_embedded::flow::in_conditioning_set;
+use ncds_embedded::Activation;
+use ndarray::{Array2, ArrayView2};
+use std::ops::Range;
+
+/// One coupling layer's shape and index sets.
+#[derive(Clone, Debug)]
+pub struct Layer {
+    /// Conditioner shape.
+    pub net: MlpShape,
+    /// Conditioning coordinates `A`.
+    pub a: Vec<usize>,
+    /// Transformed coordinates `B`.
+    pub b: Vec<usize>,
+    /// Parameter range in the flat parameter vector.
+    pub range: Range<usize>,
+}
+
+/// The flow.
+#[derive(Clone, Debug)]
+pub struct Flow {
+    /// Layers in application order.
+    pub layers: Vec<Layer>,
+    /// Log-scale bound.
+    pub max_log_scale: f64,
+}
+
+/// Per-layer forward quantities.
+pub struct LayerState {
+    z_in: Array2<f64>,
+    /// Bounded log-scales and `e^s`, `N × |B|`.
+    s: Array2<f64>,
+    es: Array2<f64>,
+    cache: Cache,
+}
+
+/// What the reverse pass through the forward map needs.
+pub struct ForwardTape {
+    layers: Vec<LayerState>,
+}
+
+/// Per-layer pullback quantities.
+pub struct PullState {
+    /// Tangent at the layer's output side (input of the pullback step).
+    w_out: Array2<f64>,
+    /// Conditioner tangent outputs `(ds_raw, dt)`.
+    d_o: Array2<f64>,
+    cache: Cache,
+}
+
+/// What the reverse pass through the pullback needs (layers in pullback order).
+pub struct PullTape {
+    steps: Vec<PullState>,
+}
+
+impl Flow {
+    /// The flow of `spec` for dimension `d`, parameters starting at `offset`.
+    pub fn new(spec: &FlowSpec, d: usize, offset: usize) -> Self {
+        let mut at = offset;
+        let layers = (0..spec.layers as usize)
+            .map(|k| {
+                let a: Vec<usize> = (0..d).filter(|&i| in_conditioning_set(k, i, d)).collect();
+                let b: Vec<usize> = (0..d).filter(|&i| !in_conditioning_set(k, i, d)).collect();
+                let net = MlpShape { inputs: a.len(), hidden: spec.hidden as usize, outputs: 2 * b.len(), activation: Activation::Tanh };
+                let range = at..at + net.len();
+                at = range.end;
+                Layer { net, a, b, range }
+            })
+            .collect();
+        Self { layers, max_log_scale: spec.max_log_scale as f64 }
+    }
+
+    /// `y = ψ(x)` row-wise.
+    pub fn forward(&self, p: &[f64], x: ArrayView2<f64>) -> (Array2<f64>, ForwardTape) {
+        let m = self.max_log_scale;
+        let mut z = x.to_owned();
+        let mut states = Vec::with_capacity(self.layers.len());
+        for l in &self.layers {
+            let a = gather_cols(z.view(), &l.a);
+            let (o, cache) = l.net.forward(&p[l.range.clone()], a.view());
+            let nb = l.b.len();
+            let s = Array2::from_shape_fn((z.nrows(), nb), |(r, j)| m * (o[[r, j]] / m).tanh());
+            let es = s.mapv(f64::exp);
+            let z_in = z.clone();
+            for r in 0..z.nrows() {
+                for (j, &i) in l.b.iter().enumerate() {
+                    z[[r, i]] = z_in[[r, i]] * es[[r, j]] + o[[r, nb + j]];
+                }
+            }
+            states.push(LayerState { z_in, s, es, cache });
+        }
+        (z, ForwardTape { layers: states })
+    }
+
+    /// `u = J_ψ(x)⁻¹ w` row-wise, using the forward tape at `x`.
+    pub fn pullback(&self, p: &[f64], tape: &ForwardTape, w: ArrayView2<f64>) -> (Array2<f64>, PullTape) {
+        let m = self.max_log_scale;
+        let mut w = w.to_owned();
+        let mut steps = Vec::with_capacity(self.layers.len());
+        for (l, st) in self.layers.iter().zip(&tape.layers).rev() {
+            let a = gather_cols(st.z_in.view(), &l.a);
+            let da = gather_cols(w.view(), &l.a);
+            let (_, d_o, cache) = l.net.forward_tangent(&p[l.range.clone()], a.view(), da.view());
+            let w_out = w.clone();
+            let nb = l.b.len();
+            for r in 0..w.nrows() {
+                for (j, &i) in l.b.iter().enumerate() {
+                    let rr = st.s[[r, j]] / m;
+                    let ds = d_o[[r, j]] * (1.0 - rr * rr);
+                    let es = st.es[[r, j]];
+                    w[[r, i]] = (w_out[[r, i]] - st.z_in[[r, i]] * es * ds - d_o[[r, nb + j]]) / es;
+                }
+            }
+            steps.push(PullState { w_out, d_o, cache });
+        }
+        (w, PullTape { steps })
+    }
+
+    /// Reverse pass through pullback and forward map together.
+    ///
+    /// `ubar` is the adjoint of the pullback's output, `ybar_extra` any
+    /// adjoint of `ψ(x)` from elsewhere, and `wbar_from` turns the adjoint of
+    /// the pullback's input `w = g(ψ(x))` into an extra adjoint of `ψ(x)`
+    /// (the field's reverse pass). Adds parameter gradients and returns `x̄`.
+    pub fn backward(
+        &self,
+        p: &[f64],
+        fwd: &ForwardTape,
+        pull: &PullTape,
+        ubar: ArrayView2<f64>,
+        mut wbar_to_ybar: impl FnMut(ArrayView2<f64>) -> Array2<f64>,
+        grad: &mut [f64],
+    ) -> Array2<f64> {
+        let m = self.max_log_scale;
+        let k_layers = self.layers.len();
+        let n = ubar.nrows();
+        // Per-layer partial adjoints from the pullback: b̄, s̄, and the
+        // conditioner's tangent-output adjoint.
+        let mut bbar: Vec<Array2<f64>> = Vec::with_capacity(k_layers);
+        let mut sbar: Vec<Array2<f64>> = Vec::with_capacity(k_layers);
+        let mut dobar: Vec<Array2<f64>> = Vec::with_capacity(k_layers);
+        // Pullback steps were taken for layers K−1 … 0; reverse them: 0 … K−1.
+        let mut wbar = ubar.to_owned();
+        for (idx, step) in pull.steps.iter().enumerate().rev() {
+            let layer_index = k_layers - 1 - idx;
+            let l = &self.layers[layer_index];
+            let st = &fwd.layers[layer_index];
+            let nb = l.b.len();
+            let mut bb = Array2::zeros((n, nb));
+            let mut sb = Array2::zeros((n, nb));
+            let mut dob = Array2::zeros((n, 2 * nb));
+            let mut wbar_in = wbar.clone();
+            for r in 0..n {
+                for (j, &i) in l.b.iter().enumerate() {
+                    let q = wbar[[r, i]];
+                    let rr = st.s[[r, j]] / m;
+                    let g = 1.0 - rr * rr;
+                    let dsr = step.d_o[[r, j]];
+                    let ds = dsr * g;
+                    let dt = step.d_o[[r, nb + j]];
+                    let es = st.es[[r, j]];
+                    let b = st.z_in[[r, i]];
+                    let wb = step.w_out[[r, i]];
+                    wbar_in[[r, i]] = q / es;
+                    bb[[r, j]] = -ds * q;
+                    let dsbar = -b * q;
+                    dob[[r, j]] = dsbar * g;
+                    dob[[r, nb + j]] = -q / es;
+                    sb[[r, j]] = dsbar * (-2.0 * rr * dsr) / m - (wb - dt) / es * q;
+                }
+            }
+            // δa feeds the conditioner's JVP: add J_condᵀ · d_ō.
+            let dabar = l.net.backward(&p[l.range.clone()], &step.cache, dob.view(), None);
+            for (j, &i) in l.a.iter().enumerate() {
+                for r in 0..n {
+                    wbar_in[[r, i]] += dabar[[r, j]];
+                }
+            }
+            wbar = wbar_in;
+            bbar.push(bb);
+            sbar.push(sb);
+            dobar.push(dob);
+        }
+        // bbar etc. are now indexed by layer (0 … K−1). `wbar` is ḡ.
+        let mut zbar = wbar_to_ybar(wbar.view());
+        for (k, l) in self.layers.iter().enumerate().rev() {
+            let st = &fwd.layers[k];
+            let step = &pull.steps[k_layers - 1 - k];
+            let nb = l.b.len();
+            let mut obar = Array2::zeros((n, 2 * nb));
+            let mut zbar_in = zbar.clone();
+            for r in 0..n {
+                for (j, &i) in l.b.iter().enumerate() {
+                    let q = zbar[[r, i]];
+                    let es = st.es[[r, j]];
+                    let rr = st.s[[r, j]] / m;
+                    zbar_in[[r, i]] = q * es + bbar[k][[r, j]];
+                    let s_total = q * st.z_in[[r, i]] * es + sbar[k][[r, j]];
+                    obar[[r, j]] = s_total * (1.0 - rr * rr);
+                    obar[[r, nb + j]] = q;
+                }
+            }
+            let (abar, _) = l.net.backward_tangent(&p[l.range.clone()], &step.cache, obar.view(), dobar[k].view(), &mut grad[l.range.clone()]);
+            for (j, &i) in l.a.iter().enumerate() {
+                for r in 0..n {
+                    zbar_in[[r, i]] += abar[[r, j]];
+                }
+            }
+            zbar = zbar_in;
+        }
+        zbar
+    }
+
+    /// Reverse pass through the forward map alone (for `ψ(x*)`).
+    pub fn backward_forward_only(&self, p: &[f64], fwd: &ForwardTape, ybar: ArrayView2<f64>, grad: &mut [f64]) -> Array2<f64> {
+        let m = self.max_log_scale;
+        let mut zbar = ybar.to_owned();
+        let n = zbar.nrows();
+        for (k, l) in self.layers.iter().enumerate().rev() {
+            let st = &fwd.layers[k];
+            let nb = l.b.len();
+            let mut obar = Array2::zeros((n, 2 * nb));
+            let mut zbar_in = zbar.clone();
+            for r in 0..n {
+                for (j, &i) in l.b.iter().enumerate() {
+                    let q = zbar[[r, i]];
+                    let es = st.es[[r, j]];
+                    let rr = st.s[[r, j]] / m;
+                    zbar_in[[r, i]] = q * es;
+                    obar[[r, j]] = q * st.z_in[[r, i]] * es * (1.0 - rr * rr);
+                    obar[[r, nb + j]] = q;
+                }
+            }
+            let abar = l.net.backward(&p[l.range.clone()], &st.cache, obar.view(), Some(&mut grad[l.range.clone()]));
+            for (j, &i) in l.a.iter().enumerate() {
+                for r in 0..n {
+                    zbar_in[[r, i]] += abar[[r, j]];
+                }
+            }
+            zbar = zbar_in;
+        }
+        zbar
+    }
+}

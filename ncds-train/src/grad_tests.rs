@@ -1,0 +1,77 @@
+//! The whole model's gradient against central finite differences, per kind.
+
+use crate::net::Net;
+use crate::spec::ModelSpec;
+use ncds_embedded::blob::{FieldKind, ModelKind};
+use ncds_embedded::Activation;
+use ndarray::Array2;
+use rand::{Rng, SeedableRng};
+
+fn spec(kind: ModelKind, dim: usize) -> ModelSpec {
+    ModelSpec {
+        kind,
+        dim,
+        hidden: 6,
+        activation: Activation::Tanh,
+        field: FieldKind::Network,
+        eps: 0.2,
+        skew: false,
+        unconstrained: false,
+        quadrature: 3,
+        flow_layers: 3,
+        flow_hidden: 5,
+        max_log_scale: 1.5,
+    }
+}
+
+fn check(spec: ModelSpec) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let net = Net::new(spec.header());
+    let mut p = net.init(&mut rng);
+    // Perturb everything (the identity-initialised flow would hide terms).
+    for x in p.iter_mut() {
+        *x += rng.gen_range(-0.3..0.3);
+    }
+    let d = spec.dim;
+    let x = Array2::from_shape_fn((5, d), |_| rng.gen_range(-1.0..1.0));
+    let v = Array2::from_shape_fn((5, d), |_| rng.gen_range(-1.0..1.0));
+    let mut grad = vec![0.0; p.len()];
+    let l0 = net.loss_and_grad(&p, x.view(), v.view(), 1.0, &mut grad);
+    let loss = |p: &[f64]| {
+        let u = net.velocity(p, x.view());
+        (u - &v).mapv(|e| e * e).sum() / 5.0
+    };
+    assert!((loss(&p) - l0).abs() < 1e-12 * (1.0 + l0));
+    let h = 1e-6;
+    let mut worst = 0.0f64;
+    for k in 0..p.len() {
+        let (mut pp, mut pm) = (p.clone(), p.clone());
+        pp[k] += h;
+        pm[k] -= h;
+        let fd = (loss(&pp) - loss(&pm)) / (2.0 * h);
+        let err = (fd - grad[k]).abs() / (1e-3 + fd.abs().max(grad[k].abs()));
+        worst = worst.max(err);
+        assert!(err < 1e-5, "{:?} {} param {k}/{}: fd {fd} vs analytic {}", spec.kind, spec.skew, p.len(), grad[k]);
+    }
+    eprintln!("{:?} D={} worst relative error {worst:.2e}", spec.kind, d);
+}
+
+#[test]
+fn ncds_gradient_matches_finite_differences() {
+    check(spec(ModelKind::Ncds, 2));
+    check(ModelSpec { activation: Activation::Softplus, ..spec(ModelKind::Ncds, 3) });
+}
+
+#[test]
+fn anchored_gradient_matches_finite_differences() {
+    check(spec(ModelKind::Anchored, 2));
+    check(ModelSpec { skew: true, activation: Activation::Sigmoid, ..spec(ModelKind::Anchored, 3) });
+    check(ModelSpec { unconstrained: true, ..spec(ModelKind::Anchored, 2) });
+}
+
+#[test]
+fn metric_gradient_matches_finite_differences() {
+    check(spec(ModelKind::Metric, 2));
+    check(ModelSpec { skew: true, ..spec(ModelKind::Metric, 4) });
+    check(ModelSpec { field: FieldKind::Linear, ..spec(ModelKind::Metric, 3) });
+}

@@ -1,0 +1,186 @@
+//! The trainable model: kind, parameters in blob order, loss and gradient.
+
+use crate::field::Field;
+use crate::flow::Flow;
+use ncds_embedded::blob::{Header, ModelKind};
+use ndarray::{Array1, Array2, ArrayView1, ArrayView2, Axis};
+use rand::Rng;
+
+/// A model's structure (from its header) and where its parameters live.
+#[derive(Clone, Debug)]
+pub struct Net {
+    /// The header the blob will carry.
+    pub header: Header,
+    /// The field.
+    pub field: Field,
+    /// The flow (metric kind).
+    pub flow: Option<Flow>,
+    /// Parameter ranges: field, kind extras (`x0`, `ẋ0`), flow.
+    pub field_range: std::ops::Range<usize>,
+    /// `x0` and `ẋ0` for kind `ncds`.
+    pub extras_range: std::ops::Range<usize>,
+    /// Total parameter count.
+    pub len: usize,
+}
+
+impl Net {
+    /// The model a header describes.
+    pub fn new(header: Header) -> Self {
+        let (nf, ne, nflow) = header.section_lens();
+        let field = Field::new(&header);
+        let flow = header.flow.as_ref().map(|s| Flow::new(s, header.dim as usize, nf + ne));
+        Self { field, flow, field_range: 0..nf, extras_range: nf..nf + ne, len: nf + ne + nflow, header }
+    }
+
+    /// Dimension.
+    pub fn dim(&self) -> usize {
+        self.header.dim as usize
+    }
+
+    /// Initial parameters: Glorot-uniform hidden layers, a small output
+    /// layer, identity flow (zero conditioner outputs), `x0 = 0`, `ẋ0 = 0`.
+    pub fn init(&self, rng: &mut impl Rng) -> Vec<f64> {
+        let mut p = vec![0.0; self.len];
+        let mut glorot = |p: &mut [f64], fan_in: usize, fan_out: usize, gain: f64| {
+            let a = gain * (6.0 / (fan_in + fan_out) as f64).sqrt();
+            for x in p.iter_mut() {
+                *x = if a > 0.0 { rng.gen_range(-a..a) } else { 0.0 };
+            }
+        };
+        let mut init_mlp = |p: &mut [f64], s: &crate::nn::MlpShape, out_gain: f64| {
+            let (i, h, o) = (s.inputs, s.hidden, s.outputs);
+            let (w1, r) = p.split_at_mut(i * h);
+            let (_, r) = r.split_at_mut(h);
+            let (w2, r) = r.split_at_mut(h * h);
+            let (_, r) = r.split_at_mut(h);
+            let (w3, _) = r.split_at_mut(h * o);
+            glorot(w1, i, h, 1.0);
+            glorot(w2, h, h, 1.0);
+            glorot(w3, h, o, out_gain);
+        };
+        match self.header.field {
+            ncds_embedded::blob::FieldKind::Network => {
+                let shape = self.field.net;
+                init_mlp(&mut p[self.field_range.clone()], &shape, 0.5)
+            }
+            ncds_embedded::blob::FieldKind::Linear => {
+                let d = self.dim();
+                for r in 0..d {
+                    p[self.field_range.start + r * d + r] = 1.0;
+                }
+            }
+        }
+        if let Some(flow) = &self.flow {
+            for l in &flow.layers {
+                init_mlp(&mut p[l.range.clone()], &l.net, 0.0);
+            }
+        }
+        p
+    }
+
+    fn anchor_and_offset(&self, p: &[f64]) -> (Array1<f64>, Array1<f64>) {
+        let d = self.dim();
+        match self.header.kind {
+            ModelKind::Ncds => {
+                let e = &p[self.extras_range.clone()];
+                (Array1::from(e[..d].to_vec()), Array1::from(e[d..].to_vec()))
+            }
+            _ => (Array1::zeros(d), Array1::zeros(d)),
+        }
+    }
+
+    /// Velocities `f(x)` (model coordinates) for the rows of `x`.
+    pub fn velocity(&self, p: &[f64], x: ArrayView2<f64>) -> Array2<f64> {
+        let fp = &p[self.field_range.clone()];
+        let (c, off) = self.anchor_and_offset(p);
+        match &self.flow {
+            None => self.field.forward(fp, c.view(), x).0 + &off,
+            Some(flow) => {
+                let d = self.dim();
+                let (ystar, _) = flow.forward(p, Array2::zeros((1, d)).view());
+                let (y, tape) = flow.forward(p, x);
+                let (g, _) = self.field.forward(fp, ystar.row(0), y.view());
+                flow.pullback(p, &tape, g.view()).0
+            }
+        }
+    }
+
+    /// Mean squared velocity error `(1/N) Σ ‖f(x_n) − v_n‖²` and its
+    /// gradient (added into `grad`, scaled by `weight`).
+    pub fn loss_and_grad(&self, p: &[f64], x: ArrayView2<f64>, v: ArrayView2<f64>, weight: f64, grad: &mut [f64]) -> f64 {
+        let n = x.nrows() as f64;
+        let fr = self.field_range.clone();
+        let (c, off) = self.anchor_and_offset(p);
+        match &self.flow {
+            None => {
+                let (g, cache) = self.field.forward(&p[fr.clone()], c.view(), x);
+                let r = g + &off - &v;
+                let loss = r.mapv(|e| e * e).sum() / n;
+                let ubar = r * (2.0 * weight / n);
+                let (_, cbar) = self.field.backward(&p[fr.clone()], &cache, ubar.view(), &mut grad[fr]);
+                if self.header.kind == ModelKind::Ncds {
+                    let d = self.dim();
+                    let e = self.extras_range.start;
+                    let obar = ubar.sum_axis(Axis(0));
+                    for k in 0..d {
+                        grad[e + k] += cbar[k];
+                        grad[e + d + k] += obar[k];
+                    }
+                }
+                loss
+            }
+            Some(flow) => {
+                let d = self.dim();
+                let zero = Array2::zeros((1, d));
+                let (ystar, star_tape) = flow.forward(p, zero.view());
+                let (y, tape) = flow.forward(p, x);
+                let (g, fcache) = self.field.forward(&p[fr.clone()], ystar.row(0), y.view());
+                let (u, pull) = flow.pullback(p, &tape, g.view());
+                let r = u - &v;
+                let loss = r.mapv(|e| e * e).sum() / n;
+                let ubar = r * (2.0 * weight / n);
+                let mut field_grad = vec![0.0; fr.len()];
+                let mut cbar_total = Array1::<f64>::zeros(d);
+                let field = &self.field;
+                let fp = &p[fr.clone()];
+                flow.backward(
+                    p,
+                    &tape,
+                    &pull,
+                    ubar.view(),
+                    |gbar| {
+                        let (ybar, cbar) = field.backward(fp, &fcache, gbar, &mut field_grad);
+                        cbar_total += &cbar;
+                        ybar
+                    },
+                    grad,
+                );
+                for (g, f) in grad[fr].iter_mut().zip(&field_grad) {
+                    *g += f;
+                }
+                let cbar2 = cbar_total.insert_axis(Axis(0));
+                flow.backward_forward_only(p, &star_tape, cbar2.view(), grad);
+                loss
+            }
+        }
+    }
+
+    /// `ψ(x)` row-wise (metric kind), or `x`.
+    pub fn latent(&self, p: &[f64], x: ArrayView2<f64>) -> Array2<f64> {
+        match &self.flow {
+            Some(f) => f.forward(p, x).0,
+            None => x.to_owned(),
+        }
+    }
+
+    /// `ψ(x*)` (metric kind) or the anchor.
+    pub fn latent_target(&self, p: &[f64]) -> Array1<f64> {
+        let d = self.dim();
+        self.latent(p, Array2::zeros((1, d)).view()).row(0).to_owned()
+    }
+}
+
+/// Convenience: one row as a matrix.
+pub fn row(x: ArrayView1<f64>) -> Array2<f64> {
+    x.to_owned().insert_axis(Axis(0))
+}

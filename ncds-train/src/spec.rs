@@ -1,0 +1,64 @@
+//! Model specifications: what `--kind`, `--hidden`, … turn into a header.
+
+use ncds_embedded::blob::{FieldKind, FlowSpec, Header, ModelKind, TrainMeta};
+use ncds_embedded::Activation;
+
+/// Everything that fixes a model's structure.
+#[derive(Clone, Debug)]
+pub struct ModelSpec {
+    /// Kind.
+    pub kind: ModelKind,
+    /// Dimension.
+    pub dim: usize,
+    /// Hidden width of the Jacobian network.
+    pub hidden: usize,
+    /// Activation of the Jacobian network.
+    pub activation: Activation,
+    /// Network or linear field.
+    pub field: FieldKind,
+    /// ε (1/s).
+    pub eps: f32,
+    /// Skew part.
+    pub skew: bool,
+    /// Unconstrained ablation.
+    pub unconstrained: bool,
+    /// Quadrature nodes.
+    pub quadrature: usize,
+    /// Coupling layers (metric kind).
+    pub flow_layers: usize,
+    /// Conditioner width.
+    pub flow_hidden: usize,
+    /// Log-scale bound.
+    pub max_log_scale: f32,
+}
+
+impl ModelSpec {
+    /// The header for this spec; normalization and bounds are filled in by the caller.
+    pub fn header(&self) -> Header {
+        let d = self.dim;
+        Header {
+            kind: self.kind,
+            dim: d as u16,
+            hidden: if self.field == FieldKind::Network { self.hidden as u16 } else { 0 },
+            activation: self.activation,
+            field: self.field,
+            eps: self.eps,
+            skew: self.skew,
+            unconstrained: self.unconstrained,
+            quadrature: self.quadrature as u8,
+            flow: (self.kind == ModelKind::Metric).then_some(FlowSpec {
+                layers: self.flow_layers as u8,
+                hidden: self.flow_hidden as u16,
+                max_log_scale: self.max_log_scale,
+            }),
+            scale: 1.0,
+            shift: (0..d).map(|_| 0.0).collect(),
+            bounds_lo: (0..d).map(|_| -1e3).collect(),
+            bounds_hi: (0..d).map(|_| 1e3).collect(),
+            unit: heapless::String::new(),
+            payload_len: 0,
+            payload_crc: 0,
+            meta: TrainMeta::default(),
+        }
+    }
+}
