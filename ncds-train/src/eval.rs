@@ -1,0 +1,187 @@
+//! Metrics: DTWD (the paper's definition and the per-point mean), distance to
+//! the target, and measured contraction of the deployed field.
+
+use crate::data::{dist, Dataset};
+use crate::deployed::{rollout, Deployed};
+use rand::{Rng, SeedableRng};
+use serde::Serialize;
+
+/// `(Σ_j min_i d(a_j, b_i) + Σ_i min_j d(b_i, a_j), same with each sum divided by its count)`.
+pub fn dtwd(a: &[Vec<f64>], b: &[Vec<f64>]) -> (f64, f64) {
+    let one_way = |p: &[Vec<f64>], q: &[Vec<f64>]| -> f64 {
+        p.iter().map(|x| q.iter().map(|y| dist(x, y)).fold(f64::INFINITY, f64::min)).sum()
+    };
+    let (ab, ba) = (one_way(a, b), one_way(b, a));
+    (ab + ba, ab / a.len() as f64 + ba / b.len() as f64)
+}
+
+/// Largest eigenvalue of the symmetric part of a row-major `d × d` matrix.
+pub fn max_sym_eig(j: &[f32], d: usize) -> f64 {
+    let m = nalgebra::DMatrix::from_fn(d, d, |r, c| 0.5 * (j[r * d + c] as f64 + j[c * d + r] as f64));
+    m.symmetric_eigenvalues().iter().copied().fold(f64::NEG_INFINITY, f64::max)
+}
+
+/// Mean and standard deviation.
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (m, (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n).sqrt())
+}
+
+/// Contraction measured on the deployed field.
+#[derive(Clone, Debug, Serialize)]
+pub struct Contraction {
+    /// Points evaluated.
+    pub points: usize,
+    /// Largest eigenvalue of sym(∂f/∂x) over them (1/s).
+    pub max_eig: f64,
+    /// Fraction of points where it is ≥ 0 (not contracting in the identity metric).
+    pub frac_nonneg: f64,
+}
+
+/// Grid (D = 2, `n × n`) or `n²` uniform samples (D ≥ 3) over the box.
+pub fn sample_box(lo: &[f64], hi: &[f64], n: usize, seed: u64) -> Vec<Vec<f64>> {
+    let d = lo.len();
+    if d == 2 {
+        let mut pts = Vec::with_capacity(n * n);
+        for i in 0..n {
+            for j in 0..n {
+                let a = i as f64 / (n - 1) as f64;
+                let b = j as f64 / (n - 1) as f64;
+                pts.push(vec![lo[0] + a * (hi[0] - lo[0]), lo[1] + b * (hi[1] - lo[1])]);
+            }
+        }
+        pts
+    } else {
+        let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n * n).map(|_| (0..d).map(|k| r.gen_range(lo[k]..=hi[k])).collect()).collect()
+    }
+}
+
+/// Measures contraction of `m` at `pts`.
+pub fn contraction(m: &dyn Deployed, pts: &[Vec<f64>]) -> Contraction {
+    let d = m.dim();
+    let eigs: Vec<f64> = pts
+        .iter()
+        .map(|x| {
+            let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+            max_sym_eig(&m.jacobian(&xf), d)
+        })
+        .collect();
+    Contraction {
+        points: pts.len(),
+        max_eig: eigs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        frac_nonneg: eigs.iter().filter(|&&e| e >= 0.0).count() as f64 / eigs.len().max(1) as f64,
+    }
+}
+
+/// The evaluation report of one model on one dataset.
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    /// Model kind.
+    pub kind: String,
+    /// Data source.
+    pub source: String,
+    /// DTWD (paper's sum), mean over demos (mm).
+    pub dtwd_mean: f64,
+    /// Its standard deviation.
+    pub dtwd_std: f64,
+    /// Per-point DTWD, mean over demos (mm).
+    pub dtwd_point_mean: f64,
+    /// Its standard deviation.
+    pub dtwd_point_std: f64,
+    /// Points per trajectory for DTWD (the demo's own sample count).
+    pub dtwd_points: usize,
+    /// Distance to target at the end of each demo's duration, mean (mm).
+    pub final_dist_mean: f64,
+    /// Largest distance to target after 3× the longest duration, from the
+    /// demo starts, 20 random starts in the margin box and its corners (mm).
+    pub dist_after_3t_max: f64,
+    /// `‖f(x*)‖` (mm/s).
+    pub f_at_target: f64,
+    /// Contraction over the margin box (50 %).
+    pub contraction_box: Contraction,
+    /// Contraction on the demonstrations' samples.
+    pub contraction_demos: Contraction,
+    /// For metric models: largest increase of `V = ‖ψ(x) − ψ(x*)‖²` between
+    /// rollout steps (≤ 0 means V decreased along every rollout).
+    pub v_max_increase: Option<f64>,
+    /// Training time (s).
+    pub train_s: f64,
+}
+
+/// Starts for the convergence check: 20 seeded random points in the 50 %
+/// margin box plus its corners (D = 2) or its 2^min(D,4) corners.
+pub fn random_starts(ds: &Dataset, seed: u64) -> Vec<Vec<f64>> {
+    let (lo, hi) = ds.margin_box(0.5);
+    let d = lo.len();
+    let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut pts: Vec<Vec<f64>> = (0..20).map(|_| (0..d).map(|k| r.gen_range(lo[k]..=hi[k])).collect()).collect();
+    for c in 0..(1usize << d.min(4)) {
+        pts.push((0..d).map(|k| if k < 4 && c >> k & 1 == 1 { hi[k] } else if k < 4 { lo[k] } else { 0.5 * (lo[k] + hi[k]) }).collect());
+    }
+    pts
+}
+
+/// Evaluates a deployed model against (preprocessed) demonstrations.
+pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
+    let target = ds.target();
+    let mut sums = Vec::new();
+    let mut means = Vec::new();
+    let mut finals = Vec::new();
+    for demo in &ds.demos {
+        let n = demo.x.len();
+        let dt = demo.duration() / (n - 1) as f64;
+        let traj = rollout(m, &demo.x[0], dt, n - 1);
+        let (s, p) = dtwd(&traj, &demo.x);
+        sums.push(s);
+        means.push(p);
+        finals.push(dist(traj.last().expect("non-empty"), &target));
+    }
+    let horizon = 3.0 * ds.longest_duration();
+    let dt = 0.02;
+    let steps = (horizon / dt).ceil() as usize;
+    let mut starts: Vec<Vec<f64>> = ds.demos.iter().map(|d| d.x[0].clone()).collect();
+    starts.extend(random_starts(ds, 7));
+    let latent_t = m.latent_target();
+    let is_metric = m.header().flow.is_some();
+    let mut worst = 0.0f64;
+    let mut v_inc = f64::NEG_INFINITY;
+    for s in &starts {
+        let traj = rollout(m, s, dt, steps);
+        worst = worst.max(dist(traj.last().expect("non-empty"), &target));
+        if is_metric {
+            let v = |x: &Vec<f64>| {
+                let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+                let y = m.latent(&xf);
+                y.iter().zip(&latent_t).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>()
+            };
+            let vs: Vec<f64> = traj.iter().map(v).collect();
+            for w in vs.windows(2) {
+                v_inc = v_inc.max(w[1] - w[0]);
+            }
+        }
+    }
+    let tf: Vec<f32> = target.iter().map(|&v| v as f32).collect();
+    let f_t = m.velocity(&tf).iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
+    let (lo, hi) = ds.margin_box(0.5);
+    let demo_pts: Vec<Vec<f64>> = ds.demos.iter().flat_map(|d| d.x.iter().step_by(10).cloned()).collect();
+    let (dm, dsd) = mean_std(&sums);
+    let (pm, psd) = mean_std(&means);
+    Report {
+        kind: m.header().kind.name().to_string(),
+        source: ds.source.clone(),
+        dtwd_mean: dm,
+        dtwd_std: dsd,
+        dtwd_point_mean: pm,
+        dtwd_point_std: psd,
+        dtwd_points: ds.demos[0].x.len(),
+        final_dist_mean: mean_std(&finals).0,
+        dist_after_3t_max: worst,
+        f_at_target: f_t,
+        contraction_box: contraction(m, &sample_box(&lo, &hi, 50, 3)),
+        contraction_demos: contraction(m, &demo_pts),
+        v_max_increase: is_metric.then_some(v_inc),
+        train_s: m.header().meta.train_ms as f64 / 1000.0,
+    }
+}

@@ -1,0 +1,91 @@
+//! The deployed f32 `no_std` path against the trainer's f64 path on the same
+//! weights, and the deployed Jacobian against finite differences.
+
+mod common;
+use common::*;
+use ncds_embedded::blob::{FieldKind, ModelKind};
+use ncds_embedded::Activation;
+use ncds_train::deployed;
+use ndarray::Array2;
+
+fn trainer_velocity(t: &ncds_train::train::Trained, x: &[f64]) -> Vec<f64> {
+    let h = &t.net.header;
+    let s = h.scale as f64;
+    let z: Vec<f64> = x.iter().zip(h.shift.iter()).map(|(a, b)| (a - *b as f64) / s).collect();
+    let zm = Array2::from_shape_vec((1, z.len()), z).unwrap();
+    t.net.velocity(&t.params, zm.view()).row(0).iter().map(|v| v * s).collect()
+}
+
+fn all_specs() -> Vec<ncds_train::spec::ModelSpec> {
+    let mut v = Vec::new();
+    for d in [2, 3, 4, 7, 8] {
+        for kind in [ModelKind::Ncds, ModelKind::Anchored, ModelKind::Metric] {
+            v.push(spec(kind, d));
+        }
+    }
+    v.push(ncds_train::spec::ModelSpec { skew: true, ..spec(ModelKind::Metric, 2) });
+    v.push(ncds_train::spec::ModelSpec { activation: Activation::Softplus, ..spec(ModelKind::Anchored, 2) });
+    v.push(ncds_train::spec::ModelSpec { activation: Activation::Sigmoid, unconstrained: true, ..spec(ModelKind::Ncds, 2) });
+    v.push(ncds_train::spec::ModelSpec { field: FieldKind::Linear, ..spec(ModelKind::Metric, 2) });
+    v
+}
+
+#[test]
+fn f32_path_matches_f64_trainer_within_1e_4_of_max_norm() {
+    for s in all_specs() {
+        let t = random_model(&s, 5);
+        let m = deployed::load_bytes(&t.to_blob(), "fixture").unwrap();
+        let pts = points(s.dim, 200, 9);
+        let mut max_norm = 0.0f64;
+        let mut max_err = 0.0f64;
+        for x in &pts {
+            let want = trainer_velocity(&t, x);
+            let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+            let got = m.velocity(&xf);
+            max_norm = max_norm.max(want.iter().map(|v| v * v).sum::<f64>().sqrt());
+            let err = got.iter().zip(&want).map(|(a, b)| (*a as f64 - b).powi(2)).sum::<f64>().sqrt();
+            max_err = max_err.max(err);
+        }
+        assert!(max_norm > 1.0, "{:?} D={}: degenerate fixture", s.kind, s.dim);
+        assert!(max_err <= 1e-4 * max_norm, "{:?} D={} skew={}: err {max_err} vs max|f| {max_norm}", s.kind, s.dim, s.skew);
+    }
+}
+
+#[test]
+fn deployed_jacobian_matches_finite_differences() {
+    for s in all_specs() {
+        let t = random_model(&s, 6);
+        let m = deployed::load_bytes(&t.to_blob(), "fixture").unwrap();
+        let d = s.dim;
+        for x in points(d, 10, 4) {
+            let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+            let j = m.jacobian(&xf);
+            let h = 1e-4;
+            let mut scale = 0.0f64;
+            let mut worst = 0.0f64;
+            for k in 0..d {
+                let (mut xp, mut xm) = (x.clone(), x.clone());
+                xp[k] += h;
+                xm[k] -= h;
+                let (fp, fm) = (m.velocity_f64(&xp), m.velocity_f64(&xm));
+                for i in 0..d {
+                    let fd = (fp[i] - fm[i]) / (2.0 * h);
+                    scale = scale.max(fd.abs());
+                    worst = worst.max((fd - j[i * d + k] as f64).abs());
+                }
+            }
+            // f32 dual numbers against an f64 central difference.
+            assert!(worst <= 1e-3 * scale.max(1e-3), "{:?} D={d}: |J − FD| {worst} vs scale {scale}", s.kind);
+        }
+    }
+}
+
+#[test]
+fn anchored_and_metric_stop_exactly_on_target() {
+    for kind in [ModelKind::Anchored, ModelKind::Metric] {
+        let t = random_model(&spec(kind, 2), 1);
+        let m = deployed::load_bytes(&t.to_blob(), "fixture").unwrap();
+        let target: Vec<f32> = t.net.header.shift.iter().copied().collect();
+        assert!(m.velocity(&target).iter().all(|v| *v == 0.0), "{kind:?}");
+    }
+}
