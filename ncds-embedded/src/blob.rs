@@ -62,15 +62,14 @@ pub struct FlowSpec {
     pub max_log_scale: f32,
 }
 
-/// Information about how the blob was made; not used for inference.
+/// Information about how the blob was made; not used for inference. It holds
+/// nothing that varies between runs (no wall time), so a seed fixes the blob.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 pub struct TrainMeta {
     /// Training seed.
     pub seed: u64,
     /// Epochs trained.
     pub epochs: u32,
-    /// Wall time of training, milliseconds.
-    pub train_ms: u64,
     /// Final training loss (model coordinates).
     pub loss: f32,
     /// Data source, e.g. `lasa:Sshape`.

@@ -103,11 +103,10 @@ pub struct Report {
     pub contraction_box: Contraction,
     /// Contraction on the demonstrations' samples.
     pub contraction_demos: Contraction,
-    /// For metric models: largest increase of `V = ‖ψ(x) − ψ(x*)‖²` between
-    /// rollout steps (≤ 0 means V decreased along every rollout).
+    /// For metric models: largest step increase of `V = ‖ψ(x) − ψ(x*)‖²`
+    /// along 2 ms Euler rollouts from the same starts over one longest demo
+    /// duration (see [`lyapunov_max_increase`]; ≤ 0: V decreased everywhere).
     pub v_max_increase: Option<f64>,
-    /// Training time (s).
-    pub train_s: f64,
 }
 
 /// Starts for the convergence check: 20 seeded random points in the 50 %
@@ -143,25 +142,12 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
     let steps = (horizon / dt).ceil() as usize;
     let mut starts: Vec<Vec<f64>> = ds.demos.iter().map(|d| d.x[0].clone()).collect();
     starts.extend(random_starts(ds, 7));
-    let latent_t = m.latent_target();
-    let is_metric = m.header().flow.is_some();
     let mut worst = 0.0f64;
-    let mut v_inc = f64::NEG_INFINITY;
     for s in &starts {
         let traj = rollout(m, s, dt, steps);
         worst = worst.max(dist(traj.last().expect("non-empty"), &target));
-        if is_metric {
-            let v = |x: &Vec<f64>| {
-                let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
-                let y = m.latent(&xf);
-                y.iter().zip(&latent_t).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>()
-            };
-            let vs: Vec<f64> = traj.iter().map(v).collect();
-            for w in vs.windows(2) {
-                v_inc = v_inc.max(w[1] - w[0]);
-            }
-        }
     }
+    let v_inc = (m.header().flow.is_some()).then(|| lyapunov_max_increase(m, &starts, 0.002, (ds.longest_duration() / 0.002) as usize));
     let tf: Vec<f32> = target.iter().map(|&v| v as f32).collect();
     let f_t = m.velocity(&tf).iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
     let (lo, hi) = ds.margin_box(0.5);
@@ -181,7 +167,31 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
         f_at_target: f_t,
         contraction_box: contraction(m, &sample_box(&lo, &hi, 50, 3)),
         contraction_demos: contraction(m, &demo_pts),
-        v_max_increase: is_metric.then_some(v_inc),
-        train_s: m.header().meta.train_ms as f64 / 1000.0,
+        v_max_increase: v_inc,
     }
+}
+
+/// `V(x) = ‖ψ(x) − ψ(x*)‖²` (model coordinates) of the deployed model.
+pub fn lyapunov(m: &dyn Deployed, x: &[f64]) -> f64 {
+    let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+    let y = m.latent(&xf);
+    y.iter().zip(&m.latent_target()).map(|(a, b)| ((a - b) as f64).powi(2)).sum()
+}
+
+/// Largest step-to-step increase of `V` along Euler rollouts with step `dt`
+/// from `starts`, counting only steps where `V > 1e-8` (below that, f32
+/// rounding of `ψ` dominates). The theorem is for continuous time; a fine
+/// step shows it, a coarse one may not.
+pub fn lyapunov_max_increase(m: &dyn Deployed, starts: &[Vec<f64>], dt: f64, steps: usize) -> f64 {
+    let mut worst = f64::NEG_INFINITY;
+    for s in starts {
+        let traj = rollout(m, s, dt, steps);
+        let vs: Vec<f64> = traj.iter().map(|x| lyapunov(m, x)).collect();
+        for w in vs.windows(2) {
+            if w[0] > 1e-8 {
+                worst = worst.max(w[1] - w[0]);
+            }
+        }
+    }
+    worst
 }

@@ -268,7 +268,7 @@ fn run(cli: Cli) -> Result<()> {
                 ds.source,
                 ds.demos.len(),
                 ds.demos.iter().map(|d| d.x.len()).sum::<usize>(),
-                m.train_ms as f64 / 1000.0,
+                trained.seconds,
                 m.loss,
                 output.display(),
                 blob.len()
@@ -359,8 +359,8 @@ fn run(cli: Cli) -> Result<()> {
             writeln!(s, "payload crc32   {:#010x}", h.payload_crc)?;
             writeln!(
                 s,
-                "training        source {}, seed {}, epochs {}, {:.1} s, loss {:.4e}",
-                h.meta.source, h.meta.seed, h.meta.epochs, h.meta.train_ms as f64 / 1000.0, h.meta.loss
+                "training        source {}, seed {}, epochs {}, loss {:.4e}",
+                h.meta.source, h.meta.seed, h.meta.epochs, h.meta.loss
             )?;
             writeln!(s, "guarantee       {}", guarantee(&h))?;
             let _ = m;
@@ -422,6 +422,5 @@ fn eval_table(r: &eval::Report) -> String {
     if let Some(v) = r.v_max_increase {
         let _ = writeln!(s, "V = |psi(x)-psi(x*)|^2          largest step change {v:+.3e} (<= 0: decreasing)");
     }
-    let _ = writeln!(s, "training time                  {:.1} s", r.train_s);
     s
 }

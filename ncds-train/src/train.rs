@@ -41,6 +41,8 @@ pub struct Trained {
     pub net: Net,
     /// Best parameters seen.
     pub params: Vec<f64>,
+    /// Wall time of training (s); not stored in the blob.
+    pub seconds: f64,
 }
 
 /// Training pairs in model coordinates: states and finite-difference
@@ -178,11 +180,10 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     net.header.meta = TrainMeta {
         seed: cfg.seed,
         epochs: cfg.epochs as u32,
-        train_ms: start.elapsed().as_millis() as u64,
         loss: best.0 as f32,
         source: net.header.meta.source.clone(),
     };
-    Trained { net, params: best.1 }
+    Trained { net, params: best.1, seconds: start.elapsed().as_secs_f64() }
 }
 
 fn b1f(b: f64, step: usize) -> f64 {

@@ -42,7 +42,7 @@ pub fn random_model(spec: &ModelSpec, seed: u64) -> Trained {
         // Round to f32 so the f64 and f32 paths see the same weights.
         *x = *x as f32 as f64;
     }
-    Trained { net, params: p }
+    Trained { net, params: p, seconds: 0.0 }
 }
 
 /// Random physical points in `[-100, 100]^D`.
