@@ -163,28 +163,43 @@ impl Header {
     pub fn validate(&self, expected_dim: usize, hmax: usize) -> Result<(), BlobError> {
         let d = self.dim as usize;
         if d != expected_dim {
-            return Err(BlobError::DimMismatch { expected: expected_dim, found: d });
+            return Err(BlobError::DimMismatch {
+                expected: expected_dim,
+                found: d,
+            });
         }
         let bad = |field| Err(BlobError::InvalidField { field });
         if d < 2 {
             return bad("dim");
         }
         if d > MAX_DIM {
-            return Err(BlobError::TooLarge { field: "dim", value: d, max: MAX_DIM });
+            return Err(BlobError::TooLarge {
+                field: "dim",
+                value: d,
+                max: MAX_DIM,
+            });
         }
         match self.field {
             FieldKind::Network if self.hidden == 0 => return bad("hidden"),
             _ => {}
         }
         if self.hidden as usize > hmax {
-            return Err(BlobError::TooLarge { field: "hidden", value: self.hidden as usize, max: hmax });
+            return Err(BlobError::TooLarge {
+                field: "hidden",
+                value: self.hidden as usize,
+                max: hmax,
+            });
         }
         let q = self.quadrature as usize;
         if q == 0 {
             return bad("quadrature");
         }
         if q > MAX_NODES {
-            return Err(BlobError::TooLarge { field: "quadrature", value: q, max: MAX_NODES });
+            return Err(BlobError::TooLarge {
+                field: "quadrature",
+                value: q,
+                max: MAX_NODES,
+            });
         }
         if !self.eps.is_finite() || self.eps < 0.0 {
             return bad("eps");
@@ -192,12 +207,21 @@ impl Header {
         if !self.scale.is_finite() || self.scale <= 0.0 {
             return bad("scale");
         }
-        for (name, v) in [("shift", &self.shift), ("bounds_lo", &self.bounds_lo), ("bounds_hi", &self.bounds_hi)] {
+        for (name, v) in [
+            ("shift", &self.shift),
+            ("bounds_lo", &self.bounds_lo),
+            ("bounds_hi", &self.bounds_hi),
+        ] {
             if v.len() != d || v.iter().any(|x| !x.is_finite()) {
                 return bad(name);
             }
         }
-        if self.bounds_lo.iter().zip(&self.bounds_hi).any(|(l, h)| l >= h) {
+        if self
+            .bounds_lo
+            .iter()
+            .zip(&self.bounds_hi)
+            .any(|(l, h)| l >= h)
+        {
             return bad("bounds_hi");
         }
         match (self.kind, self.flow) {
@@ -207,13 +231,21 @@ impl Header {
                     return bad("flow.layers");
                 }
                 if f.layers as usize > MAX_LAYERS {
-                    return Err(BlobError::TooLarge { field: "flow.layers", value: f.layers as usize, max: MAX_LAYERS });
+                    return Err(BlobError::TooLarge {
+                        field: "flow.layers",
+                        value: f.layers as usize,
+                        max: MAX_LAYERS,
+                    });
                 }
                 if f.hidden == 0 {
                     return bad("flow.hidden");
                 }
                 if f.hidden as usize > hmax {
-                    return Err(BlobError::TooLarge { field: "flow.hidden", value: f.hidden as usize, max: hmax });
+                    return Err(BlobError::TooLarge {
+                        field: "flow.hidden",
+                        value: f.hidden as usize,
+                        max: hmax,
+                    });
                 }
                 if !f.max_log_scale.is_finite() || f.max_log_scale <= 0.0 {
                     return bad("flow.max_log_scale");
@@ -241,7 +273,11 @@ pub struct Blob<'a> {
 /// Reads the 16-byte prefix: `(header_len, header_crc, payload_offset)`.
 fn read_prefix(bytes: &[u8]) -> Result<(usize, u32, usize), BlobError> {
     if bytes.len() < PREFIX_LEN {
-        return Err(BlobError::Truncated { part: "prefix", needed: PREFIX_LEN, found: bytes.len() });
+        return Err(BlobError::Truncated {
+            part: "prefix",
+            needed: PREFIX_LEN,
+            found: bytes.len(),
+        });
     }
     let magic = [bytes[0], bytes[1], bytes[2], bytes[3]];
     if magic != MAGIC {
@@ -266,30 +302,50 @@ impl<'a> Blob<'a> {
         let header_end = PREFIX_LEN + header_len;
         let header_bytes = bytes
             .get(PREFIX_LEN..header_end)
-            .ok_or(BlobError::Truncated { part: "header", needed: header_end, found: bytes.len() })?;
+            .ok_or(BlobError::Truncated {
+                part: "header",
+                needed: header_end,
+                found: bytes.len(),
+            })?;
         let computed = CRC32.checksum(header_bytes);
         if computed != header_crc {
-            return Err(BlobError::HeaderCrc { stored: header_crc, computed });
+            return Err(BlobError::HeaderCrc {
+                stored: header_crc,
+                computed,
+            });
         }
-        let header: Header = postcard::from_bytes(header_bytes).map_err(|_| BlobError::HeaderDecode)?;
+        let header: Header =
+            postcard::from_bytes(header_bytes).map_err(|_| BlobError::HeaderDecode)?;
         header.validate(dim, hmax)?;
         if payload_offset < header_end || payload_offset % PAYLOAD_ALIGN != 0 {
-            return Err(BlobError::Misaligned { offset: payload_offset });
+            return Err(BlobError::Misaligned {
+                offset: payload_offset,
+            });
         }
         let expected = header.expected_payload_len();
         if header.payload_len as usize != expected {
-            return Err(BlobError::PayloadLength { expected, found: header.payload_len as usize });
+            return Err(BlobError::PayloadLength {
+                expected,
+                found: header.payload_len as usize,
+            });
         }
         let end = payload_offset + expected;
-        let payload = bytes
-            .get(payload_offset..end)
-            .ok_or(BlobError::Truncated { part: "payload", needed: end, found: bytes.len() })?;
+        let payload = bytes.get(payload_offset..end).ok_or(BlobError::Truncated {
+            part: "payload",
+            needed: end,
+            found: bytes.len(),
+        })?;
         let computed = CRC32.checksum(payload);
         if computed != header.payload_crc {
-            return Err(BlobError::PayloadCrc { stored: header.payload_crc, computed });
+            return Err(BlobError::PayloadCrc {
+                stored: header.payload_crc,
+                computed,
+            });
         }
-        let weights: &[f32] = bytemuck::try_cast_slice(payload)
-            .map_err(|_| BlobError::Misaligned { offset: payload.as_ptr() as usize % 4 })?;
+        let weights: &[f32] =
+            bytemuck::try_cast_slice(payload).map_err(|_| BlobError::Misaligned {
+                offset: payload.as_ptr() as usize % 4,
+            })?;
         if let Some(index) = weights.iter().position(|w| !w.is_finite()) {
             return Err(BlobError::NonFiniteWeight { index });
         }
@@ -302,10 +358,17 @@ impl<'a> Blob<'a> {
         let header_end = PREFIX_LEN + header_len;
         let header_bytes = bytes
             .get(PREFIX_LEN..header_end)
-            .ok_or(BlobError::Truncated { part: "header", needed: header_end, found: bytes.len() })?;
+            .ok_or(BlobError::Truncated {
+                part: "header",
+                needed: header_end,
+                found: bytes.len(),
+            })?;
         let computed = CRC32.checksum(header_bytes);
         if computed != header_crc {
-            return Err(BlobError::HeaderCrc { stored: header_crc, computed });
+            return Err(BlobError::HeaderCrc {
+                stored: header_crc,
+                computed,
+            });
         }
         postcard::from_bytes(header_bytes).map_err(|_| BlobError::HeaderDecode)
     }
@@ -350,7 +413,10 @@ impl AlignedBytes {
     pub fn new(bytes: &[u8]) -> Self {
         let mut words = std::vec![0u32; bytes.len().div_ceil(4)];
         bytemuck::cast_slice_mut::<u32, u8>(&mut words)[..bytes.len()].copy_from_slice(bytes);
-        Self { words, len: bytes.len() }
+        Self {
+            words,
+            len: bytes.len(),
+        }
     }
     /// The bytes, starting on a 4-byte boundary.
     pub fn as_bytes(&self) -> &[u8] {

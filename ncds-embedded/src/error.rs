@@ -78,34 +78,63 @@ pub enum BlobError {
 impl fmt::Display for BlobError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
-            BlobError::Truncated { part, needed, found } => {
-                write!(f, "blob truncated: {part} needs {needed} bytes, blob has {found}")
+            BlobError::Truncated {
+                part,
+                needed,
+                found,
+            } => {
+                write!(
+                    f,
+                    "blob truncated: {part} needs {needed} bytes, blob has {found}"
+                )
             }
-            BlobError::BadMagic(m) => write!(f, "not an NCDS blob: magic {m:02x?}, expected \"NCDS\""),
+            BlobError::BadMagic(m) => {
+                write!(f, "not an NCDS blob: magic {m:02x?}, expected \"NCDS\"")
+            }
             BlobError::UnsupportedVersion(v) => {
-                write!(f, "unsupported blob format version {v} (this build reads {})", crate::blob::FORMAT_VERSION)
+                write!(
+                    f,
+                    "unsupported blob format version {v} (this build reads {})",
+                    crate::blob::FORMAT_VERSION
+                )
             }
             BlobError::HeaderCrc { stored, computed } => {
-                write!(f, "header CRC mismatch: stored {stored:#010x}, computed {computed:#010x}")
+                write!(
+                    f,
+                    "header CRC mismatch: stored {stored:#010x}, computed {computed:#010x}"
+                )
             }
             BlobError::HeaderDecode => write!(f, "header is not a valid postcard-encoded header"),
             BlobError::DimMismatch { expected, found } => {
-                write!(f, "model dimension {found} does not match the {expected} this build expects")
+                write!(
+                    f,
+                    "model dimension {found} does not match the {expected} this build expects"
+                )
             }
             BlobError::TooLarge { field, value, max } => {
-                write!(f, "header field `{field}` = {value} exceeds this build's maximum {max}")
+                write!(
+                    f,
+                    "header field `{field}` = {value} exceeds this build's maximum {max}"
+                )
             }
-            BlobError::InvalidField { field } => write!(f, "header field `{field}` has an invalid value"),
+            BlobError::InvalidField { field } => {
+                write!(f, "header field `{field}` has an invalid value")
+            }
             BlobError::PayloadLength { expected, found } => {
                 write!(f, "payload length {found} bytes does not match the {expected} the header's dims imply")
             }
             BlobError::PayloadCrc { stored, computed } => {
-                write!(f, "payload CRC mismatch: stored {stored:#010x}, computed {computed:#010x}")
+                write!(
+                    f,
+                    "payload CRC mismatch: stored {stored:#010x}, computed {computed:#010x}"
+                )
             }
             BlobError::Misaligned { offset } => {
                 write!(f, "payload misaligned ({offset}): weights must start on a 4-byte boundary to be read in place")
             }
-            BlobError::NonFiniteWeight { index } => write!(f, "weight {index} of the payload is NaN or infinite"),
+            BlobError::NonFiniteWeight { index } => {
+                write!(f, "weight {index} of the payload is NaN or infinite")
+            }
         }
     }
 }

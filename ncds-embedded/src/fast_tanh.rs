@@ -9,6 +9,9 @@
 //! checked against `f64` `tanh` on a dense grid; the result is always in
 //! `[-1, 1]`, and exactly odd.
 
+// The coefficients are kept as published, beyond f32 precision.
+#![allow(clippy::excessive_precision)]
+
 const CLAMP: f32 = 7.905_311;
 const A1: f32 = 4.893_524_6e-3;
 const A3: f32 = 6.372_619_3e-4;

@@ -96,7 +96,11 @@ pub struct ContractiveField<'a> {
 impl ContractiveField<'_> {
     /// `Σ_i w_i Ĵ(c + t_i (y − c)) (y − c)`; fixed work: `Q` network calls.
     #[inline]
-    pub fn eval<T: Real, const D: usize, const HMAX: usize>(&self, c: &[T; D], y: &[T; D]) -> [T; D] {
+    pub fn eval<T: Real, const D: usize, const HMAX: usize>(
+        &self,
+        c: &[T; D],
+        y: &[T; D],
+    ) -> [T; D] {
         let mut v = [T::zero(); D];
         for k in 0..D {
             v[k] = y[k] - c[k];
@@ -138,7 +142,11 @@ mod tests {
     #[test]
     fn symmetric_part_is_below_minus_eps() {
         // Random raw outputs; the quadratic form vᵀĴv must be ≤ −ε‖v‖² (skew adds 0).
-        let form = JacobianForm { eps: 0.3, skew: true, unconstrained: false };
+        let form = JacobianForm {
+            eps: 0.3,
+            skew: true,
+            unconstrained: false,
+        };
         let mut seed = 12345u32;
         let mut rnd = || {
             seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);

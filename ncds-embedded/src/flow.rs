@@ -19,8 +19,8 @@ pub const MAX_LAYERS: usize = 16;
 pub fn in_conditioning_set(k: usize, i: usize, d: usize) -> bool {
     let pattern = if d >= 4 { k % 4 } else { k % 2 };
     match pattern {
-        0 => i % 2 == 0,
-        1 => i % 2 == 1,
+        0 => i.is_multiple_of(2),
+        1 => !i.is_multiple_of(2),
         2 => i < d / 2,
         _ => i >= d / 2,
     }
@@ -101,7 +101,10 @@ impl CouplingFlow<'_> {
 
 /// `(z[A_k], |A_k|, indices of B_k, |B_k|)`.
 #[inline(always)]
-fn split<T: Real, const D: usize>(z: &[T; D], k: usize) -> ([T; MAX_DIM], usize, [usize; MAX_DIM], usize) {
+fn split<T: Real, const D: usize>(
+    z: &[T; D],
+    k: usize,
+) -> ([T; MAX_DIM], usize, [usize; MAX_DIM], usize) {
     let mut a = [T::zero(); MAX_DIM];
     let mut b_idx = [0usize; MAX_DIM];
     let (mut na, mut nb) = (0, 0);

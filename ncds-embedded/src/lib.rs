@@ -8,9 +8,13 @@
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
+// Index loops mirror the math (row r, column c, node i) more clearly than zipped iterators.
+#![allow(clippy::needless_range_loop)]
 
 #[cfg(target_endian = "big")]
-compile_error!("the weight blob is little-endian and read in place: big-endian targets are not supported");
+compile_error!(
+    "the weight blob is little-endian and read in place: big-endian targets are not supported"
+);
 
 pub mod activation;
 pub mod blob;

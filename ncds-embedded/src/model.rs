@@ -57,25 +57,44 @@ impl<'a, const D: usize, const HMAX: usize> Model<'a, D, HMAX> {
             FieldKind::Linear => JacobianSource::Constant(raw),
         };
         let extras = take(&mut w, n_extra);
-        let rule = GaussLegendre::new(h.quadrature as usize).ok_or(BlobError::InvalidField { field: "quadrature" })?;
+        let rule = GaussLegendre::new(h.quadrature as usize).ok_or(BlobError::InvalidField {
+            field: "quadrature",
+        })?;
         let mut nodes = [0.0f32; MAX_NODES];
         let mut weights = [0.0f32; MAX_NODES];
         for i in 0..rule.len {
             nodes[i] = rule.nodes[i] as f32;
             weights[i] = rule.weights[i] as f32;
         }
-        let field = ContractiveField { source, form, nodes, weights, nodes_len: rule.len };
+        let field = ContractiveField {
+            source,
+            form,
+            nodes,
+            weights,
+            nodes_len: rule.len,
+        };
         let flow = match h.flow {
             Some(spec) => {
                 let mut layers = heapless::Vec::new();
                 for k in 0..spec.layers as usize {
                     let (na, nb) = split_sizes(k, D);
                     let n = mlp_param_count(na, spec.hidden as usize, 2 * nb);
-                    let view = MlpView::from_slice(take(&mut w, n), na, spec.hidden as usize, 2 * nb, Activation::Tanh)
-                        .ok_or(BlobError::InvalidField { field: "flow" })?;
-                    layers.push(view).map_err(|_| BlobError::InvalidField { field: "flow.layers" })?;
+                    let view = MlpView::from_slice(
+                        take(&mut w, n),
+                        na,
+                        spec.hidden as usize,
+                        2 * nb,
+                        Activation::Tanh,
+                    )
+                    .ok_or(BlobError::InvalidField { field: "flow" })?;
+                    layers.push(view).map_err(|_| BlobError::InvalidField {
+                        field: "flow.layers",
+                    })?;
                 }
-                Some(CouplingFlow { layers, max_log_scale: spec.max_log_scale })
+                Some(CouplingFlow {
+                    layers,
+                    max_log_scale: spec.max_log_scale,
+                })
             }
             None => None,
         };

@@ -58,7 +58,9 @@ impl GaussLegendre {
 
     /// `∫₀¹ f(t) dt` by this rule.
     pub fn integrate(&self, f: impl Fn(f64) -> f64) -> f64 {
-        (0..self.len).map(|i| self.weights[i] * f(self.nodes[i])).sum()
+        (0..self.len)
+            .map(|i| self.weights[i] * f(self.nodes[i]))
+            .sum()
     }
 }
 
@@ -97,7 +99,10 @@ mod tests {
             }
             let d = 2 * q;
             let got = rule.integrate(|t| libm::pow(t, d as f64) * (d as f64 + 1.0));
-            assert!((got - 1.0).abs() > 1e-14, "q={q} unexpectedly exact at degree {d}");
+            assert!(
+                (got - 1.0).abs() > 1e-14,
+                "q={q} unexpectedly exact at degree {d}"
+            );
         }
     }
 

@@ -29,11 +29,31 @@ fn time_ns(mut f: impl FnMut(), reps: usize) -> (f64, f64) {
 pub fn run(model: &std::path::Path, json: Option<&std::path::Path>) -> Result<()> {
     let m = deployed::load(model)?;
     let h = m.header().clone();
-    let x: Vec<f32> = h.shift.iter().zip(h.bounds_hi.iter()).map(|(s, b)| s + 0.3 * (b - s)).collect();
+    let x: Vec<f32> = h
+        .shift
+        .iter()
+        .zip(h.bounds_hi.iter())
+        .map(|(s, b)| s + 0.3 * (b - s))
+        .collect();
     let xd: Vec<f64> = x.iter().map(|&v| v as f64).collect();
-    let (f_med, f_p90) = time_ns(|| { black_box(m.velocity(black_box(&x))); }, 20_000);
-    let (j_med, j_p90) = time_ns(|| { black_box(m.jacobian(black_box(&x))); }, 5_000);
-    let (f64_med, _) = time_ns(|| { black_box(m.velocity_f64(black_box(&xd))); }, 5_000);
+    let (f_med, f_p90) = time_ns(
+        || {
+            black_box(m.velocity(black_box(&x)));
+        },
+        20_000,
+    );
+    let (j_med, j_p90) = time_ns(
+        || {
+            black_box(m.jacobian(black_box(&x)));
+        },
+        5_000,
+    );
+    let (f64_med, _) = time_ns(
+        || {
+            black_box(m.velocity_f64(black_box(&xd)));
+        },
+        5_000,
+    );
     let out = serde_json::json!({
         "model": model.display().to_string(),
         "kind": h.kind.name(), "dim": h.dim, "hidden": h.hidden, "quadrature": h.quadrature,
@@ -42,8 +62,14 @@ pub fn run(model: &std::path::Path, json: Option<&std::path::Path>) -> Result<()
         "jacobian_ns_median": j_med, "jacobian_ns_p90": j_p90,
         "f64_ns_median": f64_med,
     });
-    println!("f(x)      f32 no_std: median {:.0} ns, p90 {:.0} ns", f_med, f_p90);
-    println!("jacobian  f32 no_std: median {:.0} ns, p90 {:.0} ns", j_med, j_p90);
+    println!(
+        "f(x)      f32 no_std: median {:.0} ns, p90 {:.0} ns",
+        f_med, f_p90
+    );
+    println!(
+        "jacobian  f32 no_std: median {:.0} ns, p90 {:.0} ns",
+        j_med, j_p90
+    );
     println!("f(x)      f64 path:   median {:.0} ns", f64_med);
     if let Some(p) = json {
         crate::train::write_atomic(p, serde_json::to_string_pretty(&out)?.as_bytes())?;

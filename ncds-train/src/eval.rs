@@ -9,7 +9,9 @@ use serde::Serialize;
 /// `(Σ_j min_i d(a_j, b_i) + Σ_i min_j d(b_i, a_j), same with each sum divided by its count)`.
 pub fn dtwd(a: &[Vec<f64>], b: &[Vec<f64>]) -> (f64, f64) {
     let one_way = |p: &[Vec<f64>], q: &[Vec<f64>]| -> f64 {
-        p.iter().map(|x| q.iter().map(|y| dist(x, y)).fold(f64::INFINITY, f64::min)).sum()
+        p.iter()
+            .map(|x| q.iter().map(|y| dist(x, y)).fold(f64::INFINITY, f64::min))
+            .sum()
     };
     let (ab, ba) = (one_way(a, b), one_way(b, a));
     (ab + ba, ab / a.len() as f64 + ba / b.len() as f64)
@@ -17,15 +19,23 @@ pub fn dtwd(a: &[Vec<f64>], b: &[Vec<f64>]) -> (f64, f64) {
 
 /// Largest eigenvalue of the symmetric part of a row-major `d × d` matrix.
 pub fn max_sym_eig(j: &[f32], d: usize) -> f64 {
-    let m = nalgebra::DMatrix::from_fn(d, d, |r, c| 0.5 * (j[r * d + c] as f64 + j[c * d + r] as f64));
-    m.symmetric_eigenvalues().iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    let m = nalgebra::DMatrix::from_fn(d, d, |r, c| {
+        0.5 * (j[r * d + c] as f64 + j[c * d + r] as f64)
+    });
+    m.symmetric_eigenvalues()
+        .iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max)
 }
 
 /// Mean and standard deviation.
 pub fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
     let m = v.iter().sum::<f64>() / n;
-    (m, (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n).sqrt())
+    (
+        m,
+        (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n).sqrt(),
+    )
 }
 
 /// Contraction measured on the deployed field.
@@ -48,13 +58,18 @@ pub fn sample_box(lo: &[f64], hi: &[f64], n: usize, seed: u64) -> Vec<Vec<f64>> 
             for j in 0..n {
                 let a = i as f64 / (n - 1) as f64;
                 let b = j as f64 / (n - 1) as f64;
-                pts.push(vec![lo[0] + a * (hi[0] - lo[0]), lo[1] + b * (hi[1] - lo[1])]);
+                pts.push(vec![
+                    lo[0] + a * (hi[0] - lo[0]),
+                    lo[1] + b * (hi[1] - lo[1]),
+                ]);
             }
         }
         pts
     } else {
         let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        (0..n * n).map(|_| (0..d).map(|k| r.gen_range(lo[k]..=hi[k])).collect()).collect()
+        (0..n * n)
+            .map(|_| (0..d).map(|k| r.gen_range(lo[k]..=hi[k])).collect())
+            .collect()
     }
 }
 
@@ -115,9 +130,23 @@ pub fn random_starts(ds: &Dataset, seed: u64) -> Vec<Vec<f64>> {
     let (lo, hi) = ds.margin_box(0.5);
     let d = lo.len();
     let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut pts: Vec<Vec<f64>> = (0..20).map(|_| (0..d).map(|k| r.gen_range(lo[k]..=hi[k])).collect()).collect();
+    let mut pts: Vec<Vec<f64>> = (0..20)
+        .map(|_| (0..d).map(|k| r.gen_range(lo[k]..=hi[k])).collect())
+        .collect();
     for c in 0..(1usize << d.min(4)) {
-        pts.push((0..d).map(|k| if k < 4 && c >> k & 1 == 1 { hi[k] } else if k < 4 { lo[k] } else { 0.5 * (lo[k] + hi[k]) }).collect());
+        pts.push(
+            (0..d)
+                .map(|k| {
+                    if k < 4 && c >> k & 1 == 1 {
+                        hi[k]
+                    } else if k < 4 {
+                        lo[k]
+                    } else {
+                        0.5 * (lo[k] + hi[k])
+                    }
+                })
+                .collect(),
+        );
     }
     pts
 }
@@ -147,11 +176,22 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
         let traj = rollout(m, s, dt, steps);
         worst = worst.max(dist(traj.last().expect("non-empty"), &target));
     }
-    let v_inc = (m.header().flow.is_some()).then(|| lyapunov_max_increase(m, &starts, 0.002, (ds.longest_duration() / 0.002) as usize));
+    let v_inc = (m.header().flow.is_some()).then(|| {
+        lyapunov_max_increase(m, &starts, 0.002, (ds.longest_duration() / 0.002) as usize)
+    });
     let tf: Vec<f32> = target.iter().map(|&v| v as f32).collect();
-    let f_t = m.velocity(&tf).iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
+    let f_t = m
+        .velocity(&tf)
+        .iter()
+        .map(|v| (*v as f64).powi(2))
+        .sum::<f64>()
+        .sqrt();
     let (lo, hi) = ds.margin_box(0.5);
-    let demo_pts: Vec<Vec<f64>> = ds.demos.iter().flat_map(|d| d.x.iter().step_by(10).cloned()).collect();
+    let demo_pts: Vec<Vec<f64>> = ds
+        .demos
+        .iter()
+        .flat_map(|d| d.x.iter().step_by(10).cloned())
+        .collect();
     let (dm, dsd) = mean_std(&sums);
     let (pm, psd) = mean_std(&means);
     Report {
@@ -175,7 +215,10 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
 pub fn lyapunov(m: &dyn Deployed, x: &[f64]) -> f64 {
     let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
     let y = m.latent(&xf);
-    y.iter().zip(&m.latent_target()).map(|(a, b)| ((a - b) as f64).powi(2)).sum()
+    y.iter()
+        .zip(&m.latent_target())
+        .map(|(a, b)| ((a - b) as f64).powi(2))
+        .sum()
 }
 
 /// Largest step-to-step increase of `V` along Euler rollouts with step `dt`

@@ -35,9 +35,18 @@ pub fn jhat_apply(form: &JacobianForm, raw: &[f64], v: &[f64], out: &mut [f64]) 
 }
 
 /// Reverse of [`jhat_apply`]: given `r̄`, adds into `raw̄` and `v̄`.
-pub fn jhat_apply_back(form: &JacobianForm, raw: &[f64], v: &[f64], rbar: &[f64], rawbar: &mut [f64], vbar: &mut [f64]) {
+pub fn jhat_apply_back(
+    form: &JacobianForm,
+    raw: &[f64],
+    v: &[f64],
+    rbar: &[f64],
+    rawbar: &mut [f64],
+    vbar: &mut [f64],
+) {
     let d = v.len();
-    let jv: Vec<f64> = (0..d).map(|r| (0..d).map(|c| raw[r * d + c] * v[c]).sum()).collect();
+    let jv: Vec<f64> = (0..d)
+        .map(|r| (0..d).map(|c| raw[r * d + c] * v[c]).sum())
+        .collect();
     // ū = adjoint of jv.
     let mut ubar = vec![0.0; d];
     if form.unconstrained {
@@ -102,7 +111,12 @@ impl Field {
         Self {
             form,
             kind: h.field,
-            net: MlpShape { inputs: d, hidden: h.hidden as usize, outputs: form.outputs(d), activation: h.activation },
+            net: MlpShape {
+                inputs: d,
+                hidden: h.hidden as usize,
+                outputs: form.outputs(d),
+                activation: h.activation,
+            },
             rule: GaussLegendre::new(h.quadrature as usize).expect("quadrature validated"),
             dim: d,
         }
@@ -116,7 +130,12 @@ impl Field {
     }
 
     /// `g(y)` for each row of `y`, anchored at `c`.
-    pub fn forward(&self, p: &[f64], c: ArrayView1<f64>, y: ArrayView2<f64>) -> (Array2<f64>, FieldCache) {
+    pub fn forward(
+        &self,
+        p: &[f64],
+        c: ArrayView1<f64>,
+        y: ArrayView2<f64>,
+    ) -> (Array2<f64>, FieldCache) {
         let (n, d, q) = (y.nrows(), self.dim, self.nodes());
         let v = &y - &c;
         let (raw, net) = match self.kind {
@@ -140,8 +159,17 @@ impl Field {
         for r in 0..n {
             let vr = v.row(r).to_vec();
             for i in 0..q {
-                let w = if q == 1 && self.kind == FieldKind::Linear { 1.0 } else { self.rule.weights[i] };
-                jhat_apply(&self.form, raw.row(r * q + i).as_slice().expect("row"), &vr, &mut jv);
+                let w = if q == 1 && self.kind == FieldKind::Linear {
+                    1.0
+                } else {
+                    self.rule.weights[i]
+                };
+                jhat_apply(
+                    &self.form,
+                    raw.row(r * q + i).as_slice().expect("row"),
+                    &vr,
+                    &mut jv,
+                );
                 for k in 0..d {
                     g[[r, k]] += w * jv[k];
                 }
@@ -151,7 +179,13 @@ impl Field {
     }
 
     /// Reverse pass: adds parameter gradients, returns `(ȳ, c̄)`.
-    pub fn backward(&self, p: &[f64], cache: &FieldCache, gbar: ArrayView2<f64>, grad: &mut [f64]) -> (Array2<f64>, Array1<f64>) {
+    pub fn backward(
+        &self,
+        p: &[f64],
+        cache: &FieldCache,
+        gbar: ArrayView2<f64>,
+        grad: &mut [f64],
+    ) -> (Array2<f64>, Array1<f64>) {
         let (n, d, q) = (gbar.nrows(), self.dim, self.nodes());
         let mut rawbar = Array2::zeros(cache.raw.dim());
         let mut vbar = Array2::zeros((n, d));

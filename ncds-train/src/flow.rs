@@ -69,13 +69,21 @@ impl Flow {
             .map(|k| {
                 let a: Vec<usize> = (0..d).filter(|&i| in_conditioning_set(k, i, d)).collect();
                 let b: Vec<usize> = (0..d).filter(|&i| !in_conditioning_set(k, i, d)).collect();
-                let net = MlpShape { inputs: a.len(), hidden: spec.hidden as usize, outputs: 2 * b.len(), activation: Activation::Tanh };
-                let range = at..at + net.len();
+                let net = MlpShape {
+                    inputs: a.len(),
+                    hidden: spec.hidden as usize,
+                    outputs: 2 * b.len(),
+                    activation: Activation::Tanh,
+                };
+                let range = at..at + net.param_count();
                 at = range.end;
                 Layer { net, a, b, range }
             })
             .collect();
-        Self { layers, max_log_scale: spec.max_log_scale as f64 }
+        Self {
+            layers,
+            max_log_scale: spec.max_log_scale as f64,
+        }
     }
 
     /// `y = ψ(x)` row-wise.
@@ -101,14 +109,21 @@ impl Flow {
     }
 
     /// `u = J_ψ(x)⁻¹ w` row-wise, using the forward tape at `x`.
-    pub fn pullback(&self, p: &[f64], tape: &ForwardTape, w: ArrayView2<f64>) -> (Array2<f64>, PullTape) {
+    pub fn pullback(
+        &self,
+        p: &[f64],
+        tape: &ForwardTape,
+        w: ArrayView2<f64>,
+    ) -> (Array2<f64>, PullTape) {
         let m = self.max_log_scale;
         let mut w = w.to_owned();
         let mut steps = Vec::with_capacity(self.layers.len());
         for (l, st) in self.layers.iter().zip(&tape.layers).rev() {
             let a = gather_cols(st.z_in.view(), &l.a);
             let da = gather_cols(w.view(), &l.a);
-            let (_, d_o, cache) = l.net.forward_tangent(&p[l.range.clone()], a.view(), da.view());
+            let (_, d_o, cache) = l
+                .net
+                .forward_tangent(&p[l.range.clone()], a.view(), da.view());
             let w_out = w.clone();
             let nb = l.b.len();
             for r in 0..w.nrows() {
@@ -178,7 +193,9 @@ impl Flow {
                 }
             }
             // δa feeds the conditioner's JVP: add J_condᵀ · d_ō.
-            let dabar = l.net.backward(&p[l.range.clone()], &step.cache, dob.view(), None);
+            let dabar = l
+                .net
+                .backward(&p[l.range.clone()], &step.cache, dob.view(), None);
             for (j, &i) in l.a.iter().enumerate() {
                 for r in 0..n {
                     wbar_in[[r, i]] += dabar[[r, j]];
@@ -208,7 +225,13 @@ impl Flow {
                     obar[[r, nb + j]] = q;
                 }
             }
-            let (abar, _) = l.net.backward_tangent(&p[l.range.clone()], &step.cache, obar.view(), dobar[k].view(), &mut grad[l.range.clone()]);
+            let (abar, _) = l.net.backward_tangent(
+                &p[l.range.clone()],
+                &step.cache,
+                obar.view(),
+                dobar[k].view(),
+                &mut grad[l.range.clone()],
+            );
             for (j, &i) in l.a.iter().enumerate() {
                 for r in 0..n {
                     zbar_in[[r, i]] += abar[[r, j]];
@@ -220,7 +243,13 @@ impl Flow {
     }
 
     /// Reverse pass through the forward map alone (for `ψ(x*)`).
-    pub fn backward_forward_only(&self, p: &[f64], fwd: &ForwardTape, ybar: ArrayView2<f64>, grad: &mut [f64]) -> Array2<f64> {
+    pub fn backward_forward_only(
+        &self,
+        p: &[f64],
+        fwd: &ForwardTape,
+        ybar: ArrayView2<f64>,
+        grad: &mut [f64],
+    ) -> Array2<f64> {
         let m = self.max_log_scale;
         let mut zbar = ybar.to_owned();
         let n = zbar.nrows();
@@ -239,7 +268,12 @@ impl Flow {
                     obar[[r, nb + j]] = q;
                 }
             }
-            let abar = l.net.backward(&p[l.range.clone()], &st.cache, obar.view(), Some(&mut grad[l.range.clone()]));
+            let abar = l.net.backward(
+                &p[l.range.clone()],
+                &st.cache,
+                obar.view(),
+                Some(&mut grad[l.range.clone()]),
+            );
             for (j, &i) in l.a.iter().enumerate() {
                 for r in 0..n {
                     zbar_in[[r, i]] += abar[[r, j]];

@@ -51,7 +51,14 @@ fn check(spec: ModelSpec) {
         let fd = (loss(&pp) - loss(&pm)) / (2.0 * h);
         let err = (fd - grad[k]).abs() / (1e-3 + fd.abs().max(grad[k].abs()));
         worst = worst.max(err);
-        assert!(err < 1e-5, "{:?} {} param {k}/{}: fd {fd} vs analytic {}", spec.kind, spec.skew, p.len(), grad[k]);
+        assert!(
+            err < 1e-5,
+            "{:?} {} param {k}/{}: fd {fd} vs analytic {}",
+            spec.kind,
+            spec.skew,
+            p.len(),
+            grad[k]
+        );
     }
     eprintln!("{:?} D={} worst relative error {worst:.2e}", spec.kind, d);
 }
@@ -59,19 +66,35 @@ fn check(spec: ModelSpec) {
 #[test]
 fn ncds_gradient_matches_finite_differences() {
     check(spec(ModelKind::Ncds, 2));
-    check(ModelSpec { activation: Activation::Softplus, ..spec(ModelKind::Ncds, 3) });
+    check(ModelSpec {
+        activation: Activation::Softplus,
+        ..spec(ModelKind::Ncds, 3)
+    });
 }
 
 #[test]
 fn anchored_gradient_matches_finite_differences() {
     check(spec(ModelKind::Anchored, 2));
-    check(ModelSpec { skew: true, activation: Activation::Sigmoid, ..spec(ModelKind::Anchored, 3) });
-    check(ModelSpec { unconstrained: true, ..spec(ModelKind::Anchored, 2) });
+    check(ModelSpec {
+        skew: true,
+        activation: Activation::Sigmoid,
+        ..spec(ModelKind::Anchored, 3)
+    });
+    check(ModelSpec {
+        unconstrained: true,
+        ..spec(ModelKind::Anchored, 2)
+    });
 }
 
 #[test]
 fn metric_gradient_matches_finite_differences() {
     check(spec(ModelKind::Metric, 2));
-    check(ModelSpec { skew: true, ..spec(ModelKind::Metric, 4) });
-    check(ModelSpec { field: FieldKind::Linear, ..spec(ModelKind::Metric, 3) });
+    check(ModelSpec {
+        skew: true,
+        ..spec(ModelKind::Metric, 4)
+    });
+    check(ModelSpec {
+        field: FieldKind::Linear,
+        ..spec(ModelKind::Metric, 3)
+    });
 }

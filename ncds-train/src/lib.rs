@@ -2,13 +2,18 @@
 //!
 //! The binary `ncds-train` is the command line over this library.
 
+// Index loops mirror the math (row r, column c, node i) more clearly than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+// ndarray arithmetic takes references on purpose (no copies of the operands).
+#![allow(clippy::op_ref)]
+
 pub mod bench;
 pub mod data;
 pub mod deployed;
 pub mod eval;
 pub mod field;
-pub mod mat;
 pub mod flow;
+pub mod mat;
 pub mod net;
 pub mod nn;
 pub mod spec;

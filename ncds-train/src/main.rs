@@ -7,13 +7,17 @@ use ncds_embedded::Activation;
 use ncds_train::data::{self, Dataset};
 use ncds_train::deployed::{self, rollout};
 use ncds_train::eval;
-use ncds_train::spec::ModelSpec;
+use ncds_train::spec::{self, ModelSpec};
 use ncds_train::train::{self, write_atomic, TrainConfig};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
-#[command(name = "ncds-train", version, about = "Train, evaluate and export Neural Contractive Dynamical Systems")]
+#[command(
+    name = "ncds-train",
+    version,
+    about = "Train, evaluate and export Neural Contractive Dynamical Systems"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -51,14 +55,16 @@ struct DataArgs {
     #[arg(long)]
     lasa_dir: Option<PathBuf>,
     /// Keep every N-th sample.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = train::DEFAULT_DOWNSAMPLE)]
     downsample: usize,
 }
 
 impl DataArgs {
     fn raw(&self) -> Result<Dataset> {
         match (&self.lasa, &self.csv) {
-            (Some(names), None) => data::load_lasa(&data::lasa_dir(self.lasa_dir.as_deref())?, names),
+            (Some(names), None) => {
+                data::load_lasa(&data::lasa_dir(self.lasa_dir.as_deref())?, names)
+            }
             (None, Some(p)) => data::load_csv(p),
             _ => bail!("give exactly one of --lasa NAME or --csv FILE"),
         }
@@ -77,12 +83,12 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Hidden width of the Jacobian network.
-        #[arg(long, default_value_t = 100)]
+        #[arg(long, default_value_t = spec::DEFAULT_HIDDEN)]
         hidden: usize,
         /// Gauss–Legendre nodes.
-        #[arg(long, default_value_t = 8)]
+        #[arg(long, default_value_t = spec::DEFAULT_QUADRATURE)]
         quadrature: usize,
-        #[arg(long, default_value_t = 300)]
+        #[arg(long, default_value_t = train::DEFAULT_EPOCHS)]
         epochs: usize,
         #[arg(long, value_enum, default_value = "metric")]
         kind: KindArg,
@@ -104,13 +110,13 @@ enum Cmd {
         #[arg(long)]
         eps: Option<f32>,
         /// Coupling layers of the metric kind's flow.
-        #[arg(long, default_value_t = 8)]
+        #[arg(long, default_value_t = spec::DEFAULT_FLOW_LAYERS)]
         flow_layers: usize,
         /// Width of each coupling conditioner.
-        #[arg(long, default_value_t = 32)]
+        #[arg(long, default_value_t = spec::DEFAULT_FLOW_HIDDEN)]
         flow_hidden: usize,
         /// Bound on each coupling log-scale.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = spec::DEFAULT_MAX_LOG_SCALE)]
         max_log_scale: f32,
         #[arg(long, default_value_t = 128)]
         batch: usize,
@@ -159,8 +165,6 @@ enum Cmd {
         lasa: String,
         #[arg(long)]
         lasa_dir: Option<PathBuf>,
-        #[arg(long, default_value_t = 4)]
-        downsample: usize,
         #[arg(long)]
         json: Option<PathBuf>,
     },
@@ -179,7 +183,11 @@ fn main() {
     }
 }
 
-fn write_csv(path: &Path, header: &[String], rows: impl Iterator<Item = Vec<String>>) -> Result<()> {
+fn write_csv(
+    path: &Path,
+    header: &[String],
+    rows: impl Iterator<Item = Vec<String>>,
+) -> Result<()> {
     let mut s = header.join(",");
     s.push('\n');
     for r in rows {
@@ -230,10 +238,7 @@ fn run(cli: Cli) -> Result<()> {
             if field == FieldKind::Linear && kind == ModelKind::Ncds {
                 bail!("--field linear needs --kind metric or anchored");
             }
-            let eps = eps.unwrap_or(match kind {
-                ModelKind::Ncds => 1e-3,
-                _ => 1.0,
-            });
+            let eps = eps.unwrap_or(ModelSpec::defaults(kind, 2).eps);
             let spec = ModelSpec {
                 kind,
                 dim: ds.dim(),
@@ -253,10 +258,24 @@ fn run(cli: Cli) -> Result<()> {
                 max_log_scale,
             };
             if !deployed::SUPPORTED_DIMS.contains(&spec.dim) {
-                bail!("dimension {} is not supported (supported: {:?})", spec.dim, deployed::SUPPORTED_DIMS);
+                bail!(
+                    "dimension {} is not supported (supported: {:?})",
+                    spec.dim,
+                    deployed::SUPPORTED_DIMS
+                );
             }
-            spec.header().validate(spec.dim, 512).map_err(|e| anyhow::anyhow!("invalid model settings: {e}"))?;
-            let cfg = TrainConfig { seed, epochs, batch, lr, downsample: data.downsample, progress: !quiet, ..Default::default() };
+            spec.header()
+                .validate(spec.dim, 512)
+                .map_err(|e| anyhow::anyhow!("invalid model settings: {e}"))?;
+            let cfg = TrainConfig {
+                seed,
+                epochs,
+                batch,
+                lr,
+                downsample: data.downsample,
+                progress: !quiet,
+                ..Default::default()
+            };
             let trained = train::train(&spec, &ds, &cfg);
             let blob = trained.to_blob();
             deployed::load_bytes(&blob, "trained model")?;
@@ -275,19 +294,34 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Cmd::Rollout { model, starts, lasa, lasa_dir, dt, steps, output } => {
+        Cmd::Rollout {
+            model,
+            starts,
+            lasa,
+            lasa_dir,
+            dt,
+            steps,
+            output,
+        } => {
             let m = deployed::load(&model)?;
             let d = m.dim();
             let (starts, default_steps) = match (starts, lasa) {
                 (Some(p), None) => {
                     let (_, rows) = data::read_points_csv(&p, false)?;
                     if rows[0].len() != d {
-                        bail!("{}: {} state columns, the model has D = {d}", p.display(), rows[0].len());
+                        bail!(
+                            "{}: {} state columns, the model has D = {d}",
+                            p.display(),
+                            rows[0].len()
+                        );
                     }
                     (rows, 500)
                 }
                 (None, Some(names)) => {
-                    let ds = data::preprocess(&data::load_lasa(&data::lasa_dir(lasa_dir.as_deref())?, &names)?, 1);
+                    let ds = data::preprocess(
+                        &data::load_lasa(&data::lasa_dir(lasa_dir.as_deref())?, &names)?,
+                        1,
+                    );
                     if ds.dim() != d {
                         bail!("--lasa {names} has D = {}, the model has D = {d}", ds.dim());
                     }
@@ -312,12 +346,21 @@ fn run(cli: Cli) -> Result<()> {
             }
             write_csv(&output, &header, rows.into_iter())
         }
-        Cmd::Query { model, points, jacobian, output } => {
+        Cmd::Query {
+            model,
+            points,
+            jacobian,
+            output,
+        } => {
             let m = deployed::load(&model)?;
             let d = m.dim();
             let (_, rows) = data::read_points_csv(&points, false)?;
             if rows[0].len() != d {
-                bail!("{}: {} state columns, the model has D = {d}", points.display(), rows[0].len());
+                bail!(
+                    "{}: {} state columns, the model has D = {d}",
+                    points.display(),
+                    rows[0].len()
+                );
             }
             let mut header: Vec<String> = (1..=d).map(|k| format!("v{k}")).collect();
             if jacobian {
@@ -336,26 +379,66 @@ fn run(cli: Cli) -> Result<()> {
             write_csv(&output, &header, out)
         }
         Cmd::Inspect { model } => {
-            let bytes = std::fs::read(&model).with_context(|| format!("{}: cannot read", model.display()))?;
-            let h = Blob::parse_header(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", model.display()))?;
+            let bytes = std::fs::read(&model)
+                .with_context(|| format!("{}: cannot read", model.display()))?;
+            let h = Blob::parse_header(&bytes)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", model.display()))?;
             let m = deployed::load_bytes(&bytes, &model.display().to_string())?;
             let (a, b, c) = h.section_lens();
             let mut s = String::new();
-            writeln!(s, "file            {} ({} bytes)", model.display(), bytes.len())?;
-            writeln!(s, "format          NCDS v{}", ncds_embedded::blob::FORMAT_VERSION)?;
+            writeln!(
+                s,
+                "file            {} ({} bytes)",
+                model.display(),
+                bytes.len()
+            )?;
+            writeln!(
+                s,
+                "format          NCDS v{}",
+                ncds_embedded::blob::FORMAT_VERSION
+            )?;
             writeln!(s, "kind            {}", h.kind.name())?;
             writeln!(s, "dim             {}", h.dim)?;
-            writeln!(s, "field           {:?}, hidden {}, activation {}", h.field, h.hidden, h.activation.name())?;
-            writeln!(s, "jacobian form   eps {} 1/s, skew {}, unconstrained {}", h.eps, h.skew, h.unconstrained)?;
+            writeln!(
+                s,
+                "field           {:?}, hidden {}, activation {}",
+                h.field,
+                h.hidden,
+                h.activation.name()
+            )?;
+            writeln!(
+                s,
+                "jacobian form   eps {} 1/s, skew {}, unconstrained {}",
+                h.eps, h.skew, h.unconstrained
+            )?;
             writeln!(s, "quadrature      Gauss-Legendre, {} nodes", h.quadrature)?;
             match h.flow {
-                Some(f) => writeln!(s, "flow            {} affine couplings, hidden {}, |log-scale| <= {}", f.layers, f.hidden, f.max_log_scale)?,
+                Some(f) => writeln!(
+                    s,
+                    "flow            {} affine couplings, hidden {}, |log-scale| <= {}",
+                    f.layers, f.hidden, f.max_log_scale
+                )?,
                 None => writeln!(s, "flow            none")?,
             }
-            writeln!(s, "normalization   x_model = (x - {:?}) / {}", h.shift.as_slice(), h.scale)?;
+            writeln!(
+                s,
+                "normalization   x_model = (x - {:?}) / {}",
+                h.shift.as_slice(),
+                h.scale
+            )?;
             writeln!(s, "target          {:?} {}", h.shift.as_slice(), h.unit)?;
-            writeln!(s, "bounds          {:?} .. {:?}", h.bounds_lo.as_slice(), h.bounds_hi.as_slice())?;
-            writeln!(s, "weights         {} f32 (field {a}, extras {b}, flow {c}), {} bytes", a + b + c, h.payload_len)?;
+            writeln!(
+                s,
+                "bounds          {:?} .. {:?}",
+                h.bounds_lo.as_slice(),
+                h.bounds_hi.as_slice()
+            )?;
+            writeln!(
+                s,
+                "weights         {} f32 (field {a}, extras {b}, flow {c}), {} bytes",
+                a + b + c,
+                h.payload_len
+            )?;
             writeln!(s, "payload crc32   {:#010x}", h.payload_crc)?;
             writeln!(
                 s,
@@ -367,12 +450,23 @@ fn run(cli: Cli) -> Result<()> {
             print!("{s}");
             Ok(())
         }
-        Cmd::Eval { model, lasa, lasa_dir, downsample, json } => {
+        Cmd::Eval {
+            model,
+            lasa,
+            lasa_dir,
+            json,
+        } => {
             let m = deployed::load(&model)?;
-            let ds = data::preprocess(&data::load_lasa(&data::lasa_dir(lasa_dir.as_deref())?, &lasa)?, 1);
-            let _ = downsample;
+            let ds = data::preprocess(
+                &data::load_lasa(&data::lasa_dir(lasa_dir.as_deref())?, &lasa)?,
+                1,
+            );
             if ds.dim() != m.dim() {
-                bail!("--lasa {lasa} has D = {}, the model has D = {}", ds.dim(), m.dim());
+                bail!(
+                    "--lasa {lasa} has D = {}, the model has D = {}",
+                    ds.dim(),
+                    m.dim()
+                );
             }
             let r = eval::evaluate(m.as_ref(), &ds);
             print!("{}", eval_table(&r));
@@ -389,10 +483,16 @@ fn guarantee(h: &ncds_embedded::blob::Header) -> &'static str {
     match (h.kind, h.field, h.unconstrained) {
         (_, _, true) => "none (unconstrained ablation)",
         (ModelKind::Ncds, _, _) => "none (the paper's model: f(target) != 0 in general)",
-        (ModelKind::Anchored, FieldKind::Linear, _) => "contraction (identity metric) and convergence to the target",
+        (ModelKind::Anchored, FieldKind::Linear, _) => {
+            "contraction (identity metric) and convergence to the target"
+        }
         (ModelKind::Anchored, _, _) => "global exponential convergence to the target at rate eps",
-        (ModelKind::Metric, FieldKind::Linear, _) => "contraction in the metric J_psi^T J_psi, convergence to the target",
-        (ModelKind::Metric, _, _) => "global convergence to the target: |psi(x) - psi(x*)| strictly decreasing",
+        (ModelKind::Metric, FieldKind::Linear, _) => {
+            "contraction in the metric J_psi^T J_psi, convergence to the target"
+        }
+        (ModelKind::Metric, _, _) => {
+            "global convergence to the target: |psi(x) - psi(x*)| strictly decreasing"
+        }
     }
 }
 
@@ -400,11 +500,31 @@ fn eval_table(r: &eval::Report) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "model kind                     {}", r.kind);
     let _ = writeln!(s, "data                           {}", r.source);
-    let _ = writeln!(s, "DTWD (paper, sum)              {:.1} ± {:.1} mm  ({} points per trajectory)", r.dtwd_mean, r.dtwd_std, r.dtwd_points);
-    let _ = writeln!(s, "DTWD (per-point mean)          {:.3} ± {:.3} mm", r.dtwd_point_mean, r.dtwd_point_std);
-    let _ = writeln!(s, "distance to target at demo end {:.3} mm (mean over demos)", r.final_dist_mean);
-    let _ = writeln!(s, "distance after 3x duration     {:.4} mm (max over demo, random and corner starts)", r.dist_after_3t_max);
-    let _ = writeln!(s, "|f(target)|                    {:.3e} mm/s", r.f_at_target);
+    let _ = writeln!(
+        s,
+        "DTWD (paper, sum)              {:.1} ± {:.1} mm  ({} points per trajectory)",
+        r.dtwd_mean, r.dtwd_std, r.dtwd_points
+    );
+    let _ = writeln!(
+        s,
+        "DTWD (per-point mean)          {:.3} ± {:.3} mm",
+        r.dtwd_point_mean, r.dtwd_point_std
+    );
+    let _ = writeln!(
+        s,
+        "distance to target at demo end {:.3} mm (mean over demos)",
+        r.final_dist_mean
+    );
+    let _ = writeln!(
+        s,
+        "distance after 3x duration     {:.4} mm (max over demo, random and corner starts)",
+        r.dist_after_3t_max
+    );
+    let _ = writeln!(
+        s,
+        "|f(target)|                    {:.3e} mm/s",
+        r.f_at_target
+    );
     let _ = writeln!(
         s,
         "contraction, margin box        max eig sym(J) {:+.3} 1/s, {:.1} % of {} points >= 0",
@@ -420,7 +540,10 @@ fn eval_table(r: &eval::Report) -> String {
         r.contraction_demos.points
     );
     if let Some(v) = r.v_max_increase {
-        let _ = writeln!(s, "V = |psi(x)-psi(x*)|^2          largest step change {v:+.3e} (<= 0: decreasing)");
+        let _ = writeln!(
+            s,
+            "V = |psi(x)-psi(x*)|^2          largest step change {v:+.3e} (<= 0: decreasing)"
+        );
     }
     s
 }

@@ -47,12 +47,18 @@ struct Cursor<'a> {
 
 impl<'a> Cursor<'a> {
     fn u32(&mut self) -> Result<u32> {
-        let s = self.b.get(self.at..self.at + 4).context("unexpected end of MAT data")?;
+        let s = self
+            .b
+            .get(self.at..self.at + 4)
+            .context("unexpected end of MAT data")?;
         self.at += 4;
         Ok(u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
     }
     fn bytes(&mut self, n: usize) -> Result<&'a [u8]> {
-        let s = self.b.get(self.at..self.at + n).context("unexpected end of MAT data")?;
+        let s = self
+            .b
+            .get(self.at..self.at + n)
+            .context("unexpected end of MAT data")?;
         self.at += n;
         Ok(s)
     }
@@ -78,7 +84,9 @@ impl<'a> Cursor<'a> {
 fn numeric(ty: u32, d: &[u8]) -> Result<Vec<f64>> {
     macro_rules! conv {
         ($t:ty, $n:expr) => {
-            d.chunks_exact($n).map(|c| <$t>::from_le_bytes(c.try_into().expect("chunk")) as f64).collect()
+            d.chunks_exact($n)
+                .map(|c| <$t>::from_le_bytes(c.try_into().expect("chunk")) as f64)
+                .collect()
         };
     }
     Ok(match ty {
@@ -101,7 +109,10 @@ fn matrix(payload: &[u8]) -> Result<(String, MatValue)> {
     let (_, flags) = c.element()?;
     let class = *flags.first().context("missing array flags")?;
     let (_, dims_raw) = c.element()?;
-    let dims: Vec<usize> = numeric(5, dims_raw)?.into_iter().map(|x| x as usize).collect();
+    let dims: Vec<usize> = numeric(5, dims_raw)?
+        .into_iter()
+        .map(|x| x as usize)
+        .collect();
     let (_, name) = c.element()?;
     let name = String::from_utf8_lossy(name).into_owned();
     let count: usize = dims.iter().product();
@@ -113,17 +124,27 @@ fn matrix(payload: &[u8]) -> Result<(String, MatValue)> {
                 if ty != 14 {
                     bail!("cell element is not a matrix (type {ty})");
                 }
-                items.push(if p.is_empty() { MatValue::Cell(vec![]) } else { matrix(p)?.1 });
+                items.push(if p.is_empty() {
+                    MatValue::Cell(vec![])
+                } else {
+                    matrix(p)?.1
+                });
             }
             MatValue::Cell(items)
         }
         2 => {
             let (_, len_raw) = c.element()?;
-            let len = *numeric(5, len_raw)?.first().context("missing field name length")? as usize;
+            let len = *numeric(5, len_raw)?
+                .first()
+                .context("missing field name length")? as usize;
             let (_, names) = c.element()?;
             let fields: Vec<String> = names
                 .chunks(len.max(1))
-                .map(|s| String::from_utf8_lossy(s).trim_end_matches('\0').to_string())
+                .map(|s| {
+                    String::from_utf8_lossy(s)
+                        .trim_end_matches('\0')
+                        .to_string()
+                })
                 .filter(|s| !s.is_empty())
                 .collect();
             let mut elems = Vec::with_capacity(count);
@@ -134,7 +155,11 @@ fn matrix(payload: &[u8]) -> Result<(String, MatValue)> {
                     if ty != 14 {
                         bail!("struct field is not a matrix (type {ty})");
                     }
-                    vals.push(if p.is_empty() { MatValue::Cell(vec![]) } else { matrix(p)?.1 });
+                    vals.push(if p.is_empty() {
+                        MatValue::Cell(vec![])
+                    } else {
+                        matrix(p)?.1
+                    });
                 }
                 elems.push(vals);
             }
@@ -142,7 +167,10 @@ fn matrix(payload: &[u8]) -> Result<(String, MatValue)> {
         }
         6..=15 => {
             let (ty, re) = c.element()?;
-            MatValue::Numeric { dims, data: numeric(ty, re)? }
+            MatValue::Numeric {
+                dims,
+                data: numeric(ty, re)?,
+            }
         }
         other => MatValue::Unsupported(other),
     };
@@ -164,7 +192,8 @@ pub fn read_mat(bytes: &[u8]) -> Result<Vec<(String, MatValue)>> {
         let (ty, inner) = if ty == 15 {
             let mut z = flate2::read::ZlibDecoder::new(payload);
             let mut buf = Vec::new();
-            z.read_to_end(&mut buf).context("corrupt compressed MAT element")?;
+            z.read_to_end(&mut buf)
+                .context("corrupt compressed MAT element")?;
             let mut ic = Cursor { b: &buf, at: 0 };
             let (t, p) = ic.element()?;
             (t, p.to_vec())

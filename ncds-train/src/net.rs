@@ -28,8 +28,18 @@ impl Net {
     pub fn new(header: Header) -> Self {
         let (nf, ne, nflow) = header.section_lens();
         let field = Field::new(&header);
-        let flow = header.flow.as_ref().map(|s| Flow::new(s, header.dim as usize, nf + ne));
-        Self { field, flow, field_range: 0..nf, extras_range: nf..nf + ne, len: nf + ne + nflow, header }
+        let flow = header
+            .flow
+            .as_ref()
+            .map(|s| Flow::new(s, header.dim as usize, nf + ne));
+        Self {
+            field,
+            flow,
+            field_range: 0..nf,
+            extras_range: nf..nf + ne,
+            len: nf + ne + nflow,
+            header,
+        }
     }
 
     /// Dimension.
@@ -107,7 +117,14 @@ impl Net {
 
     /// Mean squared velocity error `(1/N) Σ ‖f(x_n) − v_n‖²` and its
     /// gradient (added into `grad`, scaled by `weight`).
-    pub fn loss_and_grad(&self, p: &[f64], x: ArrayView2<f64>, v: ArrayView2<f64>, weight: f64, grad: &mut [f64]) -> f64 {
+    pub fn loss_and_grad(
+        &self,
+        p: &[f64],
+        x: ArrayView2<f64>,
+        v: ArrayView2<f64>,
+        weight: f64,
+        grad: &mut [f64],
+    ) -> f64 {
         let n = x.nrows() as f64;
         let fr = self.field_range.clone();
         let (c, off) = self.anchor_and_offset(p);
@@ -117,7 +134,9 @@ impl Net {
                 let r = g + &off - &v;
                 let loss = r.mapv(|e| e * e).sum() / n;
                 let ubar = r * (2.0 * weight / n);
-                let (_, cbar) = self.field.backward(&p[fr.clone()], &cache, ubar.view(), &mut grad[fr]);
+                let (_, cbar) =
+                    self.field
+                        .backward(&p[fr.clone()], &cache, ubar.view(), &mut grad[fr]);
                 if self.header.kind == ModelKind::Ncds {
                     let d = self.dim();
                     let e = self.extras_range.start;
@@ -176,7 +195,9 @@ impl Net {
     /// `ψ(x*)` (metric kind) or the anchor.
     pub fn latent_target(&self, p: &[f64]) -> Array1<f64> {
         let d = self.dim();
-        self.latent(p, Array2::zeros((1, d)).view()).row(0).to_owned()
+        self.latent(p, Array2::zeros((1, d)).view())
+            .row(0)
+            .to_owned()
     }
 }
 

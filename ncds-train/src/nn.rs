@@ -67,7 +67,7 @@ struct TangentCache {
 
 impl MlpShape {
     /// Number of parameters.
-    pub fn len(&self) -> usize {
+    pub fn param_count(&self) -> usize {
         mlp_param_count(self.inputs, self.hidden, self.outputs)
     }
 
@@ -133,12 +133,31 @@ impl MlpShape {
         let mut h2 = h1.dot(&w.w2) + &w.b2;
         let g2 = self.activate(&mut h2);
         let y = h2.dot(&w.w3) + &w.b3;
-        (y, Cache { x: x.to_owned(), h1, h2, g1, g2, tangent: None })
+        (
+            y,
+            Cache {
+                x: x.to_owned(),
+                h1,
+                h2,
+                g1,
+                g2,
+                tangent: None,
+            },
+        )
     }
 
     /// Value and directional derivative per row: `(MLP(X), J·dX)`. Tanh only.
-    pub fn forward_tangent(&self, p: &[f64], x: ArrayView2<f64>, dx: ArrayView2<f64>) -> (Array2<f64>, Array2<f64>, Cache) {
-        assert_eq!(self.activation, Activation::Tanh, "tangent mode is for tanh conditioners");
+    pub fn forward_tangent(
+        &self,
+        p: &[f64],
+        x: ArrayView2<f64>,
+        dx: ArrayView2<f64>,
+    ) -> (Array2<f64>, Array2<f64>, Cache) {
+        assert_eq!(
+            self.activation,
+            Activation::Tanh,
+            "tangent mode is for tanh conditioners"
+        );
         let w = self.split(p);
         let (y, mut cache) = self.forward(p, x);
         let u1 = dx.dot(&w.w1);
@@ -146,13 +165,25 @@ impl MlpShape {
         let u2 = dh1.dot(&w.w2);
         let dh2 = &u2 * &cache.g2;
         let dy = dh2.dot(&w.w3);
-        cache.tangent = Some(TangentCache { dx: dx.to_owned(), dh1, dh2, u1, u2 });
+        cache.tangent = Some(TangentCache {
+            dx: dx.to_owned(),
+            dh1,
+            dh2,
+            u1,
+            u2,
+        });
         (y, dy, cache)
     }
 
     /// Reverse pass: given `Ȳ`, adds parameter gradients to `grad` (if any)
     /// and returns `X̄`.
-    pub fn backward(&self, p: &[f64], cache: &Cache, ybar: ArrayView2<f64>, grad: Option<&mut [f64]>) -> Array2<f64> {
+    pub fn backward(
+        &self,
+        p: &[f64],
+        cache: &Cache,
+        ybar: ArrayView2<f64>,
+        grad: Option<&mut [f64]>,
+    ) -> Array2<f64> {
         let w = self.split(p);
         let dh2 = ybar.dot(&w.w3.t());
         let a2 = &dh2 * &cache.g2;
@@ -182,7 +213,10 @@ impl MlpShape {
         grad: &mut [f64],
     ) -> (Array2<f64>, Array2<f64>) {
         let w = self.split(p);
-        let t = cache.tangent.as_ref().expect("backward_tangent needs forward_tangent");
+        let t = cache
+            .tangent
+            .as_ref()
+            .expect("backward_tangent needs forward_tangent");
         let mut g = self.split_mut(grad);
         // Output layer: y = h2 W3 + b3, dy = dh2 W3.
         g.w3 += &cache.h2.t().dot(&ybar);
@@ -192,7 +226,7 @@ impl MlpShape {
         let dh2bar = dybar.dot(&w.w3.t());
         // Layer 2: h2 = tanh(a2), dh2 = (1 − h2²) u2, u2 = dh1 W2.
         let u2bar = &dh2bar * &cache.g2;
-        h2bar = h2bar - &(&cache.h2 * &t.u2 * &dh2bar * 2.0);
+        h2bar -= &(&cache.h2 * &t.u2 * &dh2bar * 2.0);
         let a2bar = &h2bar * &cache.g2;
         g.w2 += &cache.h1.t().dot(&a2bar);
         g.w2 += &t.dh1.t().dot(&u2bar);
@@ -201,7 +235,7 @@ impl MlpShape {
         let dh1bar = u2bar.dot(&w.w2.t());
         // Layer 1.
         let u1bar = &dh1bar * &cache.g1;
-        h1bar = h1bar - &(&cache.h1 * &t.u1 * &dh1bar * 2.0);
+        h1bar -= &(&cache.h1 * &t.u1 * &dh1bar * 2.0);
         let a1bar = &h1bar * &cache.g1;
         g.w1 += &cache.x.t().dot(&a1bar);
         g.w1 += &t.dx.t().dot(&u1bar);
@@ -246,8 +280,15 @@ mod tests {
     fn gradients_match_finite_differences() {
         let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         for act in [Activation::Tanh, Activation::Sigmoid, Activation::Softplus] {
-            let shape = MlpShape { inputs: 3, hidden: 5, outputs: 4, activation: act };
-            let p: Vec<f64> = (0..shape.len()).map(|_| r.gen_range(-1.0..1.0)).collect();
+            let shape = MlpShape {
+                inputs: 3,
+                hidden: 5,
+                outputs: 4,
+                activation: act,
+            };
+            let p: Vec<f64> = (0..shape.param_count())
+                .map(|_| r.gen_range(-1.0..1.0))
+                .collect();
             let x = rand_mat(&mut r, 6, 3);
             let dx = rand_mat(&mut r, 6, 3);
             let ybar = rand_mat(&mut r, 6, 4);
@@ -268,7 +309,10 @@ mod tests {
                 shape.backward_tangent(&p, &c, ybar.view(), dybar.view(), &mut grad)
             } else {
                 let (_, c) = shape.forward(&p, x.view());
-                (shape.backward(&p, &c, ybar.view(), Some(&mut grad)), Array2::zeros((6, 3)))
+                (
+                    shape.backward(&p, &c, ybar.view(), Some(&mut grad)),
+                    Array2::zeros((6, 3)),
+                )
             };
             let h = 1e-6;
             for k in 0..p.len() {
@@ -276,7 +320,11 @@ mod tests {
                 pp[k] += h;
                 pm[k] -= h;
                 let fd = (loss(&pp, &x, &dx) - loss(&pm, &x, &dx)) / (2.0 * h);
-                assert!((fd - grad[k]).abs() < 1e-6 * (1.0 + fd.abs()), "{act:?} param {k}: {fd} vs {}", grad[k]);
+                assert!(
+                    (fd - grad[k]).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "{act:?} param {k}: {fd} vs {}",
+                    grad[k]
+                );
             }
             for i in 0..6 {
                 for j in 0..3 {
@@ -284,7 +332,11 @@ mod tests {
                     xp[[i, j]] += h;
                     xm[[i, j]] -= h;
                     let fd = (loss(&p, &xp, &dx) - loss(&p, &xm, &dx)) / (2.0 * h);
-                    assert!((fd - xbar[[i, j]]).abs() < 1e-6 * (1.0 + fd.abs()), "x̄ {fd} vs {}", xbar[[i, j]]);
+                    assert!(
+                        (fd - xbar[[i, j]]).abs() < 1e-6 * (1.0 + fd.abs()),
+                        "x̄ {fd} vs {}",
+                        xbar[[i, j]]
+                    );
                     if tangent {
                         let (mut dp, mut dm) = (dx.clone(), dx.clone());
                         dp[[i, j]] += h;

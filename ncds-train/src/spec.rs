@@ -3,6 +3,19 @@
 use ncds_embedded::blob::{FieldKind, FlowSpec, Header, ModelKind, TrainMeta};
 use ncds_embedded::Activation;
 
+/// Default hidden width of the Jacobian network.
+pub const DEFAULT_HIDDEN: usize = 100;
+/// Default Gauss–Legendre nodes.
+pub const DEFAULT_QUADRATURE: usize = 8;
+/// Default coupling layers.
+pub const DEFAULT_FLOW_LAYERS: usize = 8;
+/// Default conditioner width.
+pub const DEFAULT_FLOW_HIDDEN: usize = 32;
+/// Default log-scale bound.
+pub const DEFAULT_MAX_LOG_SCALE: f32 = 1.0;
+/// Default ε (1/s) for the kinds with a guarantee; `ncds` uses 1e-3 as the paper's setting.
+pub const DEFAULT_EPS: f32 = 1.0;
+
 /// Everything that fixes a model's structure.
 #[derive(Clone, Debug)]
 pub struct ModelSpec {
@@ -39,7 +52,11 @@ impl ModelSpec {
         Header {
             kind: self.kind,
             dim: d as u16,
-            hidden: if self.field == FieldKind::Network { self.hidden as u16 } else { 0 },
+            hidden: if self.field == FieldKind::Network {
+                self.hidden as u16
+            } else {
+                0
+            },
             activation: self.activation,
             field: self.field,
             eps: self.eps,
@@ -59,6 +76,30 @@ impl ModelSpec {
             payload_len: 0,
             payload_crc: 0,
             meta: TrainMeta::default(),
+        }
+    }
+}
+
+impl ModelSpec {
+    /// The defaults `ncds-train train` uses for `kind` in dimension `dim`.
+    pub fn defaults(kind: ModelKind, dim: usize) -> Self {
+        Self {
+            kind,
+            dim,
+            hidden: DEFAULT_HIDDEN,
+            activation: Activation::Tanh,
+            field: FieldKind::Network,
+            eps: if kind == ModelKind::Ncds {
+                1e-3
+            } else {
+                DEFAULT_EPS
+            },
+            skew: false,
+            unconstrained: false,
+            quadrature: DEFAULT_QUADRATURE,
+            flow_layers: DEFAULT_FLOW_LAYERS,
+            flow_hidden: DEFAULT_FLOW_HIDDEN,
+            max_log_scale: DEFAULT_MAX_LOG_SCALE,
         }
     }
 }

@@ -9,6 +9,11 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use std::time::Instant;
 
+/// Default epochs.
+pub const DEFAULT_EPOCHS: usize = 300;
+/// Default downsampling factor.
+pub const DEFAULT_DOWNSAMPLE: usize = 4;
+
 /// Training settings.
 #[derive(Clone, Debug)]
 pub struct TrainConfig {
@@ -30,7 +35,15 @@ pub struct TrainConfig {
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        Self { seed: 0, epochs: 300, batch: 128, lr: 5e-3, clip: 1.0, downsample: 4, progress: true }
+        Self {
+            seed: 0,
+            epochs: DEFAULT_EPOCHS,
+            batch: 128,
+            lr: 5e-3,
+            clip: 1.0,
+            downsample: DEFAULT_DOWNSAMPLE,
+            progress: true,
+        }
     }
 }
 
@@ -57,7 +70,9 @@ pub fn training_pairs(ds: &Dataset, scale: f64, shift: &[f64]) -> (Array2<f64>, 
             let x: Vec<f64> = (0..d).map(|k| (demo.x[i][k] - shift[k]) / scale).collect();
             let v: Vec<f64> = if i + 1 < demo.x.len() {
                 let dt = demo.t[i + 1] - demo.t[i];
-                (0..d).map(|k| (demo.x[i + 1][k] - demo.x[i][k]) / scale / dt).collect()
+                (0..d)
+                    .map(|k| (demo.x[i + 1][k] - demo.x[i][k]) / scale / dt)
+                    .collect()
             } else {
                 vec![0.0; d]
             };
@@ -66,7 +81,10 @@ pub fn training_pairs(ds: &Dataset, scale: f64, shift: &[f64]) -> (Array2<f64>, 
         }
     }
     let n = xs.len() / d;
-    (Array2::from_shape_vec((n, d), xs).expect("shape"), Array2::from_shape_vec((n, d), vs).expect("shape"))
+    (
+        Array2::from_shape_vec((n, d), xs).expect("shape"),
+        Array2::from_shape_vec((n, d), vs).expect("shape"),
+    )
 }
 
 /// The header for a dataset: isotropic normalization (shift = target, scale =
@@ -89,7 +107,8 @@ pub fn dataset_header(spec: &ModelSpec, ds: &Dataset) -> Header {
     h.bounds_lo = lo.iter().map(|&v| v as f32).collect();
     h.bounds_hi = hi.iter().map(|&v| v as f32).collect();
     h.unit = heapless::String::try_from(ds.unit.as_str()).unwrap_or_default();
-    h.meta.source = heapless::String::try_from(&ds.source[..ds.source.len().min(64)]).unwrap_or_default();
+    h.meta.source =
+        heapless::String::try_from(&ds.source[..ds.source.len().min(64)]).unwrap_or_default();
     h
 }
 
@@ -120,8 +139,10 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     let bar = if cfg.progress {
         let b = indicatif::ProgressBar::new(cfg.epochs as u64);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} epochs  loss {msg}  eta {eta}")
-                .expect("template"),
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} epochs  loss {msg}  eta {eta}",
+            )
+            .expect("template"),
         );
         b
     } else {
@@ -146,11 +167,16 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
                 let l = net.loss_and_grad(&p, xb.view(), vb.view(), w, &mut g);
                 (l * w, g)
             };
-            let ((la, mut ga), (lb, gb)) = rayon::join(|| part(ia, frac_a), || part(ib, 1.0 - frac_a));
+            let ((la, mut ga), (lb, gb)) =
+                rayon::join(|| part(ia, frac_a), || part(ib, 1.0 - frac_a));
             add_into(&mut ga, &gb);
             epoch_loss += (la + lb) * chunk.len() as f64 / n as f64;
             let norm = ga.iter().map(|g| g * g).sum::<f64>().sqrt();
-            let clip = if norm > cfg.clip { cfg.clip / norm } else { 1.0 };
+            let clip = if norm > cfg.clip {
+                cfg.clip / norm
+            } else {
+                1.0
+            };
             step += 1;
             let progress = step as f64 / total as f64;
             let lr = cfg.lr * (0.01 + 0.99 * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos()));
@@ -183,7 +209,11 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         loss: best.0 as f32,
         source: net.header.meta.source.clone(),
     };
-    Trained { net, params: best.1, seconds: start.elapsed().as_secs_f64() }
+    Trained {
+        net,
+        params: best.1,
+        seconds: start.elapsed().as_secs_f64(),
+    }
 }
 
 fn b1f(b: f64, step: usize) -> f64 {
@@ -202,11 +232,21 @@ impl Trained {
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
     use anyhow::Context;
     use std::io::Write;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
-    let name = path.file_name().context("output path has no file name")?.to_string_lossy();
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(std::path::Path::new("."));
+    let name = path
+        .file_name()
+        .context("output path has no file name")?
+        .to_string_lossy();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let mut f = std::fs::File::create(&tmp).with_context(|| format!("{}: cannot create", tmp.display()))?;
-    f.write_all(bytes).and_then(|_| f.sync_all()).with_context(|| format!("{}: write failed", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot rename into place", path.display()))?;
+    let mut f =
+        std::fs::File::create(&tmp).with_context(|| format!("{}: cannot create", tmp.display()))?;
+    f.write_all(bytes)
+        .and_then(|_| f.sync_all())
+        .with_context(|| format!("{}: write failed", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("{}: cannot rename into place", path.display()))?;
     Ok(())
 }

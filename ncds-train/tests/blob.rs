@@ -32,7 +32,10 @@ fn round_trip_preserves_header_and_weights() {
     assert_eq!(blob.weights, &w[..]);
     // Read in place: the weights are the blob's own bytes.
     let off = payload_offset(&b);
-    assert_eq!(blob.weights.as_ptr() as usize, a.as_bytes()[off..].as_ptr() as usize);
+    assert_eq!(
+        blob.weights.as_ptr() as usize,
+        a.as_bytes()[off..].as_ptr() as usize
+    );
     assert_eq!(off % 16, 0);
     let m = parse2(a.as_bytes()).unwrap();
     assert!(m.velocity(&[30.0, 5.0]).iter().all(|v| v.is_finite()));
@@ -55,20 +58,36 @@ fn every_defect_has_its_own_error() {
     let off = payload_offset(&b);
     // Truncated at every part.
     for cut in [0, 10, PREFIX_LEN + 3, off + 5, b.len() - 1] {
-        check(b[..cut].to_vec(), |e| matches!(e, BlobError::Truncated { .. }), "truncated");
+        check(
+            b[..cut].to_vec(),
+            |e| matches!(e, BlobError::Truncated { .. }),
+            "truncated",
+        );
     }
     let mut x = b.clone();
     x[0] = b'X';
     check(x, |e| matches!(e, BlobError::BadMagic(_)), "magic");
     let mut x = b.clone();
     x[4] = 9;
-    check(x, |e| matches!(e, BlobError::UnsupportedVersion(9)), "version");
+    check(
+        x,
+        |e| matches!(e, BlobError::UnsupportedVersion(9)),
+        "version",
+    );
     let mut x = b.clone();
     x[PREFIX_LEN + 2] ^= 0x40;
-    check(x, |e| matches!(e, BlobError::HeaderCrc { .. }), "header crc");
+    check(
+        x,
+        |e| matches!(e, BlobError::HeaderCrc { .. }),
+        "header crc",
+    );
     let mut x = b.clone();
     x[off + 7] ^= 0x01;
-    check(x, |e| matches!(e, BlobError::PayloadCrc { .. }), "payload crc");
+    check(
+        x,
+        |e| matches!(e, BlobError::PayloadCrc { .. }),
+        "payload crc",
+    );
     // Garbage header with a valid CRC.
     let mut x = b.clone();
     let hl = u16::from_le_bytes([b[6], b[7]]) as usize;
@@ -86,27 +105,59 @@ fn every_defect_has_its_own_error() {
     for bad in [f32::NAN, f32::INFINITY] {
         let mut w: Vec<f32> = t.params.iter().map(|&x| x as f32).collect();
         w[17] = bad;
-        check(encode(t.net.header.clone(), &w).unwrap(), |e| matches!(e, BlobError::NonFiniteWeight { index: 17 }), "nan");
+        check(
+            encode(t.net.header.clone(), &w).unwrap(),
+            |e| matches!(e, BlobError::NonFiniteWeight { index: 17 }),
+            "nan",
+        );
     }
     // A payload that does not match the dims.
     let mut w: Vec<f32> = t.params.iter().map(|&x| x as f32).collect();
     w.push(0.0);
-    check(encode(t.net.header.clone(), &w).unwrap(), |e| matches!(e, BlobError::PayloadLength { .. }), "length");
+    check(
+        encode(t.net.header.clone(), &w).unwrap(),
+        |e| matches!(e, BlobError::PayloadLength { .. }),
+        "length",
+    );
     // Invalid fields.
     let w: Vec<f32> = t.params.iter().map(|&x| x as f32).collect();
     let mut h = t.net.header.clone();
     h.eps = -1.0;
-    check(encode(h, &w).unwrap(), |e| matches!(e, BlobError::InvalidField { field: "eps" }), "eps");
+    check(
+        encode(h, &w).unwrap(),
+        |e| matches!(e, BlobError::InvalidField { field: "eps" }),
+        "eps",
+    );
     let mut h = t.net.header.clone();
     h.scale = 0.0;
-    check(encode(h, &w).unwrap(), |e| matches!(e, BlobError::InvalidField { field: "scale" }), "scale");
+    check(
+        encode(h, &w).unwrap(),
+        |e| matches!(e, BlobError::InvalidField { field: "scale" }),
+        "scale",
+    );
     let mut h = t.net.header.clone();
     h.bounds_lo[0] = h.bounds_hi[0];
-    check(encode(h, &w).unwrap(), |e| matches!(e, BlobError::InvalidField { field: "bounds_hi" }), "bounds");
+    check(
+        encode(h, &w).unwrap(),
+        |e| matches!(e, BlobError::InvalidField { field: "bounds_hi" }),
+        "bounds",
+    );
     // Built for another dimension, or too small a scratch.
     let a = AlignedBytes::new(&b);
-    assert!(matches!(Model::<3>::from_blob(a.as_bytes()), Err(BlobError::DimMismatch { expected: 3, found: 2 })));
-    assert!(matches!(Model::<2, 8>::from_blob(a.as_bytes()), Err(BlobError::TooLarge { field: "hidden", .. })));
+    assert!(matches!(
+        Model::<3>::from_blob(a.as_bytes()),
+        Err(BlobError::DimMismatch {
+            expected: 3,
+            found: 2
+        })
+    ));
+    assert!(matches!(
+        Model::<2, 8>::from_blob(a.as_bytes()),
+        Err(BlobError::TooLarge {
+            field: "hidden",
+            ..
+        })
+    ));
 }
 
 #[test]
@@ -125,11 +176,17 @@ fn random_corruption_never_panics() {
     let (_, b) = fixture();
     let mut seed = 99u64;
     for _ in 0..3000 {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         let mut x = b.clone();
         let i = (seed >> 33) as usize % x.len();
         x[i] ^= 1 << ((seed >> 20) % 8);
-        let cut = if seed % 5 == 0 { (seed >> 40) as usize % x.len() } else { x.len() };
+        let cut = if seed.is_multiple_of(5) {
+            (seed >> 40) as usize % x.len()
+        } else {
+            x.len()
+        };
         let a = AlignedBytes::new(&x[..cut]);
         let _ = parse2(a.as_bytes());
     }

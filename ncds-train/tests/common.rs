@@ -31,7 +31,9 @@ pub fn spec(kind: ModelKind, dim: usize) -> ModelSpec {
 pub fn random_model(spec: &ModelSpec, seed: u64) -> Trained {
     let mut h = spec.header();
     h.scale = 50.0;
-    h.shift = (0..spec.dim).map(|k| if k == 0 { 10.0 } else { -20.0 }).collect();
+    h.shift = (0..spec.dim)
+        .map(|k| if k == 0 { 10.0 } else { -20.0 })
+        .collect();
     h.bounds_lo = (0..spec.dim).map(|_| -200.0).collect();
     h.bounds_hi = (0..spec.dim).map(|_| 200.0).collect();
     let net = Net::new(h);
@@ -42,11 +44,17 @@ pub fn random_model(spec: &ModelSpec, seed: u64) -> Trained {
         // Round to f32 so the f64 and f32 paths see the same weights.
         *x = *x as f32 as f64;
     }
-    Trained { net, params: p, seconds: 0.0 }
+    Trained {
+        net,
+        params: p,
+        seconds: 0.0,
+    }
 }
 
 /// Random physical points in `[-100, 100]^D`.
 pub fn points(dim: usize, n: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    (0..n).map(|_| (0..dim).map(|_| rng.gen_range(-100.0..100.0)).collect()).collect()
+    (0..n)
+        .map(|_| (0..dim).map(|_| rng.gen_range(-100.0..100.0)).collect())
+        .collect()
 }

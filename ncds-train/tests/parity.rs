@@ -11,9 +11,18 @@ use ndarray::Array2;
 fn trainer_velocity(t: &ncds_train::train::Trained, x: &[f64]) -> Vec<f64> {
     let h = &t.net.header;
     let s = h.scale as f64;
-    let z: Vec<f64> = x.iter().zip(h.shift.iter()).map(|(a, b)| (a - *b as f64) / s).collect();
+    let z: Vec<f64> = x
+        .iter()
+        .zip(h.shift.iter())
+        .map(|(a, b)| (a - *b as f64) / s)
+        .collect();
     let zm = Array2::from_shape_vec((1, z.len()), z).unwrap();
-    t.net.velocity(&t.params, zm.view()).row(0).iter().map(|v| v * s).collect()
+    t.net
+        .velocity(&t.params, zm.view())
+        .row(0)
+        .iter()
+        .map(|v| v * s)
+        .collect()
 }
 
 fn all_specs() -> Vec<ncds_train::spec::ModelSpec> {
@@ -23,10 +32,23 @@ fn all_specs() -> Vec<ncds_train::spec::ModelSpec> {
             v.push(spec(kind, d));
         }
     }
-    v.push(ncds_train::spec::ModelSpec { skew: true, ..spec(ModelKind::Metric, 2) });
-    v.push(ncds_train::spec::ModelSpec { activation: Activation::Softplus, ..spec(ModelKind::Anchored, 2) });
-    v.push(ncds_train::spec::ModelSpec { activation: Activation::Sigmoid, unconstrained: true, ..spec(ModelKind::Ncds, 2) });
-    v.push(ncds_train::spec::ModelSpec { field: FieldKind::Linear, ..spec(ModelKind::Metric, 2) });
+    v.push(ncds_train::spec::ModelSpec {
+        skew: true,
+        ..spec(ModelKind::Metric, 2)
+    });
+    v.push(ncds_train::spec::ModelSpec {
+        activation: Activation::Softplus,
+        ..spec(ModelKind::Anchored, 2)
+    });
+    v.push(ncds_train::spec::ModelSpec {
+        activation: Activation::Sigmoid,
+        unconstrained: true,
+        ..spec(ModelKind::Ncds, 2)
+    });
+    v.push(ncds_train::spec::ModelSpec {
+        field: FieldKind::Linear,
+        ..spec(ModelKind::Metric, 2)
+    });
     v
 }
 
@@ -43,11 +65,27 @@ fn f32_path_matches_f64_trainer_within_1e_4_of_max_norm() {
             let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
             let got = m.velocity(&xf);
             max_norm = max_norm.max(want.iter().map(|v| v * v).sum::<f64>().sqrt());
-            let err = got.iter().zip(&want).map(|(a, b)| (*a as f64 - b).powi(2)).sum::<f64>().sqrt();
+            let err = got
+                .iter()
+                .zip(&want)
+                .map(|(a, b)| (*a as f64 - b).powi(2))
+                .sum::<f64>()
+                .sqrt();
             max_err = max_err.max(err);
         }
-        assert!(max_norm > 1.0, "{:?} D={}: degenerate fixture", s.kind, s.dim);
-        assert!(max_err <= 1e-4 * max_norm, "{:?} D={} skew={}: err {max_err} vs max|f| {max_norm}", s.kind, s.dim, s.skew);
+        assert!(
+            max_norm > 1.0,
+            "{:?} D={}: degenerate fixture",
+            s.kind,
+            s.dim
+        );
+        assert!(
+            max_err <= 1e-4 * max_norm,
+            "{:?} D={} skew={}: err {max_err} vs max|f| {max_norm}",
+            s.kind,
+            s.dim,
+            s.skew
+        );
     }
 }
 
@@ -75,7 +113,11 @@ fn deployed_jacobian_matches_finite_differences() {
                 }
             }
             // f32 dual numbers against an f64 central difference.
-            assert!(worst <= 1e-3 * scale.max(1e-3), "{:?} D={d}: |J − FD| {worst} vs scale {scale}", s.kind);
+            assert!(
+                worst <= 1e-3 * scale.max(1e-3),
+                "{:?} D={d}: |J − FD| {worst} vs scale {scale}",
+                s.kind
+            );
         }
     }
 }
