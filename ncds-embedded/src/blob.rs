@@ -298,24 +298,7 @@ impl<'a> Blob<'a> {
     /// widths up to `hmax`, without copying the weights. Every defect is its
     /// own [`BlobError`]; nothing here panics.
     pub fn parse(bytes: &'a [u8], dim: usize, hmax: usize) -> Result<Self, BlobError> {
-        let (header_len, header_crc, payload_offset) = read_prefix(bytes)?;
-        let header_end = PREFIX_LEN + header_len;
-        let header_bytes = bytes
-            .get(PREFIX_LEN..header_end)
-            .ok_or(BlobError::Truncated {
-                part: "header",
-                needed: header_end,
-                found: bytes.len(),
-            })?;
-        let computed = CRC32.checksum(header_bytes);
-        if computed != header_crc {
-            return Err(BlobError::HeaderCrc {
-                stored: header_crc,
-                computed,
-            });
-        }
-        let header: Header =
-            postcard::from_bytes(header_bytes).map_err(|_| BlobError::HeaderDecode)?;
+        let (header, header_end, payload_offset) = read_header(bytes)?;
         header.validate(dim, hmax)?;
         if payload_offset < header_end || payload_offset % PAYLOAD_ALIGN != 0 {
             return Err(BlobError::Misaligned {
@@ -354,24 +337,30 @@ impl<'a> Blob<'a> {
 
     /// Reads only the header (for inspection tools), checking prefix and CRC.
     pub fn parse_header(bytes: &[u8]) -> Result<Header, BlobError> {
-        let (header_len, header_crc, _) = read_prefix(bytes)?;
-        let header_end = PREFIX_LEN + header_len;
-        let header_bytes = bytes
-            .get(PREFIX_LEN..header_end)
-            .ok_or(BlobError::Truncated {
-                part: "header",
-                needed: header_end,
-                found: bytes.len(),
-            })?;
-        let computed = CRC32.checksum(header_bytes);
-        if computed != header_crc {
-            return Err(BlobError::HeaderCrc {
-                stored: header_crc,
-                computed,
-            });
-        }
-        postcard::from_bytes(header_bytes).map_err(|_| BlobError::HeaderDecode)
+        Ok(read_header(bytes)?.0)
     }
+}
+
+/// Reads prefix and header, checking the header CRC: `(header, header_end, payload_offset)`.
+fn read_header(bytes: &[u8]) -> Result<(Header, usize, usize), BlobError> {
+    let (header_len, header_crc, payload_offset) = read_prefix(bytes)?;
+    let header_end = PREFIX_LEN + header_len;
+    let header_bytes = bytes
+        .get(PREFIX_LEN..header_end)
+        .ok_or(BlobError::Truncated {
+            part: "header",
+            needed: header_end,
+            found: bytes.len(),
+        })?;
+    let computed = CRC32.checksum(header_bytes);
+    if computed != header_crc {
+        return Err(BlobError::HeaderCrc {
+            stored: header_crc,
+            computed,
+        });
+    }
+    let header = postcard::from_bytes(header_bytes).map_err(|_| BlobError::HeaderDecode)?;
+    Ok((header, header_end, payload_offset))
 }
 
 /// Encodes a blob (header fields `payload_len` and `payload_crc` are filled in
