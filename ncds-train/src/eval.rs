@@ -116,6 +116,9 @@ pub struct Report {
     pub f_at_target: f64,
     /// Contraction over the margin box (50 %).
     pub contraction_box: Contraction,
+    /// For metric models: largest `V̇/V` on the margin-box grid and the demo
+    /// samples (see [`lyapunov_rate_max`]); the theorem says ≤ −2ε.
+    pub v_rate_max: Option<f64>,
     /// Contraction on the demonstrations' samples.
     pub contraction_demos: Contraction,
     /// For metric models: largest step increase of `V = ‖ψ(x) − ψ(x*)‖²`
@@ -205,6 +208,11 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
         final_dist_mean: mean_std(&finals).0,
         dist_after_3t_max: worst,
         f_at_target: f_t,
+        v_rate_max: m.header().flow.is_some().then(|| {
+            let mut pts = sample_box(&lo, &hi, 50, 3);
+            pts.extend(demo_pts.iter().cloned());
+            lyapunov_rate_max(m, &pts)
+        }),
         contraction_box: contraction(m, &sample_box(&lo, &hi, 50, 3)),
         contraction_demos: contraction(m, &demo_pts),
         v_max_increase: v_inc,
@@ -235,6 +243,27 @@ pub fn lyapunov_max_increase(m: &dyn Deployed, starts: &[Vec<f64>], dt: f64, ste
                 worst = worst.max(w[1] - w[0]);
             }
         }
+    }
+    worst
+}
+
+/// Largest `V̇(x) / V(x)` over `pts` with `V > 1e-4`, where
+/// `V̇ = ∇V · f` is taken by a central difference along `f`
+/// (`(V(x + h f) − V(x − h f)) / 2h`, `h = 1e-3 s`). The theorem says
+/// `V̇ ≤ −2ε V`, so this must be ≤ −2ε up to f32 rounding.
+pub fn lyapunov_rate_max(m: &dyn Deployed, pts: &[Vec<f64>]) -> f64 {
+    let h = 1e-3;
+    let mut worst = f64::NEG_INFINITY;
+    for x in pts {
+        let v0 = lyapunov(m, x);
+        if v0 <= 1e-4 {
+            continue;
+        }
+        let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+        let f = m.velocity(&xf);
+        let xp: Vec<f64> = x.iter().zip(&f).map(|(a, b)| a + h * *b as f64).collect();
+        let xm: Vec<f64> = x.iter().zip(&f).map(|(a, b)| a - h * *b as f64).collect();
+        worst = worst.max((lyapunov(m, &xp) - lyapunov(m, &xm)) / (2.0 * h) / v0);
     }
     worst
 }

@@ -539,6 +539,12 @@ fn eval_table(r: &eval::Report) -> String {
         100.0 * r.contraction_demos.frac_nonneg,
         r.contraction_demos.points
     );
+    if let Some(v) = r.v_rate_max {
+        let _ = writeln!(
+            s,
+            "dV/dt / V                      max {v:+.3} 1/s on grid and demos (theorem: <= -2 eps)"
+        );
+    }
     if let Some(v) = r.v_max_increase {
         let _ = writeln!(
             s,

@@ -9,7 +9,7 @@ use ncds_embedded::blob::ModelKind;
 use ncds_train::{data, deployed, eval, spec::ModelSpec, train};
 
 /// Shape and the per-point DTWD (mm) it must reach: about 1.5× what the
-/// defaults measured here (docs/results.md), to absorb floating-point
+/// defaults measured here (printed by this test), to absorb floating-point
 /// differences between machines, not to hide regressions.
 const SHAPES: [(&str, f64); 10] = [
     ("Angle", 5.0),
@@ -17,17 +17,12 @@ const SHAPES: [(&str, f64); 10] = [
     ("GShape", 14.5),
     ("JShape", 2.5),
     ("LShape", 3.0),
-    ("NShape", NSHAPE),
-    ("PShape", PSHAPE),
-    ("Sshape", SSHAPE),
-    ("Sine", SINE),
-    ("Worm", WORM),
+    ("NShape", 9.0),
+    ("PShape", 3.0),
+    ("Sshape", 7.0),
+    ("Sine", 4.2),
+    ("Worm", 2.7),
 ];
-const NSHAPE: f64 = 99.0;
-const PSHAPE: f64 = 99.0;
-const SSHAPE: f64 = 99.0;
-const SINE: f64 = 99.0;
-const WORM: f64 = 99.0;
 
 #[test]
 fn default_kind_fits_and_converges_on_ten_shapes() {
