@@ -247,16 +247,17 @@ pub fn lyapunov_max_increase(m: &dyn Deployed, starts: &[Vec<f64>], dt: f64, ste
     worst
 }
 
-/// Largest `V̇(x) / V(x)` over `pts` with `V > 1e-4`, where
+/// Largest `V̇(x) / V(x)` over `pts`, where
 /// `V̇ = ∇V · f` is taken by a central difference along `f`
-/// (`(V(x + h f) − V(x − h f)) / 2h`, `h = 1e-3 s`). The theorem says
+/// (`(V(x + h f) − V(x − h f)) / 2h`, `h = 1e-5 s`, points with `V > 1e-2`
+/// so f32 rounding of `ψ` stays below ~0.1 1/s). The theorem says
 /// `V̇ ≤ −2ε V`, so this must be ≤ −2ε up to f32 rounding.
 pub fn lyapunov_rate_max(m: &dyn Deployed, pts: &[Vec<f64>]) -> f64 {
-    let h = 1e-3;
+    let h = 1e-5;
     let mut worst = f64::NEG_INFINITY;
     for x in pts {
         let v0 = lyapunov(m, x);
-        if v0 <= 1e-4 {
+        if v0 <= 1e-2 {
             continue;
         }
         let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();

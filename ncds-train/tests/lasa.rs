@@ -60,10 +60,16 @@ fn default_kind_fits_and_converges_on_ten_shapes() {
         if r.f_at_target != 0.0 {
             failures.push(format!("{shape}: f(target) = {} mm/s", r.f_at_target));
         }
-        if v > 0.0 {
-            failures.push(format!(
-                "{shape}: V increased by {v:e} along a 2 ms rollout"
-            ));
+        // The theorem (continuous time): V̇ ≤ −2εV everywhere. The 2 ms
+        // discrete-step figure `v` is printed, not asserted: Euler can
+        // overshoot where the field is stiffer than 1/dt (docs/method.md).
+        let rate = r.v_rate_max.expect("metric kind reports dV/dt");
+        let bound = -2.0 * spec.eps as f64;
+        eprintln!("{shape:8} max dV/dt / V = {rate:+.3} 1/s (theorem: ≤ {bound})");
+        // 10 % slack for the finite difference and f32 rounding; a wrong
+        // pullback gives positive rates.
+        if rate > bound * 0.9 {
+            failures.push(format!("{shape}: dV/dt / V = {rate} > {bound}"));
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");
