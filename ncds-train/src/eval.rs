@@ -190,6 +190,7 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
         .sum::<f64>()
         .sqrt();
     let (lo, hi) = ds.margin_box(0.5);
+    let grid = sample_box(&lo, &hi, 50, 3);
     let demo_pts: Vec<Vec<f64>> = ds
         .demos
         .iter()
@@ -208,12 +209,12 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
         final_dist_mean: mean_std(&finals).0,
         dist_after_3t_max: worst,
         f_at_target: f_t,
-        v_rate_max: m.header().flow.is_some().then(|| {
-            let mut pts = sample_box(&lo, &hi, 50, 3);
-            pts.extend(demo_pts.iter().cloned());
-            lyapunov_rate_max(m, &pts)
-        }),
-        contraction_box: contraction(m, &sample_box(&lo, &hi, 50, 3)),
+        v_rate_max: m
+            .header()
+            .flow
+            .is_some()
+            .then(|| lyapunov_rate_max(m, &grid).max(lyapunov_rate_max(m, &demo_pts))),
+        contraction_box: contraction(m, &grid),
         contraction_demos: contraction(m, &demo_pts),
         v_max_increase: v_inc,
     }

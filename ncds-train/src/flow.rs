@@ -4,7 +4,7 @@
 //! Same maps as `ncds_embedded::flow`; the pullback needs each conditioner's
 //! JVP, so its reverse pass is a forward-over-reverse through the conditioners.
 
-use crate::nn::{gather_cols, Cache, MlpShape};
+use crate::nn::{gather_cols, scatter_add_cols, Cache, MlpShape};
 use ncds_embedded::blob::FlowSpec;
 use ncds_embedded::flow::in_conditioning_set;
 use ncds_embedded::Activation;
@@ -196,11 +196,7 @@ impl Flow {
             let dabar = l
                 .net
                 .backward(&p[l.range.clone()], &step.cache, dob.view(), None);
-            for (j, &i) in l.a.iter().enumerate() {
-                for r in 0..n {
-                    wbar_in[[r, i]] += dabar[[r, j]];
-                }
-            }
+            scatter_add_cols(&mut wbar_in, &l.a, dabar.view());
             wbar = wbar_in;
             bbar.push(bb);
             sbar.push(sb);
@@ -209,22 +205,9 @@ impl Flow {
         // bbar etc. are now indexed by layer (0 … K−1). `wbar` is ḡ.
         let mut zbar = wbar_to_ybar(wbar.view());
         for (k, l) in self.layers.iter().enumerate().rev() {
-            let st = &fwd.layers[k];
             let step = &pull.steps[k_layers - 1 - k];
-            let nb = l.b.len();
-            let mut obar = Array2::zeros((n, 2 * nb));
-            let mut zbar_in = zbar.clone();
-            for r in 0..n {
-                for (j, &i) in l.b.iter().enumerate() {
-                    let q = zbar[[r, i]];
-                    let es = st.es[[r, j]];
-                    let rr = st.s[[r, j]] / m;
-                    zbar_in[[r, i]] = q * es + bbar[k][[r, j]];
-                    let s_total = q * st.z_in[[r, i]] * es + sbar[k][[r, j]];
-                    obar[[r, j]] = s_total * (1.0 - rr * rr);
-                    obar[[r, nb + j]] = q;
-                }
-            }
+            let (mut zbar_in, obar) =
+                self.layer_adjoint(l, &fwd.layers[k], &zbar, Some((&bbar[k], &sbar[k])));
             let (abar, _) = l.net.backward_tangent(
                 &p[l.range.clone()],
                 &step.cache,
@@ -232,11 +215,7 @@ impl Flow {
                 dobar[k].view(),
                 &mut grad[l.range.clone()],
             );
-            for (j, &i) in l.a.iter().enumerate() {
-                for r in 0..n {
-                    zbar_in[[r, i]] += abar[[r, j]];
-                }
-            }
+            scatter_add_cols(&mut zbar_in, &l.a, abar.view());
             zbar = zbar_in;
         }
         zbar
@@ -250,37 +229,51 @@ impl Flow {
         ybar: ArrayView2<f64>,
         grad: &mut [f64],
     ) -> Array2<f64> {
-        let m = self.max_log_scale;
         let mut zbar = ybar.to_owned();
-        let n = zbar.nrows();
         for (k, l) in self.layers.iter().enumerate().rev() {
             let st = &fwd.layers[k];
-            let nb = l.b.len();
-            let mut obar = Array2::zeros((n, 2 * nb));
-            let mut zbar_in = zbar.clone();
-            for r in 0..n {
-                for (j, &i) in l.b.iter().enumerate() {
-                    let q = zbar[[r, i]];
-                    let es = st.es[[r, j]];
-                    let rr = st.s[[r, j]] / m;
-                    zbar_in[[r, i]] = q * es;
-                    obar[[r, j]] = q * st.z_in[[r, i]] * es * (1.0 - rr * rr);
-                    obar[[r, nb + j]] = q;
-                }
-            }
+            let (mut zbar_in, obar) = self.layer_adjoint(l, st, &zbar, None);
             let abar = l.net.backward(
                 &p[l.range.clone()],
                 &st.cache,
                 obar.view(),
                 Some(&mut grad[l.range.clone()]),
             );
-            for (j, &i) in l.a.iter().enumerate() {
-                for r in 0..n {
-                    zbar_in[[r, i]] += abar[[r, j]];
-                }
-            }
+            scatter_add_cols(&mut zbar_in, &l.a, abar.view());
             zbar = zbar_in;
         }
         zbar
+    }
+
+    /// Adjoint through one layer's map `b' = b ⊙ e^s + t`: from `z̄` at its
+    /// output, returns `z̄` at its input (without the conditioner's share,
+    /// which the caller adds) and the adjoint of the conditioner's raw
+    /// outputs `(s_raw, t)`. `extra` holds partial adjoints of `b` and `s`
+    /// from elsewhere (the pullback), added in.
+    fn layer_adjoint(
+        &self,
+        l: &Layer,
+        st: &LayerState,
+        zbar: &Array2<f64>,
+        extra: Option<(&Array2<f64>, &Array2<f64>)>,
+    ) -> (Array2<f64>, Array2<f64>) {
+        let m = self.max_log_scale;
+        let n = zbar.nrows();
+        let nb = l.b.len();
+        let mut obar = Array2::zeros((n, 2 * nb));
+        let mut zbar_in = zbar.clone();
+        for r in 0..n {
+            for (j, &i) in l.b.iter().enumerate() {
+                let q = zbar[[r, i]];
+                let es = st.es[[r, j]];
+                let rr = st.s[[r, j]] / m;
+                let (b_extra, s_extra) =
+                    extra.map_or((0.0, 0.0), |(bb, sb)| (bb[[r, j]], sb[[r, j]]));
+                zbar_in[[r, i]] = q * es + b_extra;
+                obar[[r, j]] = (q * st.z_in[[r, i]] * es + s_extra) * (1.0 - rr * rr);
+                obar[[r, nb + j]] = q;
+            }
+        }
+        (zbar_in, obar)
     }
 }

@@ -197,6 +197,19 @@ fn write_csv(
     write_atomic(path, s.as_bytes())
 }
 
+/// Reads an `x1..xD` CSV and checks it has the model's `d` columns.
+fn read_states(path: &Path, d: usize) -> Result<Vec<Vec<f64>>> {
+    let (_, rows) = data::read_points_csv(path, false)?;
+    if rows[0].len() != d {
+        bail!(
+            "{}: {} state columns, the model has D = {d}",
+            path.display(),
+            rows[0].len()
+        );
+    }
+    Ok(rows)
+}
+
 fn fmt_f(v: f64) -> String {
     format!("{v}")
 }
@@ -303,20 +316,13 @@ fn run(cli: Cli) -> Result<()> {
             steps,
             output,
         } => {
+            if !(dt.is_finite() && dt > 0.0) {
+                bail!("--dt must be a positive number of seconds");
+            }
             let m = deployed::load(&model)?;
             let d = m.dim();
             let (starts, default_steps) = match (starts, lasa) {
-                (Some(p), None) => {
-                    let (_, rows) = data::read_points_csv(&p, false)?;
-                    if rows[0].len() != d {
-                        bail!(
-                            "{}: {} state columns, the model has D = {d}",
-                            p.display(),
-                            rows[0].len()
-                        );
-                    }
-                    (rows, 500)
-                }
+                (Some(p), None) => (read_states(&p, d)?, 500),
                 (None, Some(names)) => {
                     let ds = data::preprocess(
                         &data::load_lasa(&data::lasa_dir(lasa_dir.as_deref())?, &names)?,
@@ -330,9 +336,6 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 _ => bail!("give exactly one of --starts CSV or --lasa NAME"),
             };
-            if !(dt.is_finite() && dt > 0.0) {
-                bail!("--dt must be a positive number of seconds");
-            }
             let steps = steps.unwrap_or(default_steps);
             let mut header = vec!["start".to_string(), "t".to_string()];
             header.extend((1..=d).map(|k| format!("x{k}")));
@@ -354,14 +357,7 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let m = deployed::load(&model)?;
             let d = m.dim();
-            let (_, rows) = data::read_points_csv(&points, false)?;
-            if rows[0].len() != d {
-                bail!(
-                    "{}: {} state columns, the model has D = {d}",
-                    points.display(),
-                    rows[0].len()
-                );
-            }
+            let rows = read_states(&points, d)?;
             let mut header: Vec<String> = (1..=d).map(|k| format!("v{k}")).collect();
             if jacobian {
                 for i in 1..=d {
@@ -383,7 +379,8 @@ fn run(cli: Cli) -> Result<()> {
                 .with_context(|| format!("{}: cannot read", model.display()))?;
             let h = Blob::parse_header(&bytes)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", model.display()))?;
-            let m = deployed::load_bytes(&bytes, &model.display().to_string())?;
+            // Validate the whole blob (payload CRC, weights), not just the header.
+            deployed::load_bytes(&bytes, &model.display().to_string())?;
             let (a, b, c) = h.section_lens();
             let mut s = String::new();
             writeln!(
@@ -446,7 +443,6 @@ fn run(cli: Cli) -> Result<()> {
                 h.meta.source, h.meta.seed, h.meta.epochs, h.meta.loss
             )?;
             writeln!(s, "guarantee       {}", guarantee(&h))?;
-            let _ = m;
             print!("{s}");
             Ok(())
         }

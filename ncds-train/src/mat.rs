@@ -79,6 +79,19 @@ impl<'a> Cursor<'a> {
         }
         Ok((first, data))
     }
+    /// A matrix nested in a cell or struct (`what` names it in errors); an
+    /// empty one reads as an empty cell.
+    fn nested_matrix(&mut self, what: &str) -> Result<MatValue> {
+        let (ty, p) = self.element()?;
+        if ty != 14 {
+            bail!("{what} is not a matrix (type {ty})");
+        }
+        if p.is_empty() {
+            Ok(MatValue::Cell(vec![]))
+        } else {
+            Ok(matrix(p)?.1)
+        }
+    }
 }
 
 fn numeric(ty: u32, d: &[u8]) -> Result<Vec<f64>> {
@@ -120,15 +133,7 @@ fn matrix(payload: &[u8]) -> Result<(String, MatValue)> {
         1 => {
             let mut items = Vec::with_capacity(count);
             for _ in 0..count {
-                let (ty, p) = c.element()?;
-                if ty != 14 {
-                    bail!("cell element is not a matrix (type {ty})");
-                }
-                items.push(if p.is_empty() {
-                    MatValue::Cell(vec![])
-                } else {
-                    matrix(p)?.1
-                });
+                items.push(c.nested_matrix("cell element")?);
             }
             MatValue::Cell(items)
         }
@@ -151,15 +156,7 @@ fn matrix(payload: &[u8]) -> Result<(String, MatValue)> {
             for _ in 0..count {
                 let mut vals = Vec::with_capacity(fields.len());
                 for _ in 0..fields.len() {
-                    let (ty, p) = c.element()?;
-                    if ty != 14 {
-                        bail!("struct field is not a matrix (type {ty})");
-                    }
-                    vals.push(if p.is_empty() {
-                        MatValue::Cell(vec![])
-                    } else {
-                        matrix(p)?.1
-                    });
+                    vals.push(c.nested_matrix("struct field")?);
                 }
                 elems.push(vals);
             }

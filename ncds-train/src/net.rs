@@ -3,7 +3,7 @@
 use crate::field::Field;
 use crate::flow::Flow;
 use ncds_embedded::blob::{Header, ModelKind};
-use ndarray::{Array1, Array2, ArrayView1, ArrayView2, Axis};
+use ndarray::{Array1, Array2, ArrayView2, Axis};
 use rand::Rng;
 
 /// A model's structure (from its header) and where its parameters live.
@@ -59,11 +59,7 @@ impl Net {
         };
         let mut init_mlp = |p: &mut [f64], s: &crate::nn::MlpShape, out_gain: f64| {
             let (i, h, o) = (s.inputs, s.hidden, s.outputs);
-            let (w1, r) = p.split_at_mut(i * h);
-            let (_, r) = r.split_at_mut(h);
-            let (w2, r) = r.split_at_mut(h * h);
-            let (_, r) = r.split_at_mut(h);
-            let (w3, _) = r.split_at_mut(h * o);
+            let [w1, _, w2, _, w3, _] = s.blocks_mut(p);
             glorot(w1, i, h, 1.0);
             glorot(w2, h, h, 1.0);
             glorot(w3, h, o, out_gain);
@@ -183,25 +179,4 @@ impl Net {
             }
         }
     }
-
-    /// `ψ(x)` row-wise (metric kind), or `x`.
-    pub fn latent(&self, p: &[f64], x: ArrayView2<f64>) -> Array2<f64> {
-        match &self.flow {
-            Some(f) => f.forward(p, x).0,
-            None => x.to_owned(),
-        }
-    }
-
-    /// `ψ(x*)` (metric kind) or the anchor.
-    pub fn latent_target(&self, p: &[f64]) -> Array1<f64> {
-        let d = self.dim();
-        self.latent(p, Array2::zeros((1, d)).view())
-            .row(0)
-            .to_owned()
-    }
-}
-
-/// Convenience: one row as a matrix.
-pub fn row(x: ArrayView1<f64>) -> Array2<f64> {
-    x.to_owned().insert_axis(Axis(0))
 }

@@ -8,7 +8,7 @@
 
 use ncds_embedded::mlp::mlp_param_count;
 use ncds_embedded::Activation;
-use ndarray::{s, Array2, ArrayView1, ArrayView2, ArrayViewMut1, ArrayViewMut2, Axis};
+use ndarray::{Array2, ArrayView1, ArrayView2, ArrayViewMut1, ArrayViewMut2, Axis};
 
 /// Widths and activation of one MLP.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -71,13 +71,30 @@ impl MlpShape {
         mlp_param_count(self.inputs, self.hidden, self.outputs)
     }
 
+    /// Lengths of the blocks w1, b1, w2, b2, w3, b3, in storage order.
+    pub fn block_sizes(&self) -> [usize; 6] {
+        let (i, h, o) = (self.inputs, self.hidden, self.outputs);
+        [i * h, h, h * h, h, h * o, o]
+    }
+
+    /// The six parameter blocks of `p`, mutably (in storage order).
+    pub fn blocks_mut<'a>(&self, p: &'a mut [f64]) -> [&'a mut [f64]; 6] {
+        let mut rest = p;
+        self.block_sizes().map(|n| {
+            let (block, tail) = std::mem::take(&mut rest).split_at_mut(n);
+            rest = tail;
+            block
+        })
+    }
+
     fn split<'a>(&self, p: &'a [f64]) -> Weights<'a> {
         let (i, h, o) = (self.inputs, self.hidden, self.outputs);
-        let (w1, r) = p.split_at(i * h);
-        let (b1, r) = r.split_at(h);
-        let (w2, r) = r.split_at(h * h);
-        let (b2, r) = r.split_at(h);
-        let (w3, b3) = r.split_at(h * o);
+        let mut rest = p;
+        let [w1, b1, w2, b2, w3, b3] = self.block_sizes().map(|n| {
+            let (block, tail) = rest.split_at(n);
+            rest = tail;
+            block
+        });
         Weights {
             w1: ArrayView2::from_shape((i, h), w1).expect("w1 shape"),
             b1: ArrayView1::from(b1),
@@ -90,11 +107,7 @@ impl MlpShape {
 
     fn split_mut<'a>(&self, p: &'a mut [f64]) -> Grads<'a> {
         let (i, h, o) = (self.inputs, self.hidden, self.outputs);
-        let (w1, r) = p.split_at_mut(i * h);
-        let (b1, r) = r.split_at_mut(h);
-        let (w2, r) = r.split_at_mut(h * h);
-        let (b2, r) = r.split_at_mut(h);
-        let (w3, b3) = r.split_at_mut(h * o);
+        let [w1, b1, w2, b2, w3, b3] = self.blocks_mut(p);
         Grads {
             w1: ArrayViewMut2::from_shape((i, h), w1).expect("w1 shape"),
             b1: ArrayViewMut1::from(b1),
@@ -259,11 +272,6 @@ pub fn scatter_add_cols(dst: &mut Array2<f64>, idx: &[usize], src: ArrayView2<f6
         let mut c = dst.column_mut(i);
         c += &src.column(j);
     }
-}
-
-/// The first `n` columns of `m` as a view.
-pub fn cols(m: &Array2<f64>, from: usize, to: usize) -> ArrayView2<'_, f64> {
-    m.slice(s![.., from..to])
 }
 
 #[cfg(test)]
