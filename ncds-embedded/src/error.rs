@@ -75,6 +75,27 @@ pub enum BlobError {
     },
 }
 
+impl BlobError {
+    /// A stable one-byte code for the defect, reported in the CAN status
+    /// frame (`detail` while in `fault`); see `docs/can-protocol.md`.
+    pub fn code(&self) -> u8 {
+        match self {
+            BlobError::Truncated { .. } => 1,
+            BlobError::BadMagic(_) => 2,
+            BlobError::UnsupportedVersion(_) => 3,
+            BlobError::HeaderCrc { .. } => 4,
+            BlobError::HeaderDecode => 5,
+            BlobError::DimMismatch { .. } => 6,
+            BlobError::TooLarge { .. } => 7,
+            BlobError::InvalidField { .. } => 8,
+            BlobError::PayloadLength { .. } => 9,
+            BlobError::PayloadCrc { .. } => 10,
+            BlobError::Misaligned { .. } => 11,
+            BlobError::NonFiniteWeight { .. } => 12,
+        }
+    }
+}
+
 impl fmt::Display for BlobError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {

@@ -18,6 +18,7 @@ compile_error!(
 
 pub mod activation;
 pub mod blob;
+pub mod can;
 pub mod dual;
 pub mod error;
 pub mod fast_tanh;

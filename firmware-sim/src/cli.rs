@@ -1,0 +1,140 @@
+//! Command line of `firmware-sim` (names and flags are a contract).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use ncds_embedded::blob::{AlignedBytes, Blob};
+use ncds_embedded::can::dbc::{write_dbc, DbcSpec};
+use ncds_embedded::can::ids::{valid_base, MAX_BASE_ID};
+use ncds_embedded::can::{Bus, Layout};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "firmware-sim",
+    version,
+    about = "NCDS controller firmware on SocketCAN"
+)]
+#[command(args_conflicts_with_subcommands = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Cmd>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Write the DBC describing every frame for MODEL.
+    Dbc(DbcArgs),
+}
+
+fn parse_id(s: &str) -> Result<u16, String> {
+    let v = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(hex) => u16::from_str_radix(hex, 16),
+        None => s.parse::<u16>(),
+    }
+    .map_err(|e| format!("`{s}` is not an id: {e}"))?;
+    if !valid_base(v) {
+        return Err(format!(
+            "base id {v:#x} leaves no room for the 8-id block (max {MAX_BASE_ID:#x})"
+        ));
+    }
+    Ok(v)
+}
+
+/// Arguments of the controller.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// SocketCAN interface (e.g. vcan0, can0).
+    #[arg(long = "can", value_name = "IFACE")]
+    pub iface: Option<String>,
+    /// The flash image (weight blob).
+    #[arg(long, value_name = "MODEL")]
+    pub image: Option<PathBuf>,
+    /// Base CAN id (decimal or 0x-hex) of the controller's 8-id block.
+    #[arg(long = "base-id", value_parser = parse_id, default_value = "0x100")]
+    pub base_id: u16,
+    /// Loop rate.
+    #[arg(long = "rate-hz", default_value_t = 1000)]
+    pub rate_hz: u32,
+    /// No valid state for this long → hold with zero velocity.
+    #[arg(long = "timeout-ms", default_value_t = 50)]
+    pub timeout_ms: u32,
+    /// Vectors as CAN FD frames (the interface must be FD-capable).
+    #[arg(long)]
+    pub fd: bool,
+}
+
+#[derive(Args, Debug)]
+struct DbcArgs {
+    /// The flash image (weight blob).
+    #[arg(long, value_name = "MODEL")]
+    image: PathBuf,
+    /// Base CAN id (decimal or 0x-hex).
+    #[arg(long = "base-id", value_parser = parse_id, default_value = "0x100")]
+    base_id: u16,
+    /// Describe CAN FD vectors.
+    #[arg(long)]
+    fd: bool,
+    /// Output DBC file.
+    #[arg(short = 'o', value_name = "FILE")]
+    out: PathBuf,
+}
+
+/// Parses the command line and runs it; returns the exit code.
+pub fn main() -> i32 {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Some(Cmd::Dbc(a)) => dbc(&a),
+        None => crate::sim::run(&cli.run),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("firmware-sim: {e:#}");
+            2
+        }
+    }
+}
+
+/// Writes `contents` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp~");
+    std::fs::write(&tmp, contents).with_context(|| format!("{}: cannot write", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("{}: cannot rename into place", path.display()))
+}
+
+fn dbc(a: &DbcArgs) -> Result<i32> {
+    let raw =
+        std::fs::read(&a.image).with_context(|| format!("{}: cannot read", a.image.display()))?;
+    let bytes = AlignedBytes::new(&raw);
+    let header = Blob::parse_header(bytes.as_bytes())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.image.display()))?;
+    let dim = header.dim as usize;
+    // Full validation of the payload, like the firmware does at boot.
+    Blob::parse(bytes.as_bytes(), dim, usize::MAX)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.image.display()))?;
+    let bus = if a.fd { Bus::Fd } else { Bus::Classic };
+    let Some(layout) = Layout::new(dim, bus) else {
+        bail!(
+            "{}: dimension {dim} is outside the protocol's 1..=64",
+            a.image.display()
+        );
+    };
+    let mut text = String::new();
+    write_dbc(
+        &mut text,
+        &DbcSpec {
+            base: a.base_id,
+            layout,
+            unit: &header.unit,
+            lo: &header.bounds_lo,
+            hi: &header.bounds_hi,
+            model_id: header.payload_crc,
+        },
+    )?;
+    write_atomic(&a.out, text.as_bytes())?;
+    Ok(0)
+}

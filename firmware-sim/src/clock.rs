@@ -1,0 +1,26 @@
+//! Time for the loop: a monotonic clock and a way to wait for a deadline.
+
+/// A monotonic nanosecond clock that can wait. On Linux it is
+/// `std::time::Instant` and `sleep`; on an MCU a cycle counter and `wfi`.
+pub trait Clock {
+    /// Nanoseconds since an arbitrary fixed origin; never decreases.
+    fn now_ns(&mut self) -> u64;
+    /// Returns at or after `deadline_ns` (immediately if it has passed).
+    fn wait_until(&mut self, deadline_ns: u64);
+}
+
+/// A clock that only moves when told to: for tests and lock-step replay.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ManualClock {
+    /// The current time.
+    pub now: u64,
+}
+
+impl Clock for ManualClock {
+    fn now_ns(&mut self) -> u64 {
+        self.now
+    }
+    fn wait_until(&mut self, deadline_ns: u64) {
+        self.now = self.now.max(deadline_ns);
+    }
+}

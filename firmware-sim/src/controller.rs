@@ -1,0 +1,411 @@
+//! The controller's protocol state machine: frames in, frames out, no I/O.
+//! See `docs/can-protocol.md` for the behaviour it implements.
+
+use heapless::Deque;
+use ncds_embedded::can::status::{FaultCode, STATUS_PAGES};
+use ncds_embedded::can::vector::{MAX_FRAME_LEN, MAX_VECTOR_DIM};
+use ncds_embedded::can::{
+    classify, Assembler, Bus, Command, ControllerState, FrameError, Layout, Message, SeqTracker,
+    StatusReport,
+};
+
+use crate::{Check, Clock, Policy};
+
+/// Loop and protocol settings.
+#[derive(Clone, Copy, Debug)]
+pub struct Config {
+    /// Base id of the controller's block.
+    pub base: u16,
+    /// Classic CAN or CAN FD vectors.
+    pub bus: Bus,
+    /// Loop period.
+    pub period_ns: u64,
+    /// No valid state for longer than this → `holding`.
+    pub timeout_ns: u64,
+    /// Heartbeat period of STATUS.
+    pub status_period_ns: u64,
+}
+
+impl Config {
+    /// Defaults of the command line: 1 kHz, 50 ms timeout, 10 Hz status.
+    pub fn new(base: u16, bus: Bus) -> Self {
+        Config {
+            base,
+            bus,
+            period_ns: 1_000_000,
+            timeout_ns: 50_000_000,
+            status_period_ns: 100_000_000,
+        }
+    }
+}
+
+/// A frame to send.
+#[derive(Clone, Copy, Debug)]
+pub struct OutFrame {
+    /// Standard id.
+    pub id: u16,
+    len: u8,
+    data: [u8; MAX_FRAME_LEN],
+}
+
+impl OutFrame {
+    fn new(id: u16, bytes: &[u8]) -> Self {
+        let mut data = [0u8; MAX_FRAME_LEN];
+        data[..bytes.len()].copy_from_slice(bytes);
+        OutFrame {
+            id,
+            len: bytes.len() as u8,
+            data,
+        }
+    }
+    /// The frame's data.
+    pub fn data(&self) -> &[u8] {
+        &self.data[..self.len as usize]
+    }
+}
+
+/// A received frame, independent of the driver's frame type.
+#[derive(Clone, Copy, Debug)]
+pub struct RxFrame<'a> {
+    /// Raw id (11 or 29 bits).
+    pub id: u32,
+    /// 29-bit id.
+    pub extended: bool,
+    /// Remote transmission request.
+    pub remote: bool,
+    /// Data bytes.
+    pub data: &'a [u8],
+}
+
+/// What the host asked of the loop beyond the frames it answered.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Request {
+    /// Keep running.
+    Continue,
+    /// Re-read and re-validate the image (COMMAND reload).
+    Reload,
+    /// Stop (COMMAND stop).
+    Stop,
+}
+
+/// Number of 1 µs histogram bins of [`ComputeStats`] (the last one collects
+/// everything longer).
+pub const HISTOGRAM_BINS: usize = 512;
+
+/// Compute time of answered states, for the exit summary and benchmarks.
+#[derive(Clone, Debug)]
+pub struct ComputeStats {
+    /// States answered with `f(x)`.
+    pub count: u64,
+    /// Sum of compute times, ns.
+    pub total_ns: u64,
+    /// Longest compute time, ns.
+    pub max_ns: u64,
+    /// Counts per 1 µs bin.
+    pub histogram: [u32; HISTOGRAM_BINS],
+    /// Frames the driver refused to send (queue full until the deadline).
+    pub tx_dropped: u64,
+    /// Receive errors reported by the driver (e.g. CAN error frames).
+    pub rx_errors: u64,
+}
+
+impl ComputeStats {
+    const fn new() -> Self {
+        ComputeStats {
+            count: 0,
+            total_ns: 0,
+            max_ns: 0,
+            histogram: [0; HISTOGRAM_BINS],
+            tx_dropped: 0,
+            rx_errors: 0,
+        }
+    }
+
+    fn record(&mut self, ns: u64) {
+        self.count += 1;
+        self.total_ns += ns;
+        self.max_ns = self.max_ns.max(ns);
+        let bin = ((ns / 1000) as usize).min(HISTOGRAM_BINS - 1);
+        self.histogram[bin] += 1;
+    }
+
+    /// Upper edge (µs) of the bin holding quantile `q` (0…1), or 0 if empty.
+    pub fn quantile_us(&self, q: f64) -> u64 {
+        let target = ((q * self.count as f64) as u64 + 1).min(self.count.max(1));
+        let mut seen = 0u64;
+        for (i, n) in self.histogram.iter().enumerate() {
+            seen += *n as u64;
+            if seen >= target {
+                return i as u64 + 1;
+            }
+        }
+        0
+    }
+}
+
+/// Outgoing frames one event can produce: a velocity, a zero velocity and a
+/// status burst.
+const OUTBOX: usize = 2 * MAX_VECTOR_DIM + 2 * STATUS_PAGES as usize;
+
+/// The controller: owns the policy (if the image was valid), the counters
+/// and the outgoing queue.
+pub struct Controller<P> {
+    cfg: Config,
+    policy: Option<(P, Layout)>,
+    report: StatusReport,
+    assembler: Assembler,
+    seqs: SeqTracker,
+    commanded_hold: bool,
+    stale: bool,
+    last_valid_ns: Option<u64>,
+    last_seq: u8,
+    next_status_ns: u64,
+    outbox: Deque<OutFrame, OUTBOX>,
+    stats: ComputeStats,
+}
+
+fn bump(c: &mut u16, by: u16) {
+    *c = c.wrapping_add(by);
+}
+
+impl<P: Policy> Controller<P> {
+    /// Boots with the validated image, or in `fault` with the defect's code.
+    /// `previous` carries counters over a reload.
+    pub fn new(cfg: Config, image: Result<P, u8>, previous: Option<&StatusReport>) -> Self {
+        let mut report = previous.copied().unwrap_or(StatusReport::booting());
+        let policy = match image {
+            Ok(p) => match Layout::new(p.dim(), cfg.bus) {
+                Some(layout) => {
+                    report.state = ControllerState::Running;
+                    report.detail = FaultCode::NONE;
+                    report.model_id = p.model_id();
+                    Some((p, layout))
+                }
+                None => {
+                    report.state = ControllerState::Fault;
+                    report.detail = FaultCode::IMAGE_UNSUPPORTED_DIM;
+                    report.model_id = 0;
+                    None
+                }
+            },
+            Err(code) => {
+                report.state = ControllerState::Fault;
+                report.detail = code;
+                report.model_id = 0;
+                None
+            }
+        };
+        let mut ctl = Controller {
+            cfg,
+            policy,
+            report,
+            assembler: Assembler::new(),
+            seqs: SeqTracker::default(),
+            commanded_hold: false,
+            stale: false,
+            last_valid_ns: None,
+            last_seq: 0,
+            next_status_ns: 0,
+            outbox: Deque::new(),
+            stats: ComputeStats::new(),
+        };
+        ctl.queue_status();
+        ctl
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+    /// What STATUS reports now.
+    pub fn report(&self) -> &StatusReport {
+        &self.report
+    }
+    /// Compute-time statistics.
+    pub fn stats(&self) -> &ComputeStats {
+        &self.stats
+    }
+    /// The policy, if the image was valid.
+    pub fn policy(&self) -> Option<&P> {
+        self.policy.as_ref().map(|(p, _)| p)
+    }
+    /// The next frame to send.
+    pub fn pop_out(&mut self) -> Option<OutFrame> {
+        self.outbox.pop_front()
+    }
+    /// Counts a loop period that overran.
+    pub fn count_deadline_miss(&mut self) {
+        bump(&mut self.report.counters.deadline_misses, 1);
+    }
+    /// Counts a frame the driver would not take.
+    pub fn count_tx_dropped(&mut self) {
+        self.stats.tx_dropped += 1;
+    }
+    /// Counts a driver receive error.
+    pub fn count_rx_error(&mut self) {
+        self.stats.rx_errors += 1;
+    }
+
+    fn push_out(&mut self, id: u16, data: &[u8]) {
+        // The outbox is sized for the largest burst one event makes and is
+        // drained after every event, so this never drops in practice.
+        if self.outbox.push_back(OutFrame::new(id, data)).is_err() {
+            self.stats.tx_dropped += 1;
+        }
+    }
+
+    /// Queues a STATUS burst (all pages) and advances the heartbeat.
+    pub fn queue_status(&mut self) {
+        self.report.heartbeat = self.report.heartbeat.wrapping_add(1);
+        let id = Message::Status.id(self.cfg.base);
+        for page in 0..STATUS_PAGES {
+            let data = self.report.encode_page(page);
+            self.push_out(id, &data);
+        }
+    }
+
+    fn set_state(&mut self, state: ControllerState, detail: u8) {
+        if (self.report.state, self.report.detail) != (state, detail) {
+            self.report.state = state;
+            self.report.detail = detail;
+            self.queue_status();
+        }
+    }
+
+    fn queue_velocity(&mut self, seq: u8, v: &[f32]) {
+        let Some((_, layout)) = self.policy.as_ref() else {
+            return;
+        };
+        let layout = *layout;
+        let id = Message::Velocity.id(self.cfg.base);
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        for part in 0..layout.parts() {
+            if let Some(data) = layout.encode(seq, part, v, &mut buf) {
+                self.push_out(id, data);
+            }
+        }
+    }
+
+    fn bad_frame(&mut self, _why: FrameError) {
+        bump(&mut self.report.counters.bad_frames, 1);
+    }
+
+    /// Handles one received frame; answers a completed state at once.
+    pub fn on_frame<K: Clock>(&mut self, clock: &mut K, frame: RxFrame<'_>) -> Request {
+        if frame.extended || frame.id > 0x7FF {
+            return Request::Continue; // not in any 11-bit block: someone else's
+        }
+        let message = match classify(self.cfg.base, frame.id as u16) {
+            None => return Request::Continue,
+            Some(Err(e)) => {
+                self.bad_frame(e);
+                return Request::Continue;
+            }
+            Some(Ok(m)) => m,
+        };
+        if frame.remote {
+            self.bad_frame(FrameError::NotStandardData);
+            return Request::Continue;
+        }
+        match message {
+            Message::Command => match Command::decode(frame.data) {
+                Err(e) => self.bad_frame(e),
+                Ok(Command::Hold) => {
+                    self.commanded_hold = true;
+                    if self.policy.is_some() {
+                        self.set_state(ControllerState::Holding, FaultCode::HOLD_COMMANDED);
+                    }
+                }
+                Ok(Command::Resume) => {
+                    self.commanded_hold = false;
+                    self.stale = false;
+                    if self.policy.is_some() {
+                        self.last_valid_ns = self.last_valid_ns.map(|_| clock.now_ns());
+                        self.set_state(ControllerState::Running, FaultCode::NONE);
+                    }
+                }
+                Ok(Command::Reload) => return Request::Reload,
+                Ok(Command::Stop) => return Request::Stop,
+            },
+            Message::State => self.on_state_frame(clock, frame.data),
+            Message::Velocity | Message::Status => {
+                self.bad_frame(FrameError::WrongDirection { message })
+            }
+        }
+        Request::Continue
+    }
+
+    fn on_state_frame<K: Clock>(&mut self, clock: &mut K, data: &[u8]) {
+        let Some((_, layout)) = self.policy.as_ref() else {
+            return; // no model: states are not ours to judge
+        };
+        let layout = *layout;
+        let outcome = match self.assembler.push(&layout, data) {
+            Err(e) => return self.bad_frame(e),
+            Ok(o) => o,
+        };
+        if outcome.abandoned {
+            bump(&mut self.report.counters.incomplete_vectors, 1);
+        }
+        if let Some(seq) = outcome.complete {
+            let gaps = self.seqs.observe(seq);
+            bump(&mut self.report.counters.sequence_gaps, gaps);
+            self.on_state(clock, seq, &layout);
+        }
+    }
+
+    fn on_state<K: Clock>(&mut self, clock: &mut K, seq: u8, layout: &Layout) {
+        let mut x = [0.0f32; MAX_VECTOR_DIM];
+        let dim = layout.dim();
+        x[..dim].copy_from_slice(self.assembler.values(layout));
+        let Some((policy, _)) = self.policy.as_ref() else {
+            return;
+        };
+        match policy.check(&x[..dim]) {
+            Check::NonFinite => return bump(&mut self.report.counters.non_finite_input, 1),
+            Check::OutOfBounds => return bump(&mut self.report.counters.out_of_bounds_input, 1),
+            Check::Accepted => {}
+        }
+        let mut v = [0.0f32; MAX_VECTOR_DIM];
+        let start = clock.now_ns();
+        if !self.commanded_hold {
+            policy.velocity(&x[..dim], &mut v[..dim]);
+            let ns = clock.now_ns().saturating_sub(start);
+            self.stats.record(ns);
+            let us = (ns / 1000).min(u16::MAX as u64) as u16;
+            self.report.compute_us_last = us;
+            self.report.compute_us_max = self.report.compute_us_max.max(us);
+        }
+        self.last_valid_ns = Some(start);
+        self.last_seq = seq;
+        if self.stale {
+            self.stale = false;
+            if !self.commanded_hold {
+                self.set_state(ControllerState::Running, FaultCode::NONE);
+            }
+        }
+        self.queue_velocity(seq, &v[..dim]);
+    }
+
+    /// Time-driven work: the input timeout and the heartbeat.
+    pub fn tick(&mut self, now_ns: u64) {
+        let timed_out = self
+            .last_valid_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) > self.cfg.timeout_ns);
+        if self.policy.is_some() && !self.commanded_hold && !self.stale && timed_out {
+            self.stale = true;
+            bump(&mut self.report.counters.stale_input, 1);
+            if self.assembler.abandon() {
+                bump(&mut self.report.counters.incomplete_vectors, 1);
+            }
+            let zero = [0.0f32; MAX_VECTOR_DIM];
+            let dim = self.policy.as_ref().map_or(0, |(p, _)| p.dim());
+            self.queue_velocity(self.last_seq, &zero[..dim]);
+            self.set_state(ControllerState::Holding, FaultCode::HOLD_STALE);
+        }
+        if now_ns >= self.next_status_ns {
+            self.queue_status();
+            self.next_status_ns = now_ns + self.cfg.status_period_ns;
+        }
+    }
+}

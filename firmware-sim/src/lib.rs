@@ -1,0 +1,23 @@
+//! The NCDS controller as firmware: a fixed-rate loop that receives robot
+//! states over CAN, answers each with the model's velocity and reports its
+//! health, written once against the `embedded-can` traits and a small
+//! [`Clock`] trait so the same code runs on SocketCAN and on an MCU.
+//!
+//! - [`controller`]: the protocol state machine (no I/O, no heap).
+//! - [`runner`]: the fixed-rate loop around it.
+//! - [`policy`]: the model behind a small trait, dispatched on dimension.
+//! - [`loopback`]: an in-memory bus implementing the traits, for tests.
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod clock;
+pub mod controller;
+pub mod loopback;
+pub mod policy;
+pub mod runner;
+
+pub use clock::Clock;
+pub use controller::{Config, Controller};
+pub use policy::{Check, Policy};
+pub use runner::{run, Exit};

@@ -1,0 +1,119 @@
+//! The fixed-rate loop: every period, drain the receive queue (answering
+//! each completed state at once), run the time-driven work, send, then wait
+//! for the next period. Written against `embedded_can::nb::Can` and
+//! [`Clock`]; no heap, no std.
+
+use embedded_can::{nb::Can, Frame, Id};
+
+use crate::controller::{Controller, Request, RxFrame};
+use crate::{Clock, Policy};
+
+/// Why [`run`] returned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Exit {
+    /// COMMAND stop.
+    Stop,
+    /// COMMAND reload: re-read the image and call [`run`] again.
+    Reload,
+    /// The caller's stop condition (e.g. SIGTERM).
+    Shutdown,
+}
+
+/// Sends everything the controller queued. A frame the driver keeps
+/// refusing until `deadline_ns` is dropped and counted.
+pub fn flush<C: Can, K: Clock, P: Policy>(
+    can: &mut C,
+    clock: &mut K,
+    ctl: &mut Controller<P>,
+    deadline_ns: u64,
+) {
+    while let Some(out) = ctl.pop_out() {
+        let Some(id) = embedded_can::StandardId::new(out.id) else {
+            ctl.count_tx_dropped();
+            continue;
+        };
+        let Some(frame) = C::Frame::new(id, out.data()) else {
+            ctl.count_tx_dropped();
+            continue;
+        };
+        loop {
+            match can.transmit(&frame) {
+                Ok(_) => break,
+                Err(nb::Error::WouldBlock) if clock.now_ns() < deadline_ns => continue,
+                Err(_) => {
+                    ctl.count_tx_dropped();
+                    break;
+                }
+            }
+        }
+    }
+}
+
+fn rx_frame<F: Frame>(f: &F) -> RxFrame<'_> {
+    let (id, extended) = match f.id() {
+        Id::Standard(s) => (s.as_raw() as u32, false),
+        Id::Extended(e) => (e.as_raw(), true),
+    };
+    RxFrame {
+        id,
+        extended,
+        remote: f.is_remote_frame(),
+        data: f.data(),
+    }
+}
+
+/// Runs the loop until a stop or reload command, or until `should_stop`.
+/// A final STATUS burst is sent before returning.
+pub fn run<C: Can, K: Clock, P: Policy>(
+    can: &mut C,
+    clock: &mut K,
+    ctl: &mut Controller<P>,
+    mut should_stop: impl FnMut() -> bool,
+) -> Exit {
+    let period = ctl.config().period_ns.max(1);
+    let mut next = clock.now_ns() + period;
+    loop {
+        if should_stop() {
+            return finish(can, clock, ctl, next, Exit::Shutdown);
+        }
+        loop {
+            let request = match can.receive() {
+                Ok(frame) => ctl.on_frame(clock, rx_frame(&frame)),
+                Err(nb::Error::WouldBlock) => break,
+                Err(nb::Error::Other(_)) => {
+                    ctl.count_rx_error();
+                    Request::Continue
+                }
+            };
+            flush(can, clock, ctl, next);
+            match request {
+                Request::Continue => {}
+                Request::Reload => return finish(can, clock, ctl, next, Exit::Reload),
+                Request::Stop => return finish(can, clock, ctl, next, Exit::Stop),
+            }
+        }
+        let now = clock.now_ns();
+        ctl.tick(now);
+        flush(can, clock, ctl, next);
+        let now = clock.now_ns();
+        if now > next {
+            ctl.count_deadline_miss();
+            next = now + period; // realign; missed periods are not replayed
+        }
+        clock.wait_until(next);
+        next += period;
+    }
+}
+
+fn finish<C: Can, K: Clock, P: Policy>(
+    can: &mut C,
+    clock: &mut K,
+    ctl: &mut Controller<P>,
+    deadline: u64,
+    exit: Exit,
+) -> Exit {
+    ctl.queue_status();
+    let until = deadline.max(clock.now_ns() + 10_000_000);
+    flush(can, clock, ctl, until);
+    exit
+}

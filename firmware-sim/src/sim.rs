@@ -1,0 +1,181 @@
+//! The controller on a SocketCAN interface: boot from the flash image,
+//! serve until stop/SIGTERM, reload on command.
+
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use firmware_sim::controller::ComputeStats;
+use firmware_sim::{run as run_loop, with_model, Clock, Config, Controller, Exit, Policy};
+use ncds_embedded::blob::AlignedBytes;
+use ncds_embedded::can::status::FaultCode;
+use ncds_embedded::can::{Bus, StatusReport};
+use ncds_embedded::Model;
+use socketcan::{CanFdSocket, CanSocket, Socket};
+
+use crate::cli::RunArgs;
+
+/// `std::time::Instant` and `thread::sleep`.
+struct StdClock(Instant);
+
+impl Clock for StdClock {
+    fn now_ns(&mut self) -> u64 {
+        self.0.elapsed().as_nanos() as u64
+    }
+    fn wait_until(&mut self, deadline_ns: u64) {
+        let now = self.now_ns();
+        if deadline_ns > now {
+            std::thread::sleep(Duration::from_nanos(deadline_ns - now));
+        }
+    }
+}
+
+/// Runs the controller as the command line says; returns the exit code.
+pub fn run(a: &RunArgs) -> Result<i32> {
+    let Some(iface) = a.iface.as_deref() else {
+        bail!("--can IFACE is required (or use the `dbc` subcommand)");
+    };
+    let Some(image) = a.image.as_deref() else {
+        bail!("--image MODEL is required");
+    };
+    if a.rate_hz == 0 || a.timeout_ms == 0 {
+        bail!("--rate-hz and --timeout-ms must be positive");
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("cannot install signal handler")?;
+    }
+    let cfg = Config {
+        period_ns: 1_000_000_000 / a.rate_hz as u64,
+        timeout_ns: a.timeout_ms as u64 * 1_000_000,
+        ..Config::new(a.base_id, if a.fd { Bus::Fd } else { Bus::Classic })
+    };
+    eprintln!(
+        "firmware-sim: {iface}, base id {:#x}, {} Hz, timeout {} ms, {}",
+        a.base_id,
+        a.rate_hz,
+        a.timeout_ms,
+        if a.fd { "CAN FD" } else { "classic CAN" }
+    );
+    if a.fd {
+        let mut sock = CanFdSocket::open(iface)
+            .with_context(|| format!("{iface}: cannot open CAN FD socket"))?;
+        sock.set_nonblocking(true)?;
+        serve(&mut sock, image, cfg, &stop)
+    } else {
+        let mut sock =
+            CanSocket::open(iface).with_context(|| format!("{iface}: cannot open CAN socket"))?;
+        sock.set_nonblocking(true)?;
+        serve(&mut sock, image, cfg, &stop)
+    }
+}
+
+fn serve<C: embedded_can::nb::Can>(
+    can: &mut C,
+    image: &Path,
+    cfg: Config,
+    stop: &AtomicBool,
+) -> Result<i32> {
+    let mut clock = StdClock(Instant::now());
+    let mut previous: Option<StatusReport> = None;
+    let shown = image.display();
+    loop {
+        let exit = match std::fs::read(image) {
+            Err(e) => {
+                eprintln!("firmware-sim: flash image {shown}: cannot read: {e}; refusing to run, state fault");
+                session::<_, Model<2>>(
+                    can,
+                    &mut clock,
+                    cfg,
+                    Err(FaultCode::IMAGE_UNREADABLE),
+                    &mut previous,
+                    stop,
+                )
+            }
+            Ok(raw) => {
+                let bytes = AlignedBytes::new(&raw);
+                let served = with_model!(bytes.as_bytes(), |model| {
+                    eprintln!(
+                        "firmware-sim: flash image {shown}: valid, model id {:#010x}, kind {}, dim {}",
+                        model.model_id(),
+                        model.header().kind.name(),
+                        model.dim()
+                    );
+                    session(can, &mut clock, cfg, Ok(model), &mut previous, stop)
+                });
+                match served {
+                    Ok(Some(exit)) => exit,
+                    Ok(None) => {
+                        eprintln!("firmware-sim: flash image {shown}: dimension not supported by this build; state fault");
+                        let code = FaultCode::IMAGE_UNSUPPORTED_DIM;
+                        session::<_, Model<2>>(can, &mut clock, cfg, Err(code), &mut previous, stop)
+                    }
+                    Err(e) => {
+                        eprintln!("firmware-sim: flash image {shown}: {e}; refusing it, state fault (detail {})", e.code());
+                        session::<_, Model<2>>(
+                            can,
+                            &mut clock,
+                            cfg,
+                            Err(e.code()),
+                            &mut previous,
+                            stop,
+                        )
+                    }
+                }
+            }
+        };
+        match exit {
+            Exit::Reload => eprintln!("firmware-sim: reload commanded"),
+            Exit::Stop | Exit::Shutdown => {
+                eprintln!(
+                    "firmware-sim: {} , exiting",
+                    if exit == Exit::Stop {
+                        "stop commanded"
+                    } else {
+                        "signal"
+                    }
+                );
+                return Ok(0);
+            }
+        }
+    }
+}
+
+fn session<C: embedded_can::nb::Can, P: Policy>(
+    can: &mut C,
+    clock: &mut StdClock,
+    cfg: Config,
+    image: Result<P, u8>,
+    previous: &mut Option<StatusReport>,
+    stop: &AtomicBool,
+) -> Exit {
+    let mut ctl = Controller::new(cfg, image, previous.as_ref());
+    let exit = run_loop(can, clock, &mut ctl, || stop.load(Ordering::Relaxed));
+    *previous = Some(*ctl.report());
+    summary(ctl.report(), ctl.stats());
+    exit
+}
+
+fn summary(r: &StatusReport, s: &ComputeStats) {
+    let c = &r.counters;
+    let mean = if s.count > 0 {
+        s.total_ns as f64 / s.count as f64 / 1000.0
+    } else {
+        0.0
+    };
+    eprintln!(
+        "firmware-sim: answered {} states; compute mean {mean:.1} us, p50 <= {} us, p99 <= {} us, max {:.1} us",
+        s.count,
+        s.quantile_us(0.5),
+        s.quantile_us(0.99),
+        s.max_ns as f64 / 1000.0
+    );
+    eprintln!(
+        "firmware-sim: counters bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={} deadline_misses={} tx_dropped={} rx_errors={}",
+        c.bad_frames, c.incomplete_vectors, c.sequence_gaps, c.stale_input, c.non_finite_input,
+        c.out_of_bounds_input, c.deadline_misses, s.tx_dropped, s.rx_errors
+    );
+}

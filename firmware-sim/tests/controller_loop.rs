@@ -1,0 +1,437 @@
+//! The control loop on the in-memory loopback bus: answers, reassembly,
+//! counters, hold/timeout, commands and a faulted image, without SocketCAN.
+
+use embedded_can::{ExtendedId, Frame, StandardId};
+use firmware_sim::clock::ManualClock;
+use firmware_sim::loopback::{LoopFrame, Loopback};
+use firmware_sim::{run, Check, Config, Controller, Exit, Policy};
+use ncds_embedded::can::status::FaultCode;
+use ncds_embedded::can::{Bus, Command, ControllerState, Counters, Layout, Message, StatusReport};
+
+const BASE: u16 = 0x240;
+const MS: u64 = 1_000_000;
+
+/// `v = A x` with a fixed non-symmetric `A`, bounds ±100: a stand-in model.
+struct Linear {
+    dim: usize,
+    lo: Vec<f32>,
+    hi: Vec<f32>,
+}
+
+impl Linear {
+    fn new(dim: usize) -> Self {
+        Linear {
+            dim,
+            lo: vec![-100.0; dim],
+            hi: vec![100.0; dim],
+        }
+    }
+}
+
+impl Policy for Linear {
+    fn dim(&self) -> usize {
+        self.dim
+    }
+    fn check(&self, x: &[f32]) -> Check {
+        if x.iter().any(|c| !c.is_finite()) {
+            Check::NonFinite
+        } else if x.iter().any(|c| c.abs() > 100.0) {
+            Check::OutOfBounds
+        } else {
+            Check::Accepted
+        }
+    }
+    fn velocity(&self, x: &[f32], v: &mut [f32]) {
+        for i in 0..self.dim {
+            v[i] = -1.5 * x[i] + 0.25 * x[(i + 1) % self.dim];
+        }
+    }
+    fn model_id(&self) -> u32 {
+        0x1234_5678
+    }
+    fn bounds(&self) -> (&[f32], &[f32]) {
+        (&self.lo, &self.hi)
+    }
+    fn unit(&self) -> &str {
+        "mm"
+    }
+}
+
+fn expected_velocity(x: &[f32]) -> Vec<f32> {
+    let p = Linear::new(x.len());
+    let mut v = vec![0.0; x.len()];
+    p.velocity(x, &mut v);
+    v
+}
+
+fn std_frame(id: u16, data: &[u8]) -> LoopFrame {
+    LoopFrame::new(StandardId::new(id).unwrap(), data).unwrap()
+}
+
+/// The host side of the loopback: sends states and commands, collects answers.
+struct Rig {
+    bus: Loopback,
+    clock: ManualClock,
+    ctl: Controller<Linear>,
+    layout: Layout,
+    report: StatusReport,
+}
+
+impl Rig {
+    fn new(dim: usize, bus: Bus) -> Self {
+        let cfg = Config {
+            timeout_ns: 20 * MS,
+            ..Config::new(BASE, bus)
+        };
+        Rig {
+            bus: Loopback::default(),
+            clock: ManualClock::default(),
+            ctl: Controller::new(cfg, Ok(Linear::new(dim)), None),
+            layout: Layout::new(dim, bus).unwrap(),
+            report: StatusReport::booting(),
+        }
+    }
+
+    fn state_frames(&self, seq: u8, x: &[f32]) -> Vec<LoopFrame> {
+        (0..self.layout.parts())
+            .map(|p| {
+                let mut buf = [0u8; 64];
+                std_frame(
+                    Message::State.id(BASE),
+                    self.layout.encode(seq, p, x, &mut buf).unwrap(),
+                )
+            })
+            .collect()
+    }
+
+    fn push(&mut self, frames: impl IntoIterator<Item = LoopFrame>) {
+        for f in frames {
+            self.bus.to_controller.push_back(f).unwrap();
+        }
+    }
+
+    /// Runs the loop for `periods` loop periods; returns how it exited.
+    fn step(&mut self, periods: usize) -> Exit {
+        let mut n = 0;
+        let exit = run(&mut self.bus, &mut self.clock, &mut self.ctl, || {
+            n += 1;
+            n > periods
+        });
+        exit
+    }
+
+    /// Velocity answers sent since the last call, `(seq, vector)`; status
+    /// pages are folded into `self.report`.
+    fn answers(&mut self) -> Vec<(u8, Vec<f32>)> {
+        let mut out: Vec<(u8, Vec<f32>)> = Vec::new();
+        let mut parts_seen = 0;
+        let mut v = vec![f32::NAN; self.layout.dim()];
+        while let Some(f) = self.bus.sent.pop_front() {
+            let id = match f.id() {
+                embedded_can::Id::Standard(s) => s.as_raw(),
+                _ => panic!("controller sent an extended id"),
+            };
+            if id == Message::Status.id(BASE) {
+                self.report.decode_page(f.data()).unwrap();
+            } else if id == Message::Velocity.id(BASE) {
+                let (seq, part) = self
+                    .layout
+                    .decode_header(Message::Velocity, f.data())
+                    .unwrap();
+                self.layout
+                    .decode_components(part as usize, f.data(), &mut v);
+                parts_seen += 1;
+                if parts_seen == self.layout.parts() {
+                    out.push((seq, v.clone()));
+                    parts_seen = 0;
+                }
+            } else {
+                panic!("unexpected id {id:#x}");
+            }
+        }
+        assert_eq!(parts_seen, 0, "a velocity vector was sent incomplete");
+        out
+    }
+}
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|c| c.to_bits()).collect()
+}
+
+#[test]
+fn answers_every_complete_state_bit_exactly_in_any_part_order() {
+    for (dim, bus) in [
+        (2, Bus::Classic),
+        (3, Bus::Classic),
+        (8, Bus::Classic),
+        (2, Bus::Fd),
+        (44, Bus::Fd),
+    ] {
+        let mut rig = Rig::new(dim, bus);
+        let mut sent = Vec::new();
+        let mut answers = Vec::new();
+        for seq in 0..=255u8 {
+            let x: Vec<f32> = (0..dim)
+                .map(|k| (seq as f32 * 0.37 - 40.0) + k as f32 * 0.5)
+                .collect();
+            let mut frames = rig.state_frames(seq, &x);
+            if seq % 3 == 1 {
+                frames.reverse();
+            }
+            rig.push(frames);
+            sent.push((seq, x));
+            if seq % 8 == 7 {
+                rig.step(1);
+                answers.extend(rig.answers());
+            }
+        }
+        assert_eq!(answers.len(), 256, "dim {dim} {bus:?}");
+        for ((seq, v), (sseq, x)) in answers.iter().zip(&sent) {
+            assert_eq!(seq, sseq);
+            assert_eq!(bits(v), bits(&expected_velocity(x)));
+        }
+        assert_eq!(
+            rig.report.counters,
+            Counters::default(),
+            "dim {dim} {bus:?}"
+        );
+        assert_eq!(rig.report.state, ControllerState::Running);
+        assert_eq!(rig.report.model_id, 0x1234_5678);
+    }
+}
+
+#[test]
+fn dropped_parts_and_vectors_are_counted_exactly() {
+    let mut rig = Rig::new(3, Bus::Classic);
+    let x = [1.0f32, 2.0, 3.0];
+    let mut expect_answers = Vec::new();
+    // seq 0..40: drop part 1 of every 5th, the whole vector of every 7th.
+    let (mut incomplete, mut gaps) = (0u16, 0u16);
+    let mut last_complete: Option<u8> = None;
+    for seq in 0..40u8 {
+        let frames = rig.state_frames(seq, &x);
+        if seq % 7 == 3 {
+            continue;
+        }
+        if seq % 5 == 2 {
+            rig.push([frames[0], frames[2]]);
+            incomplete += 1;
+            continue;
+        }
+        rig.push(frames);
+        if let Some(p) = last_complete {
+            gaps += (seq - p - 1) as u16;
+        }
+        last_complete = Some(seq);
+        expect_answers.push(seq);
+    }
+    rig.step(2);
+    let got: Vec<u8> = rig.answers().into_iter().map(|(s, _)| s).collect();
+    assert_eq!(got, expect_answers);
+    assert_eq!(rig.report.counters.incomplete_vectors, incomplete);
+    assert_eq!(rig.report.counters.sequence_gaps, gaps);
+    assert!(incomplete > 0 && gaps > incomplete);
+}
+
+#[test]
+fn malformed_frames_are_counted_and_ignored_and_foreign_ids_are_not() {
+    let mut rig = Rig::new(2, Bus::Classic);
+    let good = rig.state_frames(5, &[1.0, -1.0]);
+    let state = Message::State.id(BASE);
+    rig.push([
+        std_frame(state, &good[0].data()[..5]),         // bad length
+        std_frame(state, &[5, 2, 0, 0, 0, 0]),          // bad part index
+        std_frame(BASE + 6, &[0; 8]),                   // reserved id in the block
+        std_frame(Message::Velocity.id(BASE), &[0; 6]), // controller-only message
+        LoopFrame::new_remote(StandardId::new(state).unwrap(), 6).unwrap(), // remote
+        std_frame(Message::Command.id(BASE), &[42]),    // unknown command
+        std_frame(Message::Command.id(BASE), &[]),      // empty command
+        std_frame(BASE - 1, &[1, 2, 3]),                // another node: ignored
+        std_frame(BASE + 8, &[1, 2, 3]),                // another node: ignored
+        LoopFrame::new(
+            ExtendedId::new(BASE as u32 + 1).unwrap(),
+            &[5, 0, 0, 0, 0, 0],
+        )
+        .unwrap(),
+    ]);
+    rig.push(good);
+    rig.step(1);
+    let answers = rig.answers();
+    assert_eq!(answers.len(), 1);
+    assert_eq!(answers[0].0, 5);
+    assert_eq!(
+        rig.report.counters,
+        Counters {
+            bad_frames: 7,
+            ..Counters::default()
+        }
+    );
+}
+
+#[test]
+fn non_finite_and_out_of_bounds_states_are_rejected_and_counted() {
+    let mut rig = Rig::new(2, Bus::Classic);
+    let states: [(u8, [f32; 2]); 6] = [
+        (0, [f32::NAN, 0.0]),
+        (1, [0.0, f32::INFINITY]),
+        (2, [f32::NEG_INFINITY, 1.0]),
+        (3, [100.5, 0.0]),
+        (4, [0.0, -1e9]),
+        (5, [3.0, 4.0]),
+    ];
+    for (seq, x) in states {
+        let f = rig.state_frames(seq, &x);
+        rig.push(f);
+    }
+    rig.step(1);
+    let answers = rig.answers();
+    assert_eq!(answers.len(), 1);
+    assert_eq!(answers[0].0, 5);
+    let c = rig.report.counters;
+    assert_eq!(
+        (c.non_finite_input, c.out_of_bounds_input, c.sequence_gaps),
+        (3, 2, 0)
+    );
+    assert_eq!(rig.report.state, ControllerState::Running);
+}
+
+#[test]
+fn silence_holds_with_zero_velocity_then_fresh_states_resume() {
+    let mut rig = Rig::new(2, Bus::Classic);
+    // Before the first state there is nothing to hold: no timeout.
+    rig.step(100);
+    assert!(rig.answers().is_empty());
+    assert_eq!(rig.report.state, ControllerState::Running);
+    let f = rig.state_frames(9, &[1.0, 2.0]);
+    rig.push(f);
+    rig.step(5);
+    assert_eq!(rig.answers().len(), 1);
+    rig.step(30); // > 20 ms timeout
+    let zero = rig.answers();
+    assert_eq!(zero.len(), 1, "one zero-velocity vector at the timeout");
+    assert_eq!(zero[0].0, 9);
+    assert_eq!(bits(&zero[0].1), bits(&[0.0, 0.0]));
+    assert_eq!(rig.report.state, ControllerState::Holding);
+    assert_eq!(rig.report.detail, FaultCode::HOLD_STALE);
+    assert_eq!(rig.report.counters.stale_input, 1);
+    rig.step(100);
+    assert!(rig.answers().is_empty(), "holding sends nothing more");
+    assert_eq!(rig.report.counters.stale_input, 1);
+    let f = rig.state_frames(10, &[1.0, 2.0]);
+    rig.push(f);
+    rig.step(1);
+    let back = rig.answers();
+    assert_eq!(bits(&back[0].1), bits(&expected_velocity(&[1.0, 2.0])));
+    assert_eq!(rig.report.state, ControllerState::Running);
+}
+
+#[test]
+fn hold_resume_reload_and_stop_commands() {
+    let mut rig = Rig::new(2, Bus::Classic);
+    let cmd = |c: Command| std_frame(Message::Command.id(BASE), &c.encode());
+    rig.push([cmd(Command::Hold)]);
+    let f = rig.state_frames(1, &[5.0, 5.0]);
+    rig.push(f);
+    rig.step(1);
+    let a = rig.answers();
+    assert_eq!(
+        bits(&a[0].1),
+        bits(&[0.0, 0.0]),
+        "commanded hold answers zero"
+    );
+    assert_eq!(
+        (rig.report.state, rig.report.detail),
+        (ControllerState::Holding, FaultCode::HOLD_COMMANDED)
+    );
+    rig.step(50); // a commanded hold does not time out
+    assert_eq!(rig.report.counters.stale_input, 0);
+    rig.push([cmd(Command::Resume)]);
+    let f = rig.state_frames(2, &[5.0, 5.0]);
+    rig.push(f);
+    rig.step(1);
+    let a = rig.answers();
+    assert_eq!(bits(&a[0].1), bits(&expected_velocity(&[5.0, 5.0])));
+    assert_eq!(rig.report.state, ControllerState::Running);
+    rig.push([cmd(Command::Reload)]);
+    assert_eq!(rig.step(10), Exit::Reload);
+    rig.push([cmd(Command::Stop)]);
+    assert_eq!(rig.step(10), Exit::Stop);
+    rig.answers();
+    assert_eq!(rig.report.counters, Counters::default());
+}
+
+#[test]
+fn a_refused_image_reports_fault_and_answers_nothing() {
+    let cfg = Config::new(BASE, Bus::Classic);
+    let mut ctl: Controller<Linear> = Controller::new(cfg, Err(10), None);
+    let mut bus = Loopback::default();
+    let mut clock = ManualClock::default();
+    let layout = Layout::new(2, Bus::Classic).unwrap();
+    for p in 0..2 {
+        let mut buf = [0u8; 64];
+        let data = layout.encode(0, p, &[1.0, 1.0], &mut buf).unwrap();
+        bus.to_controller
+            .push_back(std_frame(Message::State.id(BASE), data))
+            .unwrap();
+    }
+    bus.to_controller
+        .push_back(std_frame(
+            Message::Command.id(BASE),
+            &Command::Stop.encode(),
+        ))
+        .unwrap();
+    assert_eq!(run(&mut bus, &mut clock, &mut ctl, || false), Exit::Stop);
+    let mut report = StatusReport::booting();
+    while let Some(f) = bus.sent.pop_front() {
+        let embedded_can::Id::Standard(id) = f.id() else {
+            panic!()
+        };
+        assert_eq!(
+            id.as_raw(),
+            Message::Status.id(BASE),
+            "fault sends only STATUS"
+        );
+        report.decode_page(f.data()).unwrap();
+    }
+    assert_eq!(
+        (report.state, report.detail, report.model_id),
+        (ControllerState::Fault, 10, 0)
+    );
+}
+
+#[test]
+fn overrunning_periods_are_deadline_misses() {
+    /// A clock where every reading costs 0.4 ms: a state's compute takes
+    /// more than a 1 ms period once reads pile up.
+    struct SlowClock(u64);
+    impl firmware_sim::Clock for SlowClock {
+        fn now_ns(&mut self) -> u64 {
+            self.0 += 400_000;
+            self.0
+        }
+        fn wait_until(&mut self, d: u64) {
+            self.0 = self.0.max(d);
+        }
+    }
+    let cfg = Config::new(BASE, Bus::Classic);
+    let mut ctl = Controller::new(cfg, Ok(Linear::new(2)), None);
+    let mut bus = Loopback::default();
+    let layout = Layout::new(2, Bus::Classic).unwrap();
+    for seq in 0..3u8 {
+        for p in 0..2 {
+            let mut buf = [0u8; 64];
+            let data = layout.encode(seq, p, &[1.0, 1.0], &mut buf).unwrap();
+            bus.to_controller
+                .push_back(std_frame(Message::State.id(BASE), data))
+                .unwrap();
+        }
+    }
+    let mut n = 0;
+    run(&mut bus, &mut SlowClock(0), &mut ctl, || {
+        n += 1;
+        n > 3
+    });
+    let misses = ctl.report().counters.deadline_misses;
+    assert!(misses >= 1, "misses {misses}");
+    assert!(ctl.stats().count == 3 && ctl.stats().max_ns >= 400_000);
+}

@@ -1,0 +1,230 @@
+//! The DBC describing every frame of the protocol for one model, generated
+//! from the definitions in this module tree (ids, layout, value tables), so
+//! it matches any base id, dimension and bus.
+
+use core::fmt::{self, Write};
+
+use super::command::{Command, COMMAND_LEN};
+use super::status::{ControllerState, STATUS_LEN};
+use super::vector::{Bus, Layout, HEADER_LEN};
+use super::Message;
+
+/// Node name of the controller in the DBC.
+pub const CONTROLLER_NODE: &str = "NCDS";
+/// Node name of the host (robot) in the DBC.
+pub const HOST_NODE: &str = "HOST";
+/// DBC `VFrameFormat` value of a standard-id CAN FD frame.
+const FD_FRAME_FORMAT: u8 = 14;
+
+/// What the DBC is generated for.
+#[derive(Clone, Copy, Debug)]
+pub struct DbcSpec<'a> {
+    /// Base id of the controller's block.
+    pub base: u16,
+    /// Vector layout (dimension and bus).
+    pub layout: Layout,
+    /// Unit of the state components (velocity is `unit/s`).
+    pub unit: &'a str,
+    /// Lower state bounds (the controller rejects states outside).
+    pub lo: &'a [f32],
+    /// Upper state bounds.
+    pub hi: &'a [f32],
+    /// The model's id (payload CRC), written into a comment.
+    pub model_id: u32,
+}
+
+/// Range written for velocity components (informational).
+const VELOCITY_RANGE: f32 = 1.0e6;
+
+fn signal<W: Write>(
+    w: &mut W,
+    name: &str,
+    mux: &str,
+    start: usize,
+    bits: usize,
+    signed: bool,
+    range: (f64, f64),
+    unit: &str,
+    receiver: &str,
+) -> fmt::Result {
+    let sign = if signed { '-' } else { '+' };
+    writeln!(
+        w,
+        " SG_ {name}{mux} : {start}|{bits}@1{sign} (1,0) [{}|{}] \"{unit}\" {receiver}",
+        range.0, range.1
+    )
+}
+
+fn vector_message<W: Write>(
+    w: &mut W,
+    spec: &DbcSpec,
+    message: Message,
+    prefix: char,
+    unit: &str,
+    sender: &str,
+    receiver: &str,
+) -> fmt::Result {
+    let layout = &spec.layout;
+    writeln!(
+        w,
+        "BO_ {} {}: {} {sender}",
+        message.id(spec.base),
+        message.name(),
+        layout.frame_len()
+    )?;
+    signal(w, "seq", "", 0, 8, false, (0.0, 255.0), "", receiver)?;
+    let parts = (0.0, (layout.parts() - 1) as f64);
+    signal(w, "part", " M", 8, 8, false, parts, "", receiver)?;
+    for part in 0..layout.parts() {
+        for (slot, k) in layout.components(part).enumerate() {
+            let range = match message {
+                Message::State => (spec.lo[k] as f64, spec.hi[k] as f64),
+                _ => (-VELOCITY_RANGE as f64, VELOCITY_RANGE as f64),
+            };
+            let mut name = heapless::String::<8>::new();
+            write!(name, "{prefix}{}", k + 1)?;
+            let mut mux = heapless::String::<8>::new();
+            write!(mux, " m{part}")?;
+            let start = 8 * (HEADER_LEN + 4 * slot);
+            signal(w, &name, &mux, start, 32, true, range, unit, receiver)?;
+        }
+    }
+    writeln!(w)
+}
+
+/// Writes the DBC for `spec`.
+pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
+    let (c, h) = (CONTROLLER_NODE, HOST_NODE);
+    writeln!(w, "VERSION \"ncds-can-1\"\n\nNS_ :\n\tBA_\n\tBA_DEF_\n\tBA_DEF_DEF_\n\tCM_\n\tVAL_\n\tSIG_VALTYPE_\n\nBS_:\n\nBU_: {h} {c}\n")?;
+
+    let command = Message::Command.id(spec.base);
+    writeln!(w, "BO_ {command} COMMAND: {COMMAND_LEN} {h}")?;
+    signal(w, "command", "", 0, 8, false, (1.0, 4.0), "", c)?;
+    writeln!(w)?;
+
+    let mut vunit = heapless::String::<16>::new();
+    write!(vunit, "{}/s", spec.unit)?;
+    vector_message(w, spec, Message::State, 'x', spec.unit, h, c)?;
+    vector_message(w, spec, Message::Velocity, 'v', &vunit, c, h)?;
+
+    let status = Message::Status.id(spec.base);
+    writeln!(w, "BO_ {status} STATUS: {STATUS_LEN} {c}")?;
+    signal(w, "page", " M", 0, 8, false, (0.0, 3.0), "", h)?;
+    signal(w, "state", " m0", 8, 8, false, (0.0, 3.0), "", h)?;
+    signal(w, "detail", " m0", 16, 8, false, (0.0, 255.0), "", h)?;
+    signal(w, "heartbeat", " m0", 24, 8, false, (0.0, 255.0), "", h)?;
+    signal(
+        w,
+        "model_id",
+        " m0",
+        32,
+        32,
+        false,
+        (0.0, 4294967295.0),
+        "",
+        h,
+    )?;
+    let pages: [(&str, [&str; 3]); 3] = [
+        (" m1", ["bad_frames", "incomplete_vectors", "sequence_gaps"]),
+        (
+            " m2",
+            ["stale_input", "non_finite_input", "out_of_bounds_input"],
+        ),
+        (
+            " m3",
+            ["deadline_misses", "compute_us_last", "compute_us_max"],
+        ),
+    ];
+    for (mux, names) in pages {
+        for (i, name) in names.iter().enumerate() {
+            let unit = if name.starts_with("compute") {
+                "us"
+            } else {
+                ""
+            };
+            signal(
+                w,
+                name,
+                mux,
+                16 + 16 * i,
+                16,
+                false,
+                (0.0, 65535.0),
+                unit,
+                h,
+            )?;
+        }
+    }
+    writeln!(w)?;
+
+    writeln!(
+        w,
+        "CM_ \"NCDS controller at base id {:#x}, model id {:#010x}, dimension {}, {}.\";",
+        spec.base,
+        spec.model_id,
+        spec.layout.dim(),
+        if spec.layout.bus() == Bus::Fd {
+            "CAN FD"
+        } else {
+            "classic CAN"
+        }
+    )?;
+    writeln!(
+        w,
+        "CM_ BO_ {} \"VELOCITY.seq is the seq of the STATE it answers.\";",
+        Message::Velocity.id(spec.base)
+    )?;
+    writeln!(w, "BA_DEF_ BO_ \"VFrameFormat\" ENUM \"StandardCAN\",\"ExtendedCAN\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"StandardCAN_FD\",\"ExtendedCAN_FD\";")?;
+    writeln!(w, "BA_DEF_DEF_ \"VFrameFormat\" \"StandardCAN\";")?;
+    if spec.layout.bus() == Bus::Fd {
+        for m in [Message::State, Message::Velocity] {
+            writeln!(
+                w,
+                "BA_ \"VFrameFormat\" BO_ {} {FD_FRAME_FORMAT};",
+                m.id(spec.base)
+            )?;
+        }
+    }
+    write!(w, "VAL_ {command} command")?;
+    for cmd in Command::ALL {
+        write!(w, " {} \"{}\"", cmd as u8, cmd.name())?;
+    }
+    writeln!(w, " ;")?;
+    write!(w, "VAL_ {status} state")?;
+    for s in ControllerState::ALL {
+        write!(w, " {} \"{}\"", s as u8, s.name())?;
+    }
+    writeln!(w, " ;")?;
+    for (m, prefix) in [(Message::State, 'x'), (Message::Velocity, 'v')] {
+        for k in 0..spec.layout.dim() {
+            writeln!(w, "SIG_VALTYPE_ {} {prefix}{} : 1;", m.id(spec.base), k + 1)?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dbc_names_every_component_once() {
+        let layout = Layout::new(3, Bus::Classic).unwrap();
+        let spec = DbcSpec {
+            base: 0x120,
+            layout,
+            unit: "mm",
+            lo: &[-1.0, -2.0, -3.0],
+            hi: &[1.0, 2.0, 3.0],
+            model_id: 7,
+        };
+        let mut s = std::string::String::new();
+        write_dbc(&mut s, &spec).unwrap();
+        assert!(s.contains("BO_ 289 STATE: 6 HOST"));
+        assert!(s.contains(" SG_ x3 m2 : 16|32@1- (1,0) [-3|3] \"mm\" NCDS"));
+        assert!(s.contains(" SG_ v1 m0 : 16|32@1- (1,0) [-1000000|1000000] \"mm/s\" HOST"));
+        assert!(s.contains("BO_ 288 COMMAND: 1 HOST"));
+        assert_eq!(s.matches("\nSIG_VALTYPE_ ").count(), 6);
+        assert!(!s.contains("BA_ \"VFrameFormat\""));
+    }
+}
