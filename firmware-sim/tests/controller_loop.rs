@@ -113,11 +113,10 @@ impl Rig {
     /// Runs the loop for `periods` loop periods; returns how it exited.
     fn step(&mut self, periods: usize) -> Exit {
         let mut n = 0;
-        let exit = run(&mut self.bus, &mut self.clock, &mut self.ctl, || {
+        run(&mut self.bus, &mut self.clock, &mut self.ctl, || {
             n += 1;
             n > periods
-        });
-        exit
+        })
     }
 
     /// Velocity answers sent since the last call, `(seq, vector)`; status

@@ -5,7 +5,7 @@
 use core::fmt::{self, Write};
 
 use super::command::{Command, COMMAND_LEN};
-use super::status::{ControllerState, STATUS_LEN};
+use super::status::{ControllerState, STATUS_LEN, STATUS_PAGES};
 use super::vector::{Bus, Layout, HEADER_LEN};
 use super::Message;
 
@@ -36,23 +36,39 @@ pub struct DbcSpec<'a> {
 /// Range written for velocity components (informational).
 const VELOCITY_RANGE: f32 = 1.0e6;
 
-fn signal<W: Write>(
-    w: &mut W,
-    name: &str,
-    mux: &str,
+/// One `SG_` line.
+struct Signal<'s> {
+    name: &'s str,
+    /// `""`, `" M"` (multiplexer) or `" m<k>"` (multiplexed by value k).
+    mux: &'s str,
     start: usize,
     bits: usize,
     signed: bool,
     range: (f64, f64),
-    unit: &str,
-    receiver: &str,
-) -> fmt::Result {
-    let sign = if signed { '-' } else { '+' };
-    writeln!(
-        w,
-        " SG_ {name}{mux} : {start}|{bits}@1{sign} (1,0) [{}|{}] \"{unit}\" {receiver}",
-        range.0, range.1
-    )
+    unit: &'s str,
+}
+
+impl Signal<'_> {
+    fn unsigned<'s>(name: &'s str, mux: &'s str, start: usize, bits: usize) -> Signal<'s> {
+        Signal {
+            name,
+            mux,
+            start,
+            bits,
+            signed: false,
+            range: (0.0, ((1u64 << bits) - 1) as f64),
+            unit: "",
+        }
+    }
+
+    fn write<W: Write>(&self, w: &mut W, receiver: &str) -> fmt::Result {
+        let sign = if self.signed { '-' } else { '+' };
+        writeln!(
+            w,
+            " SG_ {}{} : {}|{}@1{sign} (1,0) [{}|{}] \"{}\" {receiver}",
+            self.name, self.mux, self.start, self.bits, self.range.0, self.range.1, self.unit
+        )
+    }
 }
 
 fn vector_message<W: Write>(
@@ -72,9 +88,12 @@ fn vector_message<W: Write>(
         message.name(),
         layout.frame_len()
     )?;
-    signal(w, "seq", "", 0, 8, false, (0.0, 255.0), "", receiver)?;
-    let parts = (0.0, (layout.parts() - 1) as f64);
-    signal(w, "part", " M", 8, 8, false, parts, "", receiver)?;
+    Signal::unsigned("seq", "", 0, 8).write(w, receiver)?;
+    let part = Signal {
+        range: (0.0, (layout.parts() - 1) as f64),
+        ..Signal::unsigned("part", " M", 8, 8)
+    };
+    part.write(w, receiver)?;
     for part in 0..layout.parts() {
         for (slot, k) in layout.components(part).enumerate() {
             let range = match message {
@@ -86,7 +105,16 @@ fn vector_message<W: Write>(
             let mut mux = heapless::String::<8>::new();
             write!(mux, " m{part}")?;
             let start = 8 * (HEADER_LEN + 4 * slot);
-            signal(w, &name, &mux, start, 32, true, range, unit, receiver)?;
+            let sig = Signal {
+                name: &name,
+                mux: &mux,
+                start,
+                bits: 32,
+                signed: true,
+                range,
+                unit,
+            };
+            sig.write(w, receiver)?;
         }
     }
     writeln!(w)
@@ -99,7 +127,11 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
 
     let command = Message::Command.id(spec.base);
     writeln!(w, "BO_ {command} COMMAND: {COMMAND_LEN} {h}")?;
-    signal(w, "command", "", 0, 8, false, (1.0, 4.0), "", c)?;
+    let command_sig = Signal {
+        range: (1.0, Command::ALL.len() as f64),
+        ..Signal::unsigned("command", "", 0, 8)
+    };
+    command_sig.write(w, c)?;
     writeln!(w)?;
 
     let mut vunit = heapless::String::<16>::new();
@@ -109,21 +141,19 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
 
     let status = Message::Status.id(spec.base);
     writeln!(w, "BO_ {status} STATUS: {STATUS_LEN} {c}")?;
-    signal(w, "page", " M", 0, 8, false, (0.0, 3.0), "", h)?;
-    signal(w, "state", " m0", 8, 8, false, (0.0, 3.0), "", h)?;
-    signal(w, "detail", " m0", 16, 8, false, (0.0, 255.0), "", h)?;
-    signal(w, "heartbeat", " m0", 24, 8, false, (0.0, 255.0), "", h)?;
-    signal(
-        w,
-        "model_id",
-        " m0",
-        32,
-        32,
-        false,
-        (0.0, 4294967295.0),
-        "",
-        h,
-    )?;
+    let page = Signal {
+        range: (0.0, (STATUS_PAGES - 1) as f64),
+        ..Signal::unsigned("page", " M", 0, 8)
+    };
+    page.write(w, h)?;
+    let state = Signal {
+        range: (0.0, (ControllerState::ALL.len() - 1) as f64),
+        ..Signal::unsigned("state", " m0", 8, 8)
+    };
+    state.write(w, h)?;
+    Signal::unsigned("detail", " m0", 16, 8).write(w, h)?;
+    Signal::unsigned("heartbeat", " m0", 24, 8).write(w, h)?;
+    Signal::unsigned("model_id", " m0", 32, 32).write(w, h)?;
     let pages: [(&str, [&str; 3]); 3] = [
         (" m1", ["bad_frames", "incomplete_vectors", "sequence_gaps"]),
         (
@@ -142,17 +172,11 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
             } else {
                 ""
             };
-            signal(
-                w,
-                name,
-                mux,
-                16 + 16 * i,
-                16,
-                false,
-                (0.0, 65535.0),
+            let sig = Signal {
                 unit,
-                h,
-            )?;
+                ..Signal::unsigned(name, mux, 16 + 16 * i, 16)
+            };
+            sig.write(w, h)?;
         }
     }
     writeln!(w)?;
