@@ -11,3 +11,6 @@ if ! rustup target list --installed | grep -qx thumbv7em-none-eabihf; then
 fi
 rustup component list --installed | grep -q '^clippy' || rustup component add clippy
 rustup component list --installed | grep -q '^rustfmt' || rustup component add rustfmt
+# The vcan rig (QEMU, busybox, cpio, can-utils, kernel + initramfs) and the
+# Python test environment (python-can, cantools, pytest).
+tests/vcan/setup

@@ -11,9 +11,9 @@ use firmware_sim::controller::ComputeStats;
 use firmware_sim::{run as run_loop, with_model, Clock, Config, Controller, Exit, Policy};
 use ncds_embedded::blob::AlignedBytes;
 use ncds_embedded::can::status::FaultCode;
-use ncds_embedded::can::{Bus, StatusReport};
+use ncds_embedded::can::{Bus, StatusReport, ID_BLOCK};
 use ncds_embedded::Model;
-use socketcan::{CanFdSocket, CanSocket, Socket};
+use socketcan::{CanFdSocket, CanFilter, CanSocket, Socket, SocketOptions};
 
 use crate::cli::RunArgs;
 
@@ -64,13 +64,25 @@ pub fn run(a: &RunArgs) -> Result<i32> {
         let mut sock = CanFdSocket::open(iface)
             .with_context(|| format!("{iface}: cannot open CAN FD socket"))?;
         sock.set_nonblocking(true)?;
+        sock.set_filters(&block_filters(a.base_id))?;
         serve(&mut sock, image, cfg, &stop)
     } else {
         let mut sock =
             CanSocket::open(iface).with_context(|| format!("{iface}: cannot open CAN socket"))?;
         sock.set_nonblocking(true)?;
+        sock.set_filters(&block_filters(a.base_id))?;
         serve(&mut sock, image, cfg, &stop)
     }
+}
+
+/// Acceptance filters for the controller's id block (standard ids only, data
+/// and remote frames), as an MCU's CAN peripheral would be configured: other
+/// nodes' traffic never reaches the loop.
+fn block_filters(base: u16) -> Vec<CanFilter> {
+    const EFF_FLAG: u32 = 0x8000_0000;
+    (0..ID_BLOCK)
+        .map(|k| CanFilter::new((base + k) as u32, 0x7FF | EFF_FLAG))
+        .collect()
 }
 
 fn serve<C: embedded_can::nb::Can>(

@@ -1,0 +1,149 @@
+"""Fixtures of the hardware-in-the-loop suite: the trained model, its DBC,
+the firmware process on vcan0 and a client on the bus.
+
+Run inside the vcan VM: `tests/hil/run` (or `tests/vcan/run python3 -m
+pytest tests/hil`), with NCDS_HIL_MODEL naming a trained blob and
+NCDS_HIL_SHAPE its LASA shape."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from ncds_can import Client, open_bus  # noqa: E402
+
+BASE = 0x120
+
+
+def pytest_configure(config):
+    if not os.environ.get("NCDS_IN_VM"):
+        raise pytest.UsageError("the HIL suite needs vcan0: run it through tests/hil/run")
+
+
+@pytest.fixture(scope="session")
+def model() -> Path:
+    path = os.environ.get("NCDS_HIL_MODEL")
+    if not path or not Path(path).is_file():
+        raise pytest.UsageError(f"NCDS_HIL_MODEL must name a trained model (got {path!r})")
+    return Path(path).resolve()
+
+
+@pytest.fixture(scope="session")
+def load_model() -> Path:
+    path = os.environ.get("NCDS_HIL_LOAD_MODEL")
+    if not path or not Path(path).is_file():
+        raise pytest.UsageError(f"NCDS_HIL_LOAD_MODEL must name a trained model (got {path!r})")
+    return Path(path).resolve()
+
+
+@pytest.fixture(scope="session")
+def shape() -> str:
+    return os.environ.get("NCDS_HIL_SHAPE", "Sshape")
+
+
+@pytest.fixture(scope="session")
+def out_dir() -> Path:
+    d = Path(os.environ.get("NCDS_HIL_OUT", "hil-out")).resolve()
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def _dbc(model: Path, out: Path, fd: bool) -> Path:
+    args = ["firmware-sim", "dbc", "--image", str(model), "--base-id", hex(BASE), "-o", str(out)]
+    if fd:
+        args.append("--fd")
+    subprocess.run(args, check=True)
+    return out
+
+
+@pytest.fixture(scope="session")
+def dbc(model, out_dir) -> Path:
+    return _dbc(model, out_dir / "ncds-classic.dbc", fd=False)
+
+
+@pytest.fixture(scope="session")
+def dbc_fd(model, out_dir) -> Path:
+    return _dbc(model, out_dir / "ncds-fd.dbc", fd=True)
+
+
+@pytest.fixture(scope="session")
+def reference(model, shape, out_dir):
+    """`ncds-train rollout` from the demo starts: {start: [[x...], ...]} and dt."""
+    path = out_dir / "rollout-reference.csv"
+    dt = 0.02
+    subprocess.run(
+        ["ncds-train", "rollout", str(model), "--lasa", shape, "--dt", str(dt), "-o", str(path)],
+        check=True,
+    )
+    trajs: dict[int, list[list[float]]] = {}
+    with open(path) as f:
+        for row in csv.DictReader(f):
+            xs = [float(v) for k, v in row.items() if k.startswith("x")]
+            trajs.setdefault(int(row["start"]), []).append(xs)
+    return trajs, dt
+
+
+@pytest.fixture
+def bus():
+    b = open_bus(BASE)
+    yield b
+    b.shutdown()
+
+
+class Firmware:
+    """A running `firmware-sim` process and its stderr log."""
+
+    def __init__(self, proc: subprocess.Popen, log: Path):
+        self.proc, self.log = proc, log
+
+    def stderr(self) -> str:
+        return self.log.read_text()
+
+
+@pytest.fixture
+def firmware(out_dir, request):
+    """Factory: `with firmware(image, client, fd=False, timeout_ms=2000) as fw:` starts
+    the controller on vcan0 and checks on exit that it is still alive and
+    shuts down cleanly on SIGTERM."""
+
+    @contextmanager
+    def start(image: Path, client: Client, fd: bool = False, timeout_ms: int = 2000, expect_exit=None):
+        log = out_dir / f"firmware-{request.node.name}.log"
+        args = [
+            "firmware-sim", "--can", "vcan0", "--image", str(image),
+            "--base-id", hex(BASE), "--timeout-ms", str(timeout_ms),
+        ]
+        if fd:
+            args.append("--fd")
+        with open(log, "w") as err:
+            proc = subprocess.Popen(args, stderr=err)
+        fw = Firmware(proc, log)
+        try:
+            client.status(timeout=30, bursts=1)  # booted: its first STATUS is on the bus
+            yield fw
+            if expect_exit is None:
+                assert proc.poll() is None, f"firmware died:\n{fw.stderr()}"
+                proc.send_signal(signal.SIGTERM)
+                assert proc.wait(timeout=20) == 0, fw.stderr()
+            else:
+                assert proc.wait(timeout=20) == expect_exit, fw.stderr()
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+        time.sleep(0.05)
+
+    return start

@@ -1,0 +1,230 @@
+"""A host-side client of the NCDS controller, written from
+docs/can-protocol.md and the DBC that `firmware-sim dbc` generates: every
+frame is encoded and decoded through the DBC with cantools."""
+
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass, field
+
+import can
+import cantools
+
+#: Ids a controller owns, from its base id (docs/can-protocol.md).
+ID_BLOCK = 8
+STATUS_PAGES = 4
+COUNTERS = (
+    "bad_frames",
+    "incomplete_vectors",
+    "sequence_gaps",
+    "stale_input",
+    "non_finite_input",
+    "out_of_bounds_input",
+    "deadline_misses",
+)
+
+
+@dataclass
+class Status:
+    """One consistent STATUS burst (pages 0..3)."""
+
+    state: str
+    detail: int
+    heartbeat: int
+    model_id: int
+    counters: dict = field(default_factory=dict)
+    compute_us_last: int = 0
+    compute_us_max: int = 0
+
+
+class VectorMessage:
+    """STATE or VELOCITY: the parts and their components, from the DBC."""
+
+    def __init__(self, msg: cantools.database.Message, prefix: str):
+        self.msg = msg
+        self.parts: dict[int, list[str]] = {}
+        for sig in msg.signals:
+            if re.fullmatch(prefix + r"\d+", sig.name):
+                (part,) = sig.multiplexer_ids
+                self.parts.setdefault(part, []).append(sig.name)
+        self.names = sorted(
+            (n for ns in self.parts.values() for n in ns), key=lambda n: int(n[1:])
+        )
+        self.dim = len(self.names)
+
+    def frames(self, seq: int, values) -> list[can.Message]:
+        out = []
+        for part in sorted(self.parts):
+            sig = {"seq": seq, "part": part}
+            for name in self.parts[part]:
+                sig[name] = float(values[int(name[1:]) - 1])
+            data = self.msg.encode(sig, strict=False, padding=True)
+            out.append(
+                can.Message(
+                    arbitration_id=self.msg.frame_id,
+                    data=data,
+                    is_extended_id=False,
+                    is_fd=self.msg.is_fd,
+                )
+            )
+        return out
+
+
+class Client:
+    """Talks to one controller on `bus` as described by the DBC `dbc_path`."""
+
+    def __init__(self, bus: can.BusABC, dbc_path: str):
+        self.bus = bus
+        self.db = cantools.database.load_file(dbc_path)
+        self.state_msg = VectorMessage(self.db.get_message_by_name("STATE"), "x")
+        self.vel_msg = VectorMessage(self.db.get_message_by_name("VELOCITY"), "v")
+        self.status_msg = self.db.get_message_by_name("STATUS")
+        self.command_msg = self.db.get_message_by_name("COMMAND")
+        self.base = self.command_msg.frame_id
+        self.dim = self.state_msg.dim
+        sigs = {s.name: s for s in self.state_msg.msg.signals}
+        #: State bounds from the DBC's signal ranges (the controller rejects states outside).
+        self.bounds = [(sigs[n].minimum, sigs[n].maximum) for n in self.state_msg.names]
+        self.pending: dict[int, dict] = {}
+        self.pages: dict[int, dict] = {}
+        self.last_status: Status | None = None
+        self.statuses_seen = 0
+        self.captured: list[can.Message] = []
+        self.capture = False
+        self.received_at: dict[int, float] = {}
+
+    # -- sending ---------------------------------------------------------
+    def send(self, msg: can.Message):
+        if self.capture:
+            self.captured.append(msg)
+        self.bus.send(msg)
+
+    def send_state(self, seq: int, x, order=None, drop=()):
+        frames = self.state_msg.frames(seq, x)
+        idx = list(range(len(frames))) if order is None else order
+        for i in idx:
+            if i not in drop:
+                self.send(frames[i])
+
+    def command(self, name: str):
+        data = self.command_msg.encode({"command": name})
+        self.send(can.Message(arbitration_id=self.base, data=data, is_extended_id=False))
+
+    # -- receiving -------------------------------------------------------
+    def _absorb(self, m: can.Message):
+        """Folds one received frame into the client's view; returns a
+        completed velocity `(seq, [v...])` or None."""
+        if self.capture:
+            self.captured.append(m)
+        if m.arbitration_id == self.status_msg.frame_id:
+            sig = self.status_msg.decode(m.data, decode_choices=False)
+            page = sig["page"]
+            if page == 0:
+                self.pages = {0: sig}
+            elif page - 1 in self.pages:
+                self.pages[page] = sig
+            if len(self.pages) == STATUS_PAGES:
+                p = self.pages
+                names = {0: "booting", 1: "running", 2: "holding", 3: "fault"}
+                self.last_status = Status(
+                    state=names[p[0]["state"]],
+                    detail=p[0]["detail"],
+                    heartbeat=p[0]["heartbeat"],
+                    model_id=p[0]["model_id"],
+                    counters={k: int(v) for pg in (1, 2, 3) for k, v in p[pg].items() if k in COUNTERS},
+                    compute_us_last=int(p[3]["compute_us_last"]),
+                    compute_us_max=int(p[3]["compute_us_max"]),
+                )
+                self.statuses_seen += 1
+                self.pages = {}
+            return None
+        if m.arbitration_id == self.vel_msg.msg.frame_id:
+            sig = self.vel_msg.msg.decode(m.data, decode_choices=False)
+            seq = sig["seq"]
+            got = self.pending.setdefault(seq, {})
+            for name in self.vel_msg.parts[sig["part"]]:
+                got[name] = sig[name]
+            if len(got) == self.vel_msg.dim:
+                del self.pending[seq]
+                return seq, [got[n] for n in self.vel_msg.names]
+        return None
+
+    def poll(self, timeout: float):
+        """Receives one frame (or none within `timeout`); returns a completed velocity or None."""
+        m = self.bus.recv(timeout)
+        if m is None:
+            return None
+        return self._absorb(m)
+
+    def velocity(self, seq: int, timeout: float = 5.0):
+        """Waits for the complete VELOCITY answering `seq`."""
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            got = self.poll(left)
+            if got is not None and got[0] == seq:
+                return got[1]
+        raise TimeoutError(f"no VELOCITY for seq {seq} within {timeout} s")
+
+    def expect_silence(self, seconds: float):
+        """Asserts no VELOCITY completes for `seconds`; returns statuses seen."""
+        deadline = time.monotonic() + seconds
+        while (left := deadline - time.monotonic()) > 0:
+            got = self.poll(left)
+            assert got is None, f"unexpected VELOCITY {got}"
+
+    def status(self, timeout: float = 5.0, bursts: int = 2) -> Status:
+        """A status burst begun after this call: waits for `bursts` new ones."""
+        target = self.statuses_seen + bursts
+        deadline = time.monotonic() + timeout
+        while self.statuses_seen < target:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError("no STATUS burst")
+            self.poll(left)
+        return self.last_status
+
+    def wait_state(self, state: str, timeout: float = 5.0) -> Status:
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"controller never reported {state}")
+            seen = self.statuses_seen
+            self.poll(left)
+            if self.statuses_seen > seen and self.last_status.state == state:
+                return self.last_status
+
+
+def open_bus(base: int, channel: str = "vcan0") -> can.BusABC:
+    """A bus that only receives what the controller at `base` sends
+    (VELOCITY = base+2, STATUS = base+3), so other traffic cannot fill its
+    receive buffer."""
+    ids = (base + 2, base + 3)
+    return can.Bus(
+        interface="socketcan",
+        channel=channel,
+        fd=True,
+        receive_own_messages=False,
+        can_filters=[{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids],
+    )
+
+
+def closed_loop(client: Client, x0, dt: float, steps: int, seq0: int = 0, push=None):
+    """Plays the robot in lock-step: send the f32 state, wait for the
+    velocity, integrate `x += dt * v` in f64 (the integrator of
+    `ncds-train rollout`). `push = (step, fn)` replaces the state by
+    `fn(x)` before that step. Returns (trajectory, [(state, velocity)])."""
+    x = [float(c) for c in x0]
+    traj = [list(x)]
+    pairs = []
+    for k in range(steps):
+        if push is not None and k == push[0]:
+            x = push[1](x)
+        seq = (seq0 + k) % 256
+        client.send_state(seq, x)
+        v = client.velocity(seq)
+        pairs.append((list(x), v))
+        x = [a + dt * b for a, b in zip(x, v)]
+        traj.append(list(x))
+    return traj, pairs

@@ -1,0 +1,196 @@
+"""Faults a bus and a host inflict: lost, corrupted and reordered frames,
+bad states, a silent host, commands and a bad flash image. The controller
+never dies and every status counter equals what was injected."""
+
+from __future__ import annotations
+
+import random
+import shutil
+import time
+
+import can
+import pytest
+
+from conftest import BASE
+from ncds_can import Client
+
+X = [-20.0, 15.0]  # a state well inside the bounds of any LASA model
+
+
+def zero_counters(**nonzero):
+    from ncds_can import COUNTERS
+
+    out = {k: 0 for k in COUNTERS}
+    out.update(nonzero)
+    out.pop("deadline_misses")
+    return out
+
+
+def counters(status):
+    c = dict(status.counters)
+    c.pop("deadline_misses")  # timing-dependent on a shared emulated CPU: reported, not asserted
+    return c
+
+
+def raw(id_, data, fd=False, remote=False, ext=False):
+    return can.Message(arbitration_id=id_, data=data, is_fd=fd, is_remote_frame=remote, is_extended_id=ext)
+
+
+def test_ten_percent_of_state_frames_dropped(model, dbc, bus, firmware):
+    client = Client(bus, str(dbc))
+    rng = random.Random(7)
+    parts = len(client.state_msg.parts)
+    incomplete = gaps = answered = 0
+    last_complete = None
+    with firmware(model, client, timeout_ms=2000):
+        for n in range(600):
+            seq = n % 256
+            drop = {p for p in range(parts) if rng.random() < 0.10}
+            client.send_state(seq, X, drop=drop)
+            if len(drop) == 0:
+                client.velocity(seq)
+                answered += 1
+                if last_complete is not None:
+                    gaps += (n - last_complete - 1)
+                last_complete = n
+            elif len(drop) < parts:
+                incomplete += 1  # abandoned when the next seq's first frame arrives
+        # The last vector may still be pending: one more complete one closes it.
+        client.send_state(600 % 256, X)
+        client.velocity(600 % 256)
+        gaps += 600 - last_complete - 1
+        st = client.status()
+    assert incomplete > 20 and gaps >= incomplete
+    assert counters(st) == zero_counters(incomplete_vectors=incomplete, sequence_gaps=gaps)
+
+
+def test_corrupted_frames_are_counted_and_ignored(model, dbc, bus, firmware):
+    client = Client(bus, str(dbc))
+    state_id = BASE + 1
+    good = client.state_msg.frames(3, X)
+    length = len(good[0].data)
+    corrupt = [
+        raw(state_id, bytes(good[0].data[: length - 1])),          # bad length
+        raw(state_id, bytes([3, 9]) + bytes(good[0].data[2:])),     # bad part index
+        raw(BASE + 5, b"\x00" * 8),                                 # reserved id of the block
+        raw(BASE + 7, b"\x01"),                                     # reserved id of the block
+        raw(BASE + 2, b"\x00" * length),                            # VELOCITY sent to the controller
+        raw(state_id, b"", remote=True),                            # remote frame
+        raw(BASE, b"\x2a"),                                         # unknown command
+        raw(BASE, b"\x01\x00"),                                     # command with bad length
+    ]
+    foreign = [
+        raw(BASE - 1, b"\x00" * 8),  # other nodes' ids: ignored, not counted
+        raw(BASE + 8, b"\x01"),
+        raw(0x1FFFF, b"\x01" * 6, ext=True),
+        # An FD frame never reaches a classic-CAN controller (SocketCAN does
+        # not deliver it to a classic socket; on a classic bus it is an error frame).
+        raw(state_id, bytes(good[0].data) + b"\x00" * 6, fd=True),
+    ]
+    with firmware(model, client):
+        for m in corrupt + foreign:
+            client.send(m)
+        client.send_state(3, X)
+        client.velocity(3)
+        st = client.status()
+    assert st.state == "running"
+    assert counters(st) == zero_counters(bad_frames=len(corrupt))
+
+
+def test_parts_out_of_order_and_interleaved_bad_frames(model, dbc, bus, firmware):
+    client = Client(bus, str(dbc))
+    parts = len(client.state_msg.parts)
+    with firmware(model, client):
+        for seq in range(50):
+            client.send_state(seq, X, order=list(reversed(range(parts))))
+            assert client.velocity(seq) is not None
+        st = client.status()
+    assert counters(st) == zero_counters()
+
+
+def test_non_finite_and_out_of_bounds_states(model, dbc, bus, firmware):
+    client = Client(bus, str(dbc))
+    bad = [
+        ([float("nan"), 0.0], "non_finite_input"),
+        ([0.0, float("inf")], "non_finite_input"),
+        ([float("-inf"), float("nan")], "non_finite_input"),
+        ([1e6, 0.0], "out_of_bounds_input"),
+        ([0.0, -1e6], "out_of_bounds_input"),
+    ]
+    with firmware(model, client):
+        for seq, (x, _) in enumerate(bad):
+            client.send_state(seq, x)
+        client.expect_silence(0.3)
+        client.send_state(len(bad), X)
+        client.velocity(len(bad))
+        st = client.status()
+    assert st.state == "running"
+    assert counters(st) == zero_counters(non_finite_input=3, out_of_bounds_input=2)
+
+
+def test_silent_host_holds_with_zero_velocity_then_resumes(model, dbc, bus, firmware):
+    client = Client(bus, str(dbc))
+    timeout_ms = 200
+    with firmware(model, client, timeout_ms=timeout_ms):
+        client.send_state(10, X)
+        v = client.velocity(10)
+        assert any(c != 0 for c in v)
+        sent = time.monotonic()
+        zero = client.velocity(10, timeout=10)  # the hold answer names the last state
+        waited = time.monotonic() - sent
+        assert zero == [0.0] * client.dim
+        st = client.wait_state("holding")
+        assert st.detail == 2  # HOLD_STALE
+        assert waited >= timeout_ms / 1000 * 0.9, f"held after {waited:.3f} s"
+        client.send_state(11, X)
+        assert client.velocity(11) == v
+        st = client.wait_state("running")
+    assert counters(st) == zero_counters(stale_input=1)
+    print(f"zero velocity {waited * 1000:.0f} ms after the last state (timeout {timeout_ms} ms)")
+
+
+def test_hold_resume_and_stop_commands(model, dbc, bus, firmware):
+    client = Client(bus, str(dbc))
+    with firmware(model, client, expect_exit=0):
+        client.send_state(0, X)
+        v = client.velocity(0)
+        client.command("hold")
+        client.send_state(1, X)
+        assert client.velocity(1) == [0.0] * client.dim
+        assert client.wait_state("holding").detail == 1  # HOLD_COMMANDED
+        client.command("resume")
+        client.send_state(2, X)
+        assert client.velocity(2) == v
+        client.command("stop")
+
+
+@pytest.mark.parametrize("defect", ["payload-crc", "truncated", "missing"])
+def test_bad_flash_image_is_refused_and_reported(model, dbc, bus, firmware, out_dir, defect):
+    client = Client(bus, str(dbc))
+    image = out_dir / f"bad-{defect}.ncds"
+    blob = bytearray(model.read_bytes())
+    if defect == "payload-crc":
+        blob[-3] ^= 0x40
+        image.write_bytes(blob)
+        detail, words = 10, "CRC"
+    elif defect == "truncated":
+        image.write_bytes(blob[: len(blob) // 2])
+        detail, words = 1, "truncated"
+    else:
+        image.unlink(missing_ok=True)
+        detail, words = 100, "cannot read"
+    with firmware(image, client, expect_exit=0) as fw:
+        st = client.wait_state("fault")
+        assert (st.detail, st.model_id) == (detail, 0)
+        client.send_state(0, X)
+        client.expect_silence(0.3)
+        # A good image flashed in place and a reload bring it up.
+        shutil.copy(model, image)
+        client.command("reload")
+        st = client.wait_state("running", timeout=20)
+        assert st.model_id != 0
+        client.send_state(1, X)
+        client.velocity(1)
+        client.command("stop")
+    log = fw.stderr()
+    assert str(image) in log and words in log, log

@@ -1,0 +1,121 @@
+"""Load: states at 1 kHz for 10 s while a second sender floods the bus with
+unrelated frames. No answer may be lost; round-trip times and the
+firmware's compute time are reported (printed and written to
+load-report.json), not asserted.
+
+Python in the emulated VM cannot keep a 1 ms grid itself, so both senders
+are kernel-timed by the SocketCAN broadcast manager (BCM): the states as
+one CAN FD frame each (seq 0..255 cycling, exactly 10 000 frames), the
+flood as classic frames on ids outside the controller's block. Traffic is
+recorded by `candump` (kernel timestamps) and analysed afterwards."""
+
+from __future__ import annotations
+
+import json
+import socket
+import statistics
+import struct
+import subprocess
+import time
+
+from conftest import BASE
+from ncds_can import Client
+
+RATE_HZ = 1000
+SECONDS = 10
+FLOOD_HZ = 2000
+FLOOD_IDS = (0x050, 0x7FF)  # below and above the block 0x120..0x127
+X = [-20.0, 15.0]
+
+TX_SETUP, SETTIMER, STARTTIMER, CAN_FD_FRAME = 1, 0x0001, 0x0002, 0x0800
+
+
+def bcm_task(frames, interval_us: int, count: int, fd: bool):
+    """Starts a kernel-timed cyclic send of `frames` (one per interval,
+    cycling) for `count` frames; returns the socket (close to stop)."""
+    s = socket.socket(socket.AF_CAN, socket.SOCK_DGRAM, socket.CAN_BCM)
+    s.connect(("vcan0",))
+    flags = SETTIMER | STARTTIMER | (CAN_FD_FRAME if fd else 0)
+    head = struct.pack("=IIIxxxxqqqqII", TX_SETUP, flags, count, 0, interval_us, 0, 0, frames[0][0], len(frames))
+    body = b""
+    for can_id, data in frames:
+        if fd:
+            body += struct.pack("=IBBxx64s", can_id, len(data), 0, data)
+        else:
+            body += struct.pack("=IBxxx8s", can_id, len(data), data)
+    s.send(head + body)
+    return s
+
+
+def parse_candump(path):
+    """(timestamp, id, data) of every frame of a `candump -L` log."""
+    out = []
+    for line in open(path):
+        ts, _iface, frame = line.split()[:3]
+        if "##" in frame:
+            cid, rest = frame.split("##")
+            data = bytes.fromhex(rest[1:])
+        else:
+            cid, rest = frame.split("#")
+            data = bytes.fromhex(rest)
+        out.append((float(ts.strip("()")), int(cid, 16), data))
+    return out
+
+
+def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_dir):
+    dbc = out_dir / "load-tiny-fd.dbc"
+    subprocess.run(
+        ["firmware-sim", "dbc", "--image", str(load_model), "--base-id", hex(BASE), "--fd", "-o", str(dbc)],
+        check=True,
+    )
+    client = Client(bus, str(dbc))
+    assert len(client.state_msg.parts) == 1
+    total = RATE_HZ * SECONDS
+    states = [(BASE + 1, bytes(client.state_msg.frames(seq, [X[0] + 0.01 * seq, X[1]])[0].data)) for seq in range(256)]
+    flood = [(FLOOD_IDS[i % 2], i.to_bytes(8, "little")) for i in range(256)]
+    log = out_dir / "load-capture.log"
+    # A timeout longer than the run: no hold answer after the last state.
+    with firmware(load_model, client, fd=True, timeout_ms=60_000) as fw:
+        with open(log, "w") as f:
+            dump = subprocess.Popen(["candump", "-L", "-r", "8000000", f"vcan0,{BASE:03X}:7F8"], stdout=f)
+        time.sleep(0.5)
+        flooder = bcm_task(flood, 1_000_000 // FLOOD_HZ, FLOOD_HZ * (SECONDS + 2), fd=False)
+        sender = bcm_task(states, 1_000_000 // RATE_HZ, total, fd=True)
+        time.sleep(SECONDS + 3)
+        sender.close()
+        flooder.close()
+        dump.terminate()
+        dump.wait()
+        while client.poll(0.2) is not None or client.bus.recv(0) is not None:
+            pass
+        st = client.status()
+        stderr = fw.stderr
+    frames = parse_candump(log)
+    sent = [(t, d[0]) for t, i, d in frames if i == BASE + 1]
+    answers = [(t, d[0]) for t, i, d in frames if i == BASE + 2]
+    # Lock the k-th answer to the k-th state: the controller answers in order.
+    rtts = [(ta - ts) * 1000 for (ts, ss), (ta, sa) in zip(sent, answers) if ss == sa]
+    in_order = all(ss == sa for (_, ss), (_, sa) in zip(sent, answers))
+    rtts.sort()
+    report = {
+        "states_sent": len(sent),
+        "answers": len(answers),
+        "answers_in_order": in_order,
+        "state_rate_hz": RATE_HZ,
+        "flood_rate_hz": FLOOD_HZ,
+        "flood_ids": [hex(i) for i in FLOOD_IDS],
+        "rtt_ms_p50": round(statistics.median(rtts), 3) if rtts else None,
+        "rtt_ms_p99": round(rtts[int(0.99 * (len(rtts) - 1))], 3) if rtts else None,
+        "rtt_ms_max": round(rtts[-1], 3) if rtts else None,
+        "firmware_compute_us_last": st.compute_us_last,
+        "firmware_compute_us_max": st.compute_us_max,
+        "counters": st.counters,
+    }
+    (out_dir / "load-report.json").write_text(json.dumps(report, indent=2))
+    print(json.dumps(report, indent=2))
+    print(stderr())
+    assert len(sent) == total, f"the BCM sent {len(sent)} states"
+    assert len(answers) == total and in_order, f"{total - len(answers)} answers lost"
+    c = dict(st.counters)
+    c.pop("deadline_misses")
+    assert c == {k: 0 for k in c}, c
