@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use firmware_sim::controller::ComputeStats;
+use firmware_sim::controller::{ComputeStats, HISTOGRAM_BINS};
 use firmware_sim::{run as run_loop, with_model, Clock, Config, Controller, Exit, Policy};
 use ncds_embedded::blob::AlignedBytes;
 use ncds_embedded::can::status::FaultCode;
@@ -143,7 +143,7 @@ fn serve<C: embedded_can::nb::Can>(
             Exit::Reload => eprintln!("firmware-sim: reload commanded"),
             Exit::Stop | Exit::Shutdown => {
                 eprintln!(
-                    "firmware-sim: {} , exiting",
+                    "firmware-sim: {}, exiting",
                     if exit == Exit::Stop {
                         "stop commanded"
                     } else {
@@ -171,6 +171,16 @@ fn session<C: embedded_can::nb::Can, P: Policy>(
     exit
 }
 
+/// A histogram quantile as text: `<= N us`, or `> N us` in the overflow bin.
+fn quantile(s: &ComputeStats, q: f64) -> String {
+    let us = s.quantile_us(q);
+    if us as usize >= HISTOGRAM_BINS {
+        format!("> {} us", HISTOGRAM_BINS - 1)
+    } else {
+        format!("<= {us} us")
+    }
+}
+
 fn summary(r: &StatusReport, s: &ComputeStats) {
     let c = &r.counters;
     let mean = if s.count > 0 {
@@ -179,10 +189,10 @@ fn summary(r: &StatusReport, s: &ComputeStats) {
         0.0
     };
     eprintln!(
-        "firmware-sim: answered {} states; compute mean {mean:.1} us, p50 <= {} us, p99 <= {} us, max {:.1} us",
+        "firmware-sim: answered {} states; compute mean {mean:.1} us, p50 {}, p99 {}, max {:.1} us",
         s.count,
-        s.quantile_us(0.5),
-        s.quantile_us(0.99),
+        quantile(s, 0.5),
+        quantile(s, 0.99),
         s.max_ns as f64 / 1000.0
     );
     eprintln!(

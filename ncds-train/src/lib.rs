@@ -16,6 +16,7 @@ pub mod flow;
 pub mod mat;
 pub mod net;
 pub mod nn;
+pub mod plot;
 pub mod spec;
 pub mod train;
 

@@ -168,6 +168,23 @@ enum Cmd {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// The LASA figure: streamlines, demos, rollouts from the demo starts and
+    /// plot corners (2-D models), optionally other trajectories on top.
+    Plot {
+        model: PathBuf,
+        #[arg(long)]
+        lasa: String,
+        #[arg(long)]
+        lasa_dir: Option<PathBuf>,
+        /// Extra trajectories to draw (`start,t,x1,x2` CSV, e.g. the CAN closed loop).
+        #[arg(long)]
+        trajectories: Option<PathBuf>,
+        /// Legend label of --trajectories.
+        #[arg(long, default_value = "CAN closed loop")]
+        label: String,
+        #[arg(short = 'o', long = "output")]
+        output: PathBuf,
+    },
     /// Time f(x) and the Jacobian at batch 1 (f32 no_std path, and the f64 path).
     Bench {
         model: PathBuf,
@@ -469,6 +486,31 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(p) = json {
                 write_atomic(&p, serde_json::to_string_pretty(&r)?.as_bytes())?;
             }
+            Ok(())
+        }
+        Cmd::Plot {
+            model,
+            lasa,
+            lasa_dir,
+            trajectories,
+            label,
+            output,
+        } => {
+            let m = deployed::load(&model)?;
+            let ds = data::preprocess(
+                &data::load_lasa(&data::lasa_dir(lasa_dir.as_deref())?, &lasa)?,
+                1,
+            );
+            let extra = match &trajectories {
+                Some(p) => Some(ncds_train::plot::read_trajectories(p)?),
+                None => None,
+            };
+            let overlay = extra.as_deref().map(|t| ncds_train::plot::Overlay {
+                trajectories: t,
+                label: &label,
+            });
+            ncds_train::plot::plot(m.as_ref(), &ds, overlay, &output)?;
+            eprintln!("wrote {}", output.display());
             Ok(())
         }
         Cmd::Bench { model, json } => ncds_train::bench::run(&model, json.as_deref()),
