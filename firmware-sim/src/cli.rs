@@ -1,4 +1,6 @@
-//! Command line of `firmware-sim` (names and flags are a contract).
+//! Command line of `firmware-sim` (names and flags are a contract):
+//! `--can IFACE --image MODEL [--base-id ID] [--rate-hz N] [--timeout-ms N] [--fd]`,
+//! `--replay TRACE -o OUT --image MODEL [...]` and `dbc --image MODEL [--base-id ID] [--fd] -o FILE`.
 
 use std::path::{Path, PathBuf};
 
@@ -64,6 +66,12 @@ pub struct RunArgs {
     /// Vectors as CAN FD frames (the interface must be FD-capable).
     #[arg(long)]
     pub fd: bool,
+    /// Run the loop lock-step on a candump trace instead of a bus.
+    #[arg(long, value_name = "TRACE", conflicts_with = "iface")]
+    pub replay: Option<PathBuf>,
+    /// Where --replay writes the frames the controller sends (candump log).
+    #[arg(short = 'o', value_name = "OUT", requires = "replay")]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -87,6 +95,7 @@ pub fn main() -> i32 {
     let cli = Cli::parse();
     let result = match cli.command {
         Some(Cmd::Dbc(a)) => dbc(&a),
+        None if cli.run.replay.is_some() => crate::sim::replay(&cli.run),
         None => crate::sim::run(&cli.run),
     };
     match result {

@@ -143,9 +143,10 @@ impl ComputeStats {
     }
 }
 
-/// Outgoing frames one event can produce: a velocity, a zero velocity and a
-/// status burst.
-const OUTBOX: usize = 2 * MAX_VECTOR_DIM + 2 * STATUS_PAGES as usize;
+/// Outgoing frames one event can produce: one velocity vector (an answer or
+/// the zero velocity of a stale hold, never both) and two status bursts.
+/// The runner drains the outbox after every event.
+const OUTBOX: usize = MAX_VECTOR_DIM + 2 * STATUS_PAGES as usize;
 
 /// The controller: owns the policy (if the image was valid), the counters
 /// and the outgoing queue.

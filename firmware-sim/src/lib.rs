@@ -7,6 +7,7 @@
 //! - [`runner`]: the fixed-rate loop around it.
 //! - [`policy`]: the model behind a small trait, dispatched on dimension.
 //! - [`loopback`]: an in-memory bus implementing the traits, for tests.
+//! - [`trace`], [`replay`]: candump logs and the lock-step replay on them.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
@@ -15,9 +16,11 @@ pub mod clock;
 pub mod controller;
 pub mod loopback;
 pub mod policy;
+pub mod replay;
 pub mod runner;
+pub mod trace;
 
 pub use clock::Clock;
 pub use controller::{Config, Controller};
 pub use policy::{Check, Policy};
-pub use runner::{run, Exit};
+pub use runner::{announce_boot, run, Exit};

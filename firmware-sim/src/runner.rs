@@ -5,6 +5,9 @@
 
 use embedded_can::{nb::Can, Frame, Id};
 
+use ncds_embedded::can::status::STATUS_PAGES;
+use ncds_embedded::can::{ControllerState, Message, StatusReport};
+
 use crate::controller::{Controller, Request, RxFrame};
 use crate::{Clock, Policy};
 
@@ -116,4 +119,22 @@ fn finish<C: Can, K: Clock, P: Policy>(
     let until = deadline.max(clock.now_ns() + 10_000_000);
     flush(can, clock, ctl, until);
     exit
+}
+
+/// Sends a STATUS burst in state `booting` (counters of `previous`, if a
+/// reload) before the image is validated, best effort: a frame the driver
+/// refuses is skipped.
+pub fn announce_boot<C: Can>(can: &mut C, base: u16, previous: Option<&StatusReport>) {
+    let mut report = previous.copied().unwrap_or(StatusReport::booting());
+    report.state = ControllerState::Booting;
+    report.detail = 0;
+    report.model_id = 0;
+    let Some(id) = embedded_can::StandardId::new(Message::Status.id(base)) else {
+        return;
+    };
+    for page in 0..STATUS_PAGES {
+        if let Some(frame) = C::Frame::new(id, &report.encode_page(page)) {
+            let _ = can.transmit(&frame);
+        }
+    }
 }

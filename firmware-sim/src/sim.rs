@@ -7,8 +7,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use firmware_sim::controller::{ComputeStats, HISTOGRAM_BINS};
-use firmware_sim::{run as run_loop, with_model, Clock, Config, Controller, Exit, Policy};
+use firmware_sim::controller::{ComputeStats, Request, HISTOGRAM_BINS};
+use firmware_sim::replay::Replay;
+use firmware_sim::trace::TraceFrame;
+use firmware_sim::{announce_boot, run as run_loop, with_model, Clock, Config, Controller, Exit, Policy};
 use ncds_embedded::blob::AlignedBytes;
 use ncds_embedded::can::status::FaultCode;
 use ncds_embedded::can::{Bus, StatusReport, ID_BLOCK};
@@ -95,6 +97,7 @@ fn serve<C: embedded_can::nb::Can>(
     let mut previous: Option<StatusReport> = None;
     let shown = image.display();
     loop {
+        announce_boot(can, cfg.base, previous.as_ref());
         let exit = match std::fs::read(image) {
             Err(e) => {
                 eprintln!("firmware-sim: flash image {shown}: cannot read: {e}; refusing to run, state fault");
@@ -200,4 +203,73 @@ fn summary(r: &StatusReport, s: &ComputeStats) {
         c.bad_frames, c.incomplete_vectors, c.sequence_gaps, c.stale_input, c.non_finite_input,
         c.out_of_bounds_input, c.deadline_misses, s.tx_dropped, s.rx_errors
     );
+}
+
+/// Interface name written into replay output lines.
+pub const REPLAY_IFACE: &str = "can0";
+
+/// `--replay TRACE -o OUT`: the loop lock-step on a candump trace.
+pub fn replay(a: &RunArgs) -> Result<i32> {
+    let (Some(trace), Some(out)) = (a.replay.as_deref(), a.out.as_deref()) else {
+        bail!("--replay TRACE needs -o OUT");
+    };
+    let Some(image) = a.image.as_deref() else {
+        bail!("--image MODEL is required");
+    };
+    let text = std::fs::read_to_string(trace).with_context(|| format!("{}: cannot read", trace.display()))?;
+    let mut frames = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        match TraceFrame::parse(line) {
+            Ok(Some(f)) => frames.push(f),
+            Ok(None) => {}
+            Err(e) => bail!("{}: line {}: {e}", trace.display(), i + 1),
+        }
+    }
+    let cfg = Config {
+        timeout_ns: a.timeout_ms as u64 * 1_000_000,
+        ..Config::new(a.base_id, if a.fd { Bus::Fd } else { Bus::Classic })
+    };
+    let mut output = String::new();
+    let shown = image.display();
+    let code = match std::fs::read(image) {
+        Err(e) => {
+            eprintln!("firmware-sim: flash image {shown}: cannot read: {e}; state fault");
+            replay_frames::<Model<2>>(cfg, Err(FaultCode::IMAGE_UNREADABLE), &frames, &mut output)?;
+            3
+        }
+        Ok(raw) => {
+            let bytes = AlignedBytes::new(&raw);
+            match with_model!(bytes.as_bytes(), |model| replay_frames(cfg, Ok(model), &frames, &mut output)) {
+                Ok(Some(r)) => {
+                    r?;
+                    0
+                }
+                Ok(None) => {
+                    eprintln!("firmware-sim: flash image {shown}: dimension not supported by this build; state fault");
+                    let code = FaultCode::IMAGE_UNSUPPORTED_DIM;
+                    replay_frames::<Model<2>>(cfg, Err(code), &frames, &mut output)?;
+                    3
+                }
+                Err(e) => {
+                    eprintln!("firmware-sim: flash image {shown}: {e}; refusing it, state fault (detail {})", e.code());
+                    replay_frames::<Model<2>>(cfg, Err(e.code()), &frames, &mut output)?;
+                    3
+                }
+            }
+        }
+    };
+    crate::cli::write_atomic(out, output.as_bytes())?;
+    Ok(code)
+}
+
+fn replay_frames<P: Policy>(cfg: Config, image: Result<P, u8>, frames: &[TraceFrame], out: &mut String) -> Result<()> {
+    let mut r = Replay::new(Controller::new(cfg, image, None));
+    for f in frames {
+        if r.feed(f, out, REPLAY_IFACE)? == Request::Stop {
+            break;
+        }
+    }
+    r.finish(out, REPLAY_IFACE)?;
+    summary(r.ctl.report(), r.ctl.stats());
+    Ok(())
 }

@@ -31,7 +31,7 @@ def _capture_and_decode(model, dbc_path, bus, firmware, reference, fd):
         names.setdefault(msg.name, []).append(sig)
     assert set(names) == {"COMMAND", "STATE", "VELOCITY", "STATUS"}
     assert str(names["COMMAND"][0]["command"]) == "hold"
-    assert {str(s["state"]) for s in names["STATUS"] if s["page"] == 0} >= {"running", "holding"}
+    assert {str(s["state"]) for s in names["STATUS"] if s["page"] == 0} >= {"booting", "running", "holding"}
     dim = client.dim
     for s in names["STATE"] + names["VELOCITY"]:
         assert 0 <= s["seq"] <= 255 and 0 <= s["part"] < len(client.state_msg.parts)

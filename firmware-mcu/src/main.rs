@@ -1,0 +1,194 @@
+//! The NCDS controller on a Cortex-M4F (QEMU `mps2-an386`), from the same
+//! control-loop code as `firmware-sim`. The weight blob is not linked in: a
+//! flashing step writes it at [`MODEL_ADDR`]; the image validates it at
+//! boot and, if it is missing or corrupt, reports why and holds in `fault`
+//! (it never faults the CPU).
+//!
+//! The board has no CAN controller, so the loop is driven by a candump trace
+//! read over semihosting (`args: TRACE OUT`), lock-step, exactly as
+//! `firmware-sim --replay` does; the frames it sends go to OUT. Then it
+//! measures, on the emulated core:
+//! - instructions per `f(x)` and per control step (assemble a state from its
+//!   frames, check, compute, encode the answer), from SysTick under
+//!   `qemu -icount shift=0` (1 instruction = 1 ns of virtual time), with the
+//!   ticks-to-instructions factor calibrated at boot on a loop of known length;
+//! - the stack high-water mark (the stack is painted at boot).
+//!
+//! Exit status (semihosting): 0 ran with a valid model, 3 ran in `fault`
+//! (bad image), 2 bad arguments or I/O, 101 panic or HardFault.
+#![no_std]
+#![no_main]
+
+mod measure;
+mod semi_io;
+
+use core::fmt::Write as _;
+
+use cortex_m_rt::{entry, exception, ExceptionFrame};
+use firmware_sim::controller::Request;
+use firmware_sim::replay::Replay;
+use firmware_sim::trace::TraceFrame;
+use firmware_sim::{Config, Controller, Policy};
+use ncds_embedded::can::Bus;
+use ncds_embedded::{BlobError, Model};
+use semihosting::{eprintln, println, process};
+
+use crate::measure::{Stack, Ticks};
+use crate::semi_io::{LineReader, LineWriter};
+
+/// Where the flashing step writes the weight blob.
+pub const MODEL_ADDR: usize = 0x0010_0000;
+/// Size of the region reserved for it (to the end of SSRAM1).
+pub const MODEL_REGION: usize = 0x0030_0000;
+/// Hidden-width capacity of the scratch buffers (H ≤ 128).
+pub const HMAX: usize = 128;
+/// Interface name in output lines (as `firmware-sim --replay`).
+pub const IFACE: &str = "can0";
+
+#[cfg(feature = "d8")]
+const DIM: usize = 8;
+#[cfg(all(feature = "d7", not(feature = "d8")))]
+const DIM: usize = 7;
+#[cfg(all(feature = "d4", not(any(feature = "d7", feature = "d8"))))]
+const DIM: usize = 4;
+#[cfg(all(feature = "d3", not(any(feature = "d4", feature = "d7", feature = "d8"))))]
+const DIM: usize = 3;
+#[cfg(not(any(feature = "d3", feature = "d4", feature = "d7", feature = "d8")))]
+const DIM: usize = 2;
+
+type Served = Model<'static, DIM, HMAX>;
+
+/// The flash region holding the blob.
+fn model_region() -> &'static [u8] {
+    // SAFETY: MODEL_ADDR..MODEL_ADDR+MODEL_REGION is memory-mapped SSRAM1
+    // outside the image (memory.x gives the image the first 1 MiB only), it
+    // is never written by this program, and it lives for the whole run.
+    unsafe { core::slice::from_raw_parts(MODEL_ADDR as *const u8, MODEL_REGION) }
+}
+
+struct Args {
+    trace: heapless::String<200>,
+    out: heapless::String<200>,
+    base: u16,
+    fd: bool,
+}
+
+fn parse_args() -> Option<Args> {
+    let args = semihosting::experimental::env::args::<1024>().ok()?;
+    let mut it = (&args).filter_map(|a| a.ok());
+    let _prog = it.next()?;
+    let mut a = Args { trace: heapless::String::new(), out: heapless::String::new(), base: 0x100, fd: false };
+    let mut positional = 0;
+    while let Some(arg) = it.next() {
+        match arg {
+            "--fd" => a.fd = true,
+            "--base-id" => {
+                let v = it.next()?;
+                a.base = match v.strip_prefix("0x") {
+                    Some(h) => u16::from_str_radix(h, 16).ok()?,
+                    None => v.parse().ok()?,
+                };
+            }
+            p if positional == 0 => {
+                a.trace.push_str(p).ok()?;
+                positional += 1;
+            }
+            p if positional == 1 => {
+                a.out.push_str(p).ok()?;
+                positional += 1;
+            }
+            _ => return None,
+        }
+    }
+    (positional == 2).then_some(a)
+}
+
+#[entry]
+fn main() -> ! {
+    let stack = Stack::paint();
+    println!(
+        "firmware: sizes: Model {} B, Controller {} B, Replay {} B, Header {} B",
+        core::mem::size_of::<Served>(),
+        core::mem::size_of::<Controller<Served>>(),
+        core::mem::size_of::<Replay<Served>>(),
+        core::mem::size_of::<ncds_embedded::blob::Header>()
+    );
+    let mut ticks = Ticks::start();
+    let insn_per_tick = ticks.calibrate();
+    let Some(args) = parse_args() else {
+        eprintln!("firmware: usage: TRACE OUT [--base-id ID] [--fd] (semihosting args)");
+        process::exit(2);
+    };
+    let cfg = Config::new(args.base, if args.fd { Bus::Fd } else { Bus::Classic });
+    let image: Result<Served, BlobError> = Served::from_blob(model_region());
+    let code = match image {
+        Ok(model) => {
+            println!(
+                "firmware: flash image at {MODEL_ADDR:#010x}: valid, model id {:#010x}, kind {}, dim {DIM}",
+                model.model_id(),
+                model.header().kind.name()
+            );
+            let m2 = model.clone();
+            println!("firmware: stack before the trace {} bytes", stack.high_water());
+            run_trace(cfg, Ok(model), &args);
+            println!("firmware: stack after the trace {} bytes", stack.high_water());
+            measure::control_step(&m2, cfg, &mut ticks, insn_per_tick, &stack);
+            0
+        }
+        Err(e) => {
+            eprintln!("firmware: flash image at {MODEL_ADDR:#010x}: {e}; refusing it, holding in fault (detail {})", e.code());
+            run_trace::<Served>(cfg, Err(e.code()), &args);
+            3
+        }
+    };
+    println!("firmware: stack high-water mark {} bytes of {} (painted)", stack.high_water(), stack.size());
+    println!("firmware: SysTick calibration {insn_per_tick:.3} instructions per tick");
+    process::exit(code);
+}
+
+fn run_trace<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) {
+    let Some(mut reader) = LineReader::open(&args.trace) else {
+        eprintln!("firmware: cannot open trace {}", args.trace.as_str());
+        process::exit(2);
+    };
+    let Some(mut out) = LineWriter::create(&args.out) else {
+        eprintln!("firmware: cannot create {}", args.out.as_str());
+        process::exit(2);
+    };
+    let mut replay = Replay::new(Controller::new(cfg, image, None));
+    let mut line_no = 0usize;
+    while let Some(line) = reader.next_line() {
+        line_no += 1;
+        let frame = match TraceFrame::parse(line) {
+            Ok(Some(f)) => f,
+            Ok(None) => continue,
+            Err(e) => {
+                eprintln!("firmware: {} line {line_no}: {e}", args.trace.as_str());
+                process::exit(2);
+            }
+        };
+        match replay.feed(&frame, &mut out, IFACE) {
+            Ok(Request::Stop) => break,
+            Ok(_) => {}
+            Err(_) => process::exit(2),
+        }
+    }
+    if replay.finish(&mut out, IFACE).is_err() || !out.flush() {
+        eprintln!("firmware: cannot write {}", args.out.as_str());
+        process::exit(2);
+    }
+    let c = replay.ctl.report().counters;
+    let mut s: heapless::String<256> = heapless::String::new();
+    let _ = write!(
+        s,
+        "firmware: answered {} states; counters bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={}",
+        replay.ctl.stats().count, c.bad_frames, c.incomplete_vectors, c.sequence_gaps, c.stale_input, c.non_finite_input, c.out_of_bounds_input
+    );
+    println!("{}", s.as_str());
+}
+
+#[exception]
+unsafe fn HardFault(ef: &ExceptionFrame) -> ! {
+    eprintln!("firmware: HardFault at pc {:#010x}", ef.pc());
+    process::exit(101)
+}

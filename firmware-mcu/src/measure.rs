@@ -1,0 +1,196 @@
+//! What the image measures about itself: stack high-water mark (painted
+//! stack) and instruction counts from SysTick under `qemu -icount shift=0`.
+
+use cortex_m::peripheral::syst::SystClkSource;
+use cortex_m::peripheral::SYST;
+use firmware_sim::clock::ManualClock;
+use firmware_sim::controller::RxFrame;
+use firmware_sim::{Config, Controller, Policy};
+use ncds_embedded::can::vector::MAX_FRAME_LEN;
+use ncds_embedded::can::{Layout, Message};
+use ncds_embedded::VelocityField;
+use semihosting::println;
+
+const PAINT: u32 = 0xA5A5_A5A5;
+
+extern "C" {
+    static __sheap: u32;
+    static _stack_start: u32;
+}
+
+/// The painted stack region.
+pub struct Stack {
+    bottom: usize,
+    top: usize,
+}
+
+impl Stack {
+    /// Paints everything between the end of static data and the current
+    /// stack pointer (minus a margin for this frame).
+    pub fn paint() -> Self {
+        // The linker symbols only give addresses; nothing is read through them.
+        let bottom = core::ptr::addr_of!(__sheap) as usize;
+        let top = core::ptr::addr_of!(_stack_start) as usize;
+        let sp = cortex_m::register::msp::read() as usize;
+        let mut p = bottom;
+        while p + 4 <= sp - 256 {
+            // SAFETY: bottom..sp-256 is unused RAM between .bss/.uninit and
+            // the live stack; word-aligned (cortex-m-rt aligns __sheap).
+            unsafe { core::ptr::write_volatile(p as *mut u32, PAINT) };
+            p += 4;
+        }
+        Stack { bottom, top }
+    }
+
+    /// Bytes of stack ever used: from the top down to the lowest word that
+    /// lost its paint.
+    pub fn high_water(&self) -> usize {
+        let mut p = self.bottom;
+        // SAFETY: reading words of the region painted by `paint`.
+        while p < self.top && unsafe { core::ptr::read_volatile(p as *const u32) } == PAINT {
+            p += 4;
+        }
+        self.top - p
+    }
+
+    /// Size of the stack region (RAM above static data).
+    pub fn size(&self) -> usize {
+        self.top - self.bottom
+    }
+}
+
+/// Runs `f` with the stack below the current stack pointer freshly painted
+/// and returns its result and the bytes of stack it used (including its own
+/// call frame).
+pub fn stack_used_by<R>(stack: &Stack, f: impl FnOnce() -> R) -> (R, usize) {
+    let sp = cortex_m::register::msp::read() as usize;
+    let mut p = stack.bottom;
+    while p + 4 <= sp - 64 {
+        // SAFETY: unused stack below the live frames, word-aligned.
+        unsafe { core::ptr::write_volatile(p as *mut u32, PAINT) };
+        p += 4;
+    }
+    let r = f();
+    let mut p = stack.bottom;
+    // SAFETY: reading the words just painted.
+    while p < sp && unsafe { core::ptr::read_volatile(p as *const u32) } == PAINT {
+        p += 4;
+    }
+    (r, sp - p)
+}
+
+/// SysTick on the core clock as a free-running 24-bit down-counter.
+pub struct Ticks {
+    _syst: SYST,
+}
+
+impl Ticks {
+    /// Starts SysTick.
+    pub fn start() -> Self {
+        let mut syst = cortex_m::Peripherals::take().expect("first take").SYST;
+        syst.set_clock_source(SystClkSource::Core);
+        syst.set_reload(0x00FF_FFFF);
+        syst.clear_current();
+        syst.enable_counter();
+        Ticks { _syst: syst }
+    }
+
+    fn now(&self) -> u32 {
+        SYST::get_current()
+    }
+
+    fn since(&self, start: u32) -> u32 {
+        start.wrapping_sub(self.now()) & 0x00FF_FFFF
+    }
+
+    /// Instructions per tick, from a loop of exactly 2 instructions per
+    /// iteration (`subs`, `bne`).
+    pub fn calibrate(&mut self) -> f32 {
+        let n: u32 = 500_000;
+        let t0 = self.now();
+        // SAFETY: a register-only countdown loop.
+        unsafe {
+            core::arch::asm!("1:", "subs {0}, {0}, #1", "bne 1b", inout(reg) n => _, options(nomem, nostack));
+        }
+        let ticks = self.since(t0).max(1);
+        (2 * n) as f32 / ticks as f32
+    }
+}
+
+fn lcg(state: &mut u32) -> f32 {
+    *state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+    (*state >> 8) as f32 / (1u32 << 24) as f32
+}
+
+fn report(what: &str, samples: &mut [u32], ipt: f32) {
+    samples.sort_unstable();
+    let q = |f: f32| samples[((samples.len() - 1) as f32 * f) as usize] as f32 * ipt;
+    println!(
+        "firmware: {what}: {:.0} instructions median ({:.0} min, {:.0} max, {} samples)",
+        q(0.5),
+        q(0.0),
+        q(1.0),
+        samples.len()
+    );
+}
+
+/// Measures `f(x)` and a whole control step (frames in → answer frames
+/// queued) at states spread over the model's bounds.
+pub fn control_step<const D: usize, const H: usize>(
+    model: &ncds_embedded::Model<'static, D, H>,
+    cfg: Config,
+    ticks: &mut Ticks,
+    ipt: f32,
+    stack: &Stack,
+) {
+    const N: usize = 32;
+    let (lo, hi) = Policy::bounds(model);
+    let mut seed = 12345u32;
+    let mut states = [[0.0f32; D]; N];
+    for s in states.iter_mut() {
+        for k in 0..D {
+            let u = 0.25 + 0.5 * lcg(&mut seed);
+            s[k] = lo[k] + u * (hi[k] - lo[k]);
+        }
+    }
+    let mut f_ticks = [0u32; N];
+    for (i, x) in states.iter().enumerate() {
+        let t0 = ticks.now();
+        let v = VelocityField::velocity(model, x);
+        f_ticks[i] = ticks.since(t0);
+        core::hint::black_box(v);
+    }
+    report("f(x)", &mut f_ticks, ipt);
+    let (_, f_stack) = stack_used_by(stack, || core::hint::black_box(VelocityField::velocity(model, &states[0])));
+    println!("firmware: f(x) stack: {f_stack} bytes");
+
+    let mut ctl = Controller::new(cfg, Ok(model.clone()), None);
+    while ctl.pop_out().is_some() {}
+    let Some(layout) = Layout::new(D, cfg.bus) else { return };
+    let mut clock = ManualClock::default();
+    let id = Message::State.id(cfg.base) as u32;
+    let mut step_ticks = [0u32; N];
+    for (i, x) in states.iter().enumerate() {
+        let mut frames = [[0u8; MAX_FRAME_LEN]; 16];
+        let parts = layout.parts().min(16);
+        for p in 0..parts {
+            let mut buf = [0u8; MAX_FRAME_LEN];
+            if let Some(d) = layout.encode(i as u8, p, x, &mut buf) {
+                frames[p][..d.len()].copy_from_slice(d);
+            }
+        }
+        let t0 = ticks.now();
+        for f in frames.iter().take(parts) {
+            let rx = RxFrame { id, extended: false, remote: false, data: &f[..layout.frame_len()] };
+            ctl.on_frame(&mut clock, rx);
+        }
+        let mut sent = 0;
+        while let Some(out) = ctl.pop_out() {
+            core::hint::black_box(out.data());
+            sent += 1;
+        }
+        step_ticks[i] = ticks.since(t0);
+        core::hint::black_box(sent);
+    }
+    report("control step (frames in, f(x), answer frames out)", &mut step_ticks, ipt);
+}

@@ -1,0 +1,84 @@
+#!/usr/bin/env python3
+"""Writes a candump trace of host → controller frames for a model, from the
+DBC alone (cantools): the states of a `ncds-train rollout` CSV, 1 ms apart,
+and with --faults the faults of the HIL suite (a NaN state, an
+out-of-bounds state, a bad-length frame, a reserved id, a dropped part, a
+200 ms silence, hold/resume commands).
+
+usage: make_trace.py --dbc DBC --reference ROLLOUT_CSV [--starts N] [--steps N] [--faults] -o TRACE"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "hil"))
+import cantools  # noqa: E402
+from ncds_can import VectorMessage  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--dbc", required=True)
+    ap.add_argument("--reference", required=True)
+    ap.add_argument("--starts", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--faults", action="store_true")
+    ap.add_argument("-o", dest="out", required=True)
+    a = ap.parse_args()
+    db = cantools.database.load_file(a.dbc)
+    state = VectorMessage(db.get_message_by_name("STATE"), "x")
+    command = db.get_message_by_name("COMMAND")
+    trajs: dict[int, list] = {}
+    with open(a.reference) as f:
+        for row in csv.DictReader(f):
+            trajs.setdefault(int(row["start"]), []).append([float(v) for k, v in row.items() if k.startswith("x")])
+    lines = []
+    t_us = 1_000_000
+
+    def emit(msg):
+        nonlocal t_us
+        data = msg.data.hex().upper()
+        sep = "##1" if msg.is_fd else "#"
+        lines.append(f"({t_us // 1_000_000}.{t_us % 1_000_000:06d}) can0 {msg.arbitration_id:03X}{sep}{data}")
+
+    def send_state(seq, x, drop=()):
+        for i, m in enumerate(state.frames(seq, x)):
+            if i not in drop:
+                emit(m)
+
+    seq = 0
+    for s in sorted(trajs)[: a.starts]:
+        for k, x in enumerate(trajs[s][: a.steps]):
+            if a.faults and k == 20:
+                send_state(seq, [float("nan")] * state.dim)
+                seq += 1
+                send_state(seq, [1e6] * state.dim)
+                seq += 1
+            if a.faults and k == 30:
+                good = state.frames(seq, x)[0]
+                good.data = good.data[:-1]
+                emit(good)  # bad length
+                lines.append(f"({t_us // 1_000_000}.{t_us % 1_000_000:06d}) can0 {command.frame_id + 6:03X}#00")
+            if a.faults and k == 40 and len(state.parts) > 1:
+                send_state(seq, x, drop={0})  # incomplete: abandoned by the next seq
+                seq += 1
+            if a.faults and k == 50:
+                t_us += 200_000  # silence: the controller holds (stale input)
+            if a.faults and k == 60:
+                emit_cmd = command.encode({"command": "hold"})
+                lines.append(f"({t_us // 1_000_000}.{t_us % 1_000_000:06d}) can0 {command.frame_id:03X}#{emit_cmd.hex().upper()}")
+            if a.faults and k == 65:
+                emit_cmd = command.encode({"command": "resume"})
+                lines.append(f"({t_us // 1_000_000}.{t_us % 1_000_000:06d}) can0 {command.frame_id:03X}#{emit_cmd.hex().upper()}")
+            send_state(seq % 256, x)
+            seq += 1
+            t_us += 1000
+    Path(a.out).write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
