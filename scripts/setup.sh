@@ -11,6 +11,15 @@ if ! rustup target list --installed | grep -qx thumbv7em-none-eabihf; then
 fi
 rustup component list --installed | grep -q '^clippy' || rustup component add clippy
 rustup component list --installed | grep -q '^rustfmt' || rustup component add rustfmt
+# The Cortex-M4F emulator for tests/mcu.
+command -v qemu-system-arm >/dev/null || {
+  apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq qemu-system-arm >/dev/null
+}
+# A font for the plot's labels.
+[ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || {
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq fonts-dejavu-core >/dev/null || true
+}
 # The vcan rig (QEMU, busybox, cpio, can-utils, kernel + initramfs) and the
 # Python test environment (python-can, cantools, pytest).
 tests/vcan/setup

@@ -51,7 +51,10 @@ const DIM: usize = 8;
 const DIM: usize = 7;
 #[cfg(all(feature = "d4", not(any(feature = "d7", feature = "d8"))))]
 const DIM: usize = 4;
-#[cfg(all(feature = "d3", not(any(feature = "d4", feature = "d7", feature = "d8"))))]
+#[cfg(all(
+    feature = "d3",
+    not(any(feature = "d4", feature = "d7", feature = "d8"))
+))]
 const DIM: usize = 3;
 #[cfg(not(any(feature = "d3", feature = "d4", feature = "d7", feature = "d8")))]
 const DIM: usize = 2;
@@ -77,11 +80,17 @@ fn parse_args() -> Option<Args> {
     let args = semihosting::experimental::env::args::<1024>().ok()?;
     let mut it = (&args).filter_map(|a| a.ok());
     let _prog = it.next()?;
-    let mut a = Args { trace: heapless::String::new(), out: heapless::String::new(), base: 0x100, fd: false };
+    let mut a = Args {
+        trace: heapless::String::new(),
+        out: heapless::String::new(),
+        base: 0x100,
+        fd: false,
+    };
     let mut positional = 0;
     while let Some(arg) = it.next() {
         match arg {
             "--fd" => a.fd = true,
+            "--fault-test" => {}
             "--base-id" => {
                 let v = it.next()?;
                 a.base = match v.strip_prefix("0x") {
@@ -106,13 +115,12 @@ fn parse_args() -> Option<Args> {
 #[entry]
 fn main() -> ! {
     let stack = Stack::paint();
-    println!(
-        "firmware: sizes: Model {} B, Controller {} B, Replay {} B, Header {} B",
-        core::mem::size_of::<Served>(),
-        core::mem::size_of::<Controller<Served>>(),
-        core::mem::size_of::<Replay<Served>>(),
-        core::mem::size_of::<ncds_embedded::blob::Header>()
-    );
+    if args_request_fault_test() {
+        // Reading unmapped memory: the HardFault handler must exit non-zero.
+        // SAFETY: deliberately invalid; only reached with --fault-test.
+        let v = unsafe { core::ptr::read_volatile(0xF000_0000 as *const u32) };
+        println!("firmware: read {v} from unmapped memory (no fault?)");
+    }
     let mut ticks = Ticks::start();
     let insn_per_tick = ticks.calibrate();
     let Some(args) = parse_args() else {
@@ -129,21 +137,39 @@ fn main() -> ! {
                 model.header().kind.name()
             );
             let m2 = model.clone();
-            println!("firmware: stack before the trace {} bytes", stack.high_water());
             run_trace(cfg, Ok(model), &args);
-            println!("firmware: stack after the trace {} bytes", stack.high_water());
+            report_stack(&stack);
             measure::control_step(&m2, cfg, &mut ticks, insn_per_tick, &stack);
             0
         }
         Err(e) => {
             eprintln!("firmware: flash image at {MODEL_ADDR:#010x}: {e}; refusing it, holding in fault (detail {})", e.code());
             run_trace::<Served>(cfg, Err(e.code()), &args);
+            report_stack(&stack);
             3
         }
     };
-    println!("firmware: stack high-water mark {} bytes of {} (painted)", stack.high_water(), stack.size());
     println!("firmware: SysTick calibration {insn_per_tick:.3} instructions per tick");
     process::exit(code);
+}
+
+fn args_request_fault_test() -> bool {
+    let Ok(args) = semihosting::experimental::env::args::<1024>() else {
+        return false;
+    };
+    let mut all = &args;
+    all.any(|a| a == Ok("--fault-test"))
+}
+
+fn report_stack(stack: &Stack) {
+    println!(
+        "firmware: stack high-water mark {} bytes of {} (painted; boot, validation and trace replay); \
+         Controller {} B, Model {} B",
+        stack.high_water(),
+        stack.size(),
+        core::mem::size_of::<Controller<Served>>(),
+        core::mem::size_of::<Served>()
+    );
 }
 
 fn run_trace<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) {

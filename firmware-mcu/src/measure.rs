@@ -161,27 +161,36 @@ pub fn control_step<const D: usize, const H: usize>(
         core::hint::black_box(v);
     }
     report("f(x)", &mut f_ticks, ipt);
-    let (_, f_stack) = stack_used_by(stack, || core::hint::black_box(VelocityField::velocity(model, &states[0])));
+    let (_, f_stack) = stack_used_by(stack, || {
+        core::hint::black_box(VelocityField::velocity(model, &states[0]))
+    });
     println!("firmware: f(x) stack: {f_stack} bytes");
 
     let mut ctl = Controller::new(cfg, Ok(model.clone()), None);
     while ctl.pop_out().is_some() {}
-    let Some(layout) = Layout::new(D, cfg.bus) else { return };
+    let Some(layout) = Layout::new(D, cfg.bus) else {
+        return;
+    };
     let mut clock = ManualClock::default();
     let id = Message::State.id(cfg.base) as u32;
     let mut step_ticks = [0u32; N];
     for (i, x) in states.iter().enumerate() {
         let mut frames = [[0u8; MAX_FRAME_LEN]; 16];
         let parts = layout.parts().min(16);
-        for p in 0..parts {
+        for (p, frame) in frames.iter_mut().enumerate().take(parts) {
             let mut buf = [0u8; MAX_FRAME_LEN];
             if let Some(d) = layout.encode(i as u8, p, x, &mut buf) {
-                frames[p][..d.len()].copy_from_slice(d);
+                frame[..d.len()].copy_from_slice(d);
             }
         }
         let t0 = ticks.now();
         for f in frames.iter().take(parts) {
-            let rx = RxFrame { id, extended: false, remote: false, data: &f[..layout.frame_len()] };
+            let rx = RxFrame {
+                id,
+                extended: false,
+                remote: false,
+                data: &f[..layout.frame_len()],
+            };
             ctl.on_frame(&mut clock, rx);
         }
         let mut sent = 0;
@@ -192,5 +201,9 @@ pub fn control_step<const D: usize, const H: usize>(
         step_ticks[i] = ticks.since(t0);
         core::hint::black_box(sent);
     }
-    report("control step (frames in, f(x), answer frames out)", &mut step_ticks, ipt);
+    report(
+        "control step (frames in, f(x), answer frames out)",
+        &mut step_ticks,
+        ipt,
+    );
 }

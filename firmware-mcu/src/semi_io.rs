@@ -25,14 +25,23 @@ impl LineReader {
     pub fn open(path: &str) -> Option<Self> {
         let p = c_path(path)?;
         let file = File::open(CStr::from_bytes_with_nul(&p).ok()?).ok()?;
-        Some(LineReader { file, buf: [0; 1024], start: 0, end: 0, eof: false })
+        Some(LineReader {
+            file,
+            buf: [0; 1024],
+            start: 0,
+            end: 0,
+            eof: false,
+        })
     }
 
     /// The next line without its `\n` (`None` at the end, or on a read
     /// error, or for a line longer than the buffer).
     pub fn next_line(&mut self) -> Option<&str> {
         loop {
-            if let Some(i) = self.buf[self.start..self.end].iter().position(|&b| b == b'\n') {
+            if let Some(i) = self.buf[self.start..self.end]
+                .iter()
+                .position(|&b| b == b'\n')
+            {
                 let line = self.start..self.start + i;
                 self.start += i + 1;
                 return core::str::from_utf8(&self.buf[line]).ok();
@@ -72,7 +81,11 @@ impl LineWriter {
     pub fn create(path: &str) -> Option<Self> {
         let p = c_path(path)?;
         let file = File::create(CStr::from_bytes_with_nul(&p).ok()?).ok()?;
-        Some(LineWriter { file, buf: heapless::Vec::new(), ok: true })
+        Some(LineWriter {
+            file,
+            buf: heapless::Vec::new(),
+            ok: true,
+        })
     }
 
     /// Writes out the buffer; `false` if any write failed.
@@ -91,7 +104,9 @@ impl core::fmt::Write for LineWriter {
             if self.buf.len() + chunk.len() > self.buf.capacity() {
                 self.flush();
             }
-            self.buf.extend_from_slice(chunk).map_err(|_| core::fmt::Error)?;
+            self.buf
+                .extend_from_slice(chunk)
+                .map_err(|_| core::fmt::Error)?;
         }
         if self.ok {
             Ok(())

@@ -45,7 +45,12 @@ impl<P: Policy> Replay<P> {
 
     /// Feeds one frame (time-driven work first, then the frame) and writes
     /// what the controller sends.
-    pub fn feed<W: Write>(&mut self, frame: &TraceFrame, out: &mut W, iface: &str) -> Result<Request, fmt::Error> {
+    pub fn feed<W: Write>(
+        &mut self,
+        frame: &TraceFrame,
+        out: &mut W,
+        iface: &str,
+    ) -> Result<Request, fmt::Error> {
         self.last_ts_us = self.last_ts_us.max(frame.ts_us);
         self.clock.now = self.last_ts_us * 1000;
         self.ctl.tick(self.clock.now);

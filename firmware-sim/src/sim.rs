@@ -10,7 +10,9 @@ use anyhow::{bail, Context, Result};
 use firmware_sim::controller::{ComputeStats, Request, HISTOGRAM_BINS};
 use firmware_sim::replay::Replay;
 use firmware_sim::trace::TraceFrame;
-use firmware_sim::{announce_boot, run as run_loop, with_model, Clock, Config, Controller, Exit, Policy};
+use firmware_sim::{
+    announce_boot, run as run_loop, with_model, Clock, Config, Controller, Exit, Policy,
+};
 use ncds_embedded::blob::AlignedBytes;
 use ncds_embedded::can::status::FaultCode;
 use ncds_embedded::can::{Bus, StatusReport, ID_BLOCK};
@@ -216,7 +218,8 @@ pub fn replay(a: &RunArgs) -> Result<i32> {
     let Some(image) = a.image.as_deref() else {
         bail!("--image MODEL is required");
     };
-    let text = std::fs::read_to_string(trace).with_context(|| format!("{}: cannot read", trace.display()))?;
+    let text = std::fs::read_to_string(trace)
+        .with_context(|| format!("{}: cannot read", trace.display()))?;
     let mut frames = Vec::new();
     for (i, line) in text.lines().enumerate() {
         match TraceFrame::parse(line) {
@@ -239,7 +242,12 @@ pub fn replay(a: &RunArgs) -> Result<i32> {
         }
         Ok(raw) => {
             let bytes = AlignedBytes::new(&raw);
-            match with_model!(bytes.as_bytes(), |model| replay_frames(cfg, Ok(model), &frames, &mut output)) {
+            match with_model!(bytes.as_bytes(), |model| replay_frames(
+                cfg,
+                Ok(model),
+                &frames,
+                &mut output
+            )) {
                 Ok(Some(r)) => {
                     r?;
                     0
@@ -262,7 +270,12 @@ pub fn replay(a: &RunArgs) -> Result<i32> {
     Ok(code)
 }
 
-fn replay_frames<P: Policy>(cfg: Config, image: Result<P, u8>, frames: &[TraceFrame], out: &mut String) -> Result<()> {
+fn replay_frames<P: Policy>(
+    cfg: Config,
+    image: Result<P, u8>,
+    frames: &[TraceFrame],
+    out: &mut String,
+) -> Result<()> {
     let mut r = Replay::new(Controller::new(cfg, image, None));
     for f in frames {
         if r.feed(f, out, REPLAY_IFACE)? == Request::Stop {

@@ -60,7 +60,8 @@ fn parse_hex_u32(s: &str) -> Option<u32> {
     if s.is_empty() || s.len() > 8 {
         return None;
     }
-    s.bytes().try_fold(0u32, |acc, c| Some(acc << 4 | hex_digit(c)? as u32))
+    s.bytes()
+        .try_fold(0u32, |acc, c| Some(acc << 4 | hex_digit(c)? as u32))
 }
 
 fn parse_timestamp(s: &str) -> Option<u64> {
@@ -71,7 +72,12 @@ fn parse_timestamp(s: &str) -> Option<u64> {
     }
     let secs: u64 = secs.parse().ok()?;
     let mut micros = 0u64;
-    for (i, c) in frac.bytes().chain(core::iter::repeat(b'0')).take(6).enumerate() {
+    for (i, c) in frac
+        .bytes()
+        .chain(core::iter::repeat(b'0'))
+        .take(6)
+        .enumerate()
+    {
         let _ = i;
         micros = micros * 10 + (c - b'0') as u64;
     }
@@ -124,7 +130,11 @@ impl TraceFrame {
             return Err(TraceError::Id);
         }
         let (fd, hex) = if let Some(fd_rest) = rest.strip_prefix('#') {
-            let flags = fd_rest.bytes().next().and_then(hex_digit).ok_or(TraceError::Data)?;
+            let flags = fd_rest
+                .bytes()
+                .next()
+                .and_then(hex_digit)
+                .ok_or(TraceError::Data)?;
             (Some(flags), &fd_rest[1..])
         } else if rest.starts_with('R') {
             let mut f = TraceFrame::new(ts, id, extended, None, &[]).ok_or(TraceError::Data)?;
@@ -139,7 +149,8 @@ impl TraceFrame {
         }
         let mut bytes = [0u8; 64];
         for (i, pair) in hb.chunks(2).enumerate() {
-            bytes[i] = hex_digit(pair[0]).ok_or(TraceError::Data)? << 4 | hex_digit(pair[1]).ok_or(TraceError::Data)?;
+            bytes[i] = hex_digit(pair[0]).ok_or(TraceError::Data)? << 4
+                | hex_digit(pair[1]).ok_or(TraceError::Data)?;
         }
         TraceFrame::new(ts, id, extended, fd, &bytes[..hb.len() / 2])
             .map(Some)
@@ -148,7 +159,12 @@ impl TraceFrame {
 
     /// Writes the frame as one candump `-L` line (with `\n`).
     pub fn write_line<W: Write>(&self, w: &mut W, iface: &str) -> fmt::Result {
-        write!(w, "({}.{:06}) {iface} ", self.ts_us / 1_000_000, self.ts_us % 1_000_000)?;
+        write!(
+            w,
+            "({}.{:06}) {iface} ",
+            self.ts_us / 1_000_000,
+            self.ts_us % 1_000_000
+        )?;
         if self.extended {
             write!(w, "{:08X}", self.id)?;
         } else {
@@ -174,14 +190,25 @@ mod tests {
 
     #[test]
     fn parses_what_candump_and_python_can_write() {
-        let f = TraceFrame::parse("(1797302004.779137) vcan0 121#0300000080BF").unwrap().unwrap();
-        assert_eq!((f.ts_us, f.id, f.extended, f.fd), (1_797_302_004_779_137, 0x121, false, None));
+        let f = TraceFrame::parse("(1797302004.779137) vcan0 121#0300000080BF")
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            (f.ts_us, f.id, f.extended, f.fd),
+            (1_797_302_004_779_137, 0x121, false, None)
+        );
         assert_eq!(f.data(), &[3, 0, 0, 0, 0x80, 0xBF]);
-        let r = TraceFrame::parse("(1.5) can0 1FFFFFFF#R T").unwrap().unwrap();
+        let r = TraceFrame::parse("(1.5) can0 1FFFFFFF#R T")
+            .unwrap()
+            .unwrap();
         assert!(r.remote && r.extended && r.ts_us == 1_500_000);
-        let fd = TraceFrame::parse("(0.000001) vcan0 122##1" ).unwrap().unwrap();
+        let fd = TraceFrame::parse("(0.000001) vcan0 122##1")
+            .unwrap()
+            .unwrap();
         assert_eq!((fd.fd, fd.data().len()), (Some(1), 0));
-        let fd = TraceFrame::parse("(2.000000) vcan0 122##40011 R").unwrap().unwrap();
+        let fd = TraceFrame::parse("(2.000000) vcan0 122##40011 R")
+            .unwrap()
+            .unwrap();
         assert_eq!((fd.fd, fd.data()), (Some(4), &[0x00, 0x11][..]));
         assert_eq!(TraceFrame::parse("  ").unwrap(), None);
         assert_eq!(TraceFrame::parse("# comment").unwrap(), None);

@@ -1,0 +1,159 @@
+"""The Cortex-M4F image (QEMU mps2-an386) runs the same control loop as
+firmware-sim: on the same trace its frames are byte-identical to
+`firmware-sim --replay`, its velocities equal `ncds-train query`, a bad or
+missing image is reported and held, and a HardFault exits non-zero.
+Run on the host: `python3 -m pytest tests/mcu` (fixture models from
+tests/fixture-models)."""
+
+from __future__ import annotations
+
+import csv
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+HIL = REPO / "target" / "hil"
+BIN = REPO / "target" / "release"
+sys.path.insert(0, str(REPO / "tests" / "hil"))
+BASE = "0x120"
+
+
+def run(*args, check=True):
+    return subprocess.run([str(a) for a in args], capture_output=True, text=True, check=check)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def fixtures():
+    subprocess.run([REPO / "tests" / "fixture-models"], check=True)
+
+
+@pytest.fixture(scope="session")
+def out(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("mcu")
+
+
+def make_trace(model: Path, shape: str, out: Path, name: str, faults: bool, fd: bool = False, starts: int = 2):
+    dbc = out / f"{name}.dbc"
+    run(BIN / "firmware-sim", "dbc", "--image", model, "--base-id", BASE, *(["--fd"] if fd else []), "-o", dbc)
+    ref = out / f"{name}-rollout.csv"
+    run(BIN / "ncds-train", "rollout", model, "--lasa", shape, "--steps", "150", "-o", ref)
+    trace = out / f"{name}.log"
+    run(sys.executable, REPO / "tests/mcu/make_trace.py", "--dbc", dbc, "--reference", ref,
+        "--starts", starts, "--steps", 150, *(["--faults"] if faults else []), "-o", trace)
+    return trace
+
+
+def both(model: Path, trace: Path, out: Path, name: str, fd: bool = False):
+    extra = ["--fd"] if fd else []
+    sim = out / f"{name}-sim.log"
+    mcu = out / f"{name}-mcu.log"
+    r_sim = run(BIN / "firmware-sim", "--replay", trace, "-o", sim, "--image", model, "--base-id", BASE, *extra, check=False)
+    r_mcu = run(REPO / "tests/mcu/run", model, trace, "-o", mcu, "--base-id", BASE, *extra, check=False)
+    return r_sim, r_mcu, sim, mcu
+
+
+@pytest.mark.parametrize("fd", [False, True], ids=["classic", "fd"])
+def test_mcu_frames_equal_firmware_sim_replay_with_faults(out, fd):
+    model = HIL / "fixture-Sshape.ncds"
+    name = f"faults-{'fd' if fd else 'classic'}"
+    trace = make_trace(model, "Sshape", out, name, faults=True, fd=fd)
+    r_sim, r_mcu, sim, mcu = both(model, trace, out, name, fd)
+    assert r_sim.returncode == 0, r_sim.stderr
+    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
+    assert sim.read_bytes() == mcu.read_bytes()
+    lines = sim.read_text().splitlines()
+    assert sum(" 122#" in l or " 122##" in l for l in lines) > 100
+    # The counters the faults imply, as the MCU reports them.
+    assert "non_finite_input=2 out_of_bounds_input=2" in r_mcu.stdout
+    assert "bad_frames=4" in r_mcu.stdout
+    print(r_mcu.stdout)
+
+
+def _velocities(log: Path, dim: int, parts: int, fd: bool):
+    """Completed VELOCITY vectors (seq, [v...]) of a candump log, in order."""
+    per = -(-dim // parts)
+    got, pending = [], {}
+    for line in log.read_text().splitlines():
+        frame = line.split()[2]
+        if not frame.startswith("122#"):
+            continue
+        data = bytes.fromhex(frame.split("#")[-1][1:] if "##" in frame else frame.split("#")[1])
+        seq, part = data[0], data[1]
+        n = min(per, dim - part * per)
+        vals = struct.unpack_from(f"<{n}f", data, 2)
+        pending.setdefault(seq, {})[part] = vals
+        if len(pending[seq]) == parts:
+            done = pending.pop(seq)
+            v = [c for p in range(parts) for c in done[p]]
+            got.append((seq, v))
+    return got
+
+
+def test_mcu_velocities_equal_query_bit_for_bit(out):
+    model = HIL / "fixture-Sshape.ncds"
+    trace = make_trace(model, "Sshape", out, "clean", faults=False)
+    _, r_mcu, _, mcu = both(model, trace, out, "clean")
+    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
+    ref = out / "clean-rollout.csv"
+    states = []
+    with open(ref) as f:
+        rows = list(csv.DictReader(f))
+    for s in (0, 1):
+        states += [[r["x1"], r["x2"]] for r in rows if int(r["start"]) == s][:150]
+    pts = out / "clean-points.csv"
+    pts.write_text("x1,x2\n" + "\n".join(",".join(x) for x in states) + "\n")
+    q = out / "clean-query.csv"
+    run(BIN / "ncds-train", "query", model, pts, "-o", q)
+    with open(q) as f:
+        expected = [[float(r["v1"]), float(r["v2"])] for r in csv.DictReader(f)]
+    got = _velocities(mcu, 2, 2, fd=False)
+    assert len(got) == len(expected) == 300
+    for k, ((seq, v), e) in enumerate(zip(got, expected)):
+        assert seq == k % 256 and v == e, (k, v, e)
+
+
+def test_8d_model_on_the_mcu(out):
+    model = HIL / "fixture-8d.ncds"
+    trace = make_trace(model, "Angle,Line,Sine,JShape", out, "eight", faults=False, starts=1)
+    r_sim, r_mcu, sim, mcu = both(model, trace, out, "eight")
+    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
+    assert "dim 8" in r_mcu.stdout
+    assert sim.read_bytes() == mcu.read_bytes()
+    assert len(_velocities(mcu, 8, 8, fd=False)) == 150
+
+
+@pytest.mark.parametrize("defect", ["payload-crc", "missing"])
+def test_bad_image_is_reported_and_held(out, defect):
+    model = HIL / "fixture-Sshape.ncds"
+    trace = make_trace(model, "Sshape", out, f"bad-{defect}", faults=False, starts=1)
+    image = out / f"bad-{defect}.ncds"
+    if defect == "payload-crc":
+        blob = bytearray(model.read_bytes())
+        blob[-3] ^= 0x40
+        image.write_bytes(blob)
+        detail, words = 10, "payload CRC mismatch"
+    else:
+        image.unlink(missing_ok=True)
+        detail, words = 2, "not an NCDS blob"  # nothing flashed: erased region
+    r_sim, r_mcu, sim, mcu = both(image, trace, out, f"bad-{defect}")
+    assert r_mcu.returncode == 3, r_mcu.stdout + r_mcu.stderr
+    assert words in r_mcu.stderr and "holding in fault" in r_mcu.stderr
+    lines = mcu.read_text().splitlines()
+    assert lines and all(" 123#" in l for l in lines), "a faulted controller sends STATUS only"
+    page0 = [bytes.fromhex(l.split("#")[1]) for l in lines if l.split("#")[1].startswith("00")]
+    assert all(p[1] == 3 and p[2] == detail for p in page0), "state fault with the defect's code"
+    if defect == "payload-crc":
+        assert r_sim.returncode == 3 and sim.read_bytes() == mcu.read_bytes()
+
+
+def test_hardfault_exits_nonzero(out):
+    model = HIL / "fixture-Sshape.ncds"
+    trace = out / "empty.log"
+    trace.write_text("")
+    r = run(REPO / "tests/mcu/run", model, trace, "-o", out / "hf.log", "--fault-test", check=False)
+    assert r.returncode == 101, r.stdout + r.stderr
+    assert "HardFault" in r.stderr
