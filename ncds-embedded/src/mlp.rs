@@ -139,13 +139,69 @@ fn linear<T: Real>(w: &[f32], x: &[T], y: &mut [T]) {
     accumulate(w, x, y);
 }
 
-/// `y += W x`, one contiguous column (an `axpy`) per input.
+/// Outputs accumulated in registers at once by [`accumulate`].
+const BLOCK: usize = 8;
+
+/// `y += W x` (`W` input-major: column `j` is contiguous). Outputs are taken
+/// [`BLOCK`] at a time with their sums held in registers across all inputs,
+/// so each multiply-add costs one weight load instead of a load and a store
+/// of `y` too (measured on the Cortex-M4F image: see `docs/mcu.md`). The
+/// summation order per output is unchanged (input by input).
 #[inline(always)]
 fn accumulate<T: Real>(w: &[f32], x: &[T], y: &mut [T]) {
     let n = y.len();
-    for (col, &xj) in w.chunks_exact(n).zip(x) {
-        for (yi, &wij) in y.iter_mut().zip(col) {
-            *yi += xj.scale(wij);
+    let w = &w[..x.len() * n];
+    let mut blocks = y.chunks_exact_mut(BLOCK);
+    let mut start = 0;
+    for out in &mut blocks {
+        let mut acc = [T::zero(); BLOCK];
+        acc.copy_from_slice(out);
+        for (col, &xj) in w.chunks_exact(n).zip(x) {
+            let c = &col[start..start + BLOCK];
+            for k in 0..BLOCK {
+                acc[k] += xj.scale(c[k]);
+            }
+        }
+        out.copy_from_slice(&acc);
+        start += BLOCK;
+    }
+    let rest = blocks.into_remainder();
+    for (r, yi) in rest.iter_mut().enumerate() {
+        let mut acc = *yi;
+        for (col, &xj) in w.chunks_exact(n).zip(x) {
+            acc += xj.scale(col[start + r]);
+        }
+        *yi = acc;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blocked_accumulate_equals_the_plain_axpy_bit_for_bit() {
+        let mut seed = 1u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1 << 23) as f32 - 1.0
+        };
+        for inputs in [1usize, 3, 8] {
+            for n in [1usize, 5, 7, 8, 9, 16, 23, 100] {
+                let w: std::vec::Vec<f32> = (0..inputs * n).map(|_| next()).collect();
+                let x: std::vec::Vec<f32> = (0..inputs).map(|_| next()).collect();
+                let y0: std::vec::Vec<f32> = (0..n).map(|_| next()).collect();
+                let mut fast = y0.clone();
+                accumulate(&w, &x, &mut fast);
+                let mut plain = y0.clone();
+                for (j, &xj) in x.iter().enumerate() {
+                    for i in 0..n {
+                        plain[i] += xj * w[j * n + i];
+                    }
+                }
+                let bits = |v: &[f32]| v.iter().map(|c| c.to_bits()).collect::<std::vec::Vec<_>>();
+                assert_eq!(bits(&fast), bits(&plain), "inputs {inputs}, outputs {n}");
+            }
         }
     }
 }
