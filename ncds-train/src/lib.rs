@@ -17,6 +17,7 @@ pub mod mat;
 pub mod net;
 pub mod nn;
 pub mod plot;
+pub mod quadrature;
 pub mod spec;
 pub mod train;
 

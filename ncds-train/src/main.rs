@@ -57,6 +57,10 @@ struct DataArgs {
     /// Keep every N-th sample.
     #[arg(long, default_value_t = train::DEFAULT_DOWNSAMPLE)]
     downsample: usize,
+    /// Training loss: the one-step loss (forward differences) or velocity
+    /// MSE against central differences.
+    #[arg(long, value_enum, default_value_t = train::Loss::Step)]
+    loss: train::Loss,
 }
 
 impl DataArgs {
@@ -185,6 +189,17 @@ enum Cmd {
         #[arg(short = 'o', long = "output")]
         output: PathBuf,
     },
+    /// Quadrature study: the same weights with Q = 4…32 nodes, error of f
+    /// against an f64 reference at Q = 32, and DTWD vs Q.
+    Quadrature {
+        model: PathBuf,
+        #[arg(long)]
+        lasa: String,
+        #[arg(long)]
+        lasa_dir: Option<PathBuf>,
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Time f(x) and the Jacobian at batch 1 (f32 no_std path, and the f64 path).
     Bench {
         model: PathBuf,
@@ -304,6 +319,7 @@ fn run(cli: Cli) -> Result<()> {
                 lr,
                 downsample: data.downsample,
                 progress: !quiet,
+                loss: data.loss,
                 ..Default::default()
             };
             let trained = train::train(&spec, &ds, &cfg);
@@ -511,6 +527,26 @@ fn run(cli: Cli) -> Result<()> {
             });
             ncds_train::plot::plot(m.as_ref(), &ds, overlay, &output)?;
             eprintln!("wrote {}", output.display());
+            Ok(())
+        }
+        Cmd::Quadrature {
+            model,
+            lasa,
+            lasa_dir,
+            json,
+        } => {
+            let bytes = std::fs::read(&model)
+                .with_context(|| format!("{}: cannot read", model.display()))?;
+            let ds = data::preprocess(
+                &data::load_lasa(&data::lasa_dir(lasa_dir.as_deref())?, &lasa)?,
+                1,
+            );
+            let rows = ncds_train::quadrature::study(&bytes, &ds)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", model.display()))?;
+            print!("{}", ncds_train::quadrature::table(&rows, &ds.unit));
+            if let Some(p) = json {
+                write_atomic(&p, serde_json::to_string_pretty(&rows)?.as_bytes())?;
+            }
             Ok(())
         }
         Cmd::Bench { model, json } => ncds_train::bench::run(&model, json.as_deref()),

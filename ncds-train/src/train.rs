@@ -31,6 +31,20 @@ pub struct TrainConfig {
     pub downsample: usize,
     /// Show a progress bar.
     pub progress: bool,
+    /// Which loss.
+    pub loss: Loss,
+}
+
+/// The training loss.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Loss {
+    /// `‖x_{t+1} − (x_t + Δt f(x_t))‖² / Δt²`: the paper's one-step loss,
+    /// i.e. the squared error against forward-difference velocities.
+    #[default]
+    Step,
+    /// Velocity MSE against central-difference velocities
+    /// `(x_{t+1} − x_{t−1}) / (t_{t+1} − t_{t−1})` (forward/backward at the ends).
+    Velocity,
 }
 
 impl Default for TrainConfig {
@@ -43,6 +57,7 @@ impl Default for TrainConfig {
             clip: 1.0,
             downsample: DEFAULT_DOWNSAMPLE,
             progress: true,
+            loss: Loss::Step,
         }
     }
 }
@@ -58,23 +73,36 @@ pub struct Trained {
     pub seconds: f64,
 }
 
-/// Training pairs in model coordinates: states and finite-difference
-/// velocities `(x_{t+1} − x_t)/Δt` (the step loss `‖x_{t+1} − x_t − Δt f(x_t)‖²`
-/// divided by `Δt²`), plus the target itself with zero velocity.
-pub fn training_pairs(ds: &Dataset, scale: f64, shift: &[f64]) -> (Array2<f64>, Array2<f64>) {
+/// Training pairs in model coordinates: states and velocity targets, plus
+/// the target itself (each demo's last sample) with zero velocity. With
+/// [`Loss::Step`] the targets are forward differences `(x_{t+1} − x_t)/Δt`
+/// (the step loss `‖x_{t+1} − x_t − Δt f(x_t)‖²` divided by `Δt²`); with
+/// [`Loss::Velocity`] central differences.
+pub fn training_pairs(
+    ds: &Dataset,
+    scale: f64,
+    shift: &[f64],
+    loss: Loss,
+) -> (Array2<f64>, Array2<f64>) {
     let d = ds.dim();
     let mut xs = Vec::new();
     let mut vs = Vec::new();
     for demo in &ds.demos {
-        for i in 0..demo.x.len() {
+        let n = demo.x.len();
+        for i in 0..n {
             let x: Vec<f64> = (0..d).map(|k| (demo.x[i][k] - shift[k]) / scale).collect();
-            let v: Vec<f64> = if i + 1 < demo.x.len() {
-                let dt = demo.t[i + 1] - demo.t[i];
-                (0..d)
-                    .map(|k| (demo.x[i + 1][k] - demo.x[i][k]) / scale / dt)
-                    .collect()
-            } else {
+            let (a, b) = match loss {
+                _ if i + 1 == n => (i, i),
+                Loss::Step => (i, i + 1),
+                Loss::Velocity => (i.saturating_sub(1), i + 1),
+            };
+            let v: Vec<f64> = if a == b {
                 vec![0.0; d]
+            } else {
+                let dt = demo.t[b] - demo.t[a];
+                (0..d)
+                    .map(|k| (demo.x[b][k] - demo.x[a][k]) / scale / dt)
+                    .collect()
             };
             xs.extend(x);
             vs.extend(v);
@@ -123,7 +151,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     let start = Instant::now();
     let header = dataset_header(spec, ds);
     let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
-    let (x, v) = training_pairs(ds, header.scale as f64, &shift);
+    let (x, v) = training_pairs(ds, header.scale as f64, &shift, cfg.loss);
     let net = Net::new(header);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut p = net.init(&mut rng);
@@ -249,4 +277,34 @@ pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> 
     std::fs::rename(&tmp, path)
         .with_context(|| format!("{}: cannot rename into place", path.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod pair_tests {
+    use super::*;
+    use crate::data::Demo;
+
+    #[test]
+    fn central_differences_are_exact_on_quadratics_and_the_target_is_at_rest() {
+        let t: Vec<f64> = (0..6)
+            .map(|i| 0.1 * i as f64 + 0.01 * (i * i) as f64)
+            .collect();
+        let x: Vec<Vec<f64>> = t.iter().map(|&s| vec![3.0 * s * s - s, 2.0 * s]).collect();
+        let ds = Dataset {
+            source: "q".into(),
+            unit: "mm".into(),
+            demos: vec![Demo { t: t.clone(), x }],
+        };
+        let (_, v) = training_pairs(&ds, 1.0, &[0.0, 0.0], Loss::Velocity);
+        for i in 1..5 {
+            // Central difference of a quadratic on a non-uniform grid is exact
+            // at the interval's midpoint time.
+            let mid = 0.5 * (t[i - 1] + t[i + 1]);
+            assert!((v[[i, 0]] - (6.0 * mid - 1.0)).abs() < 1e-12);
+            assert!((v[[i, 1]] - 2.0).abs() < 1e-12);
+        }
+        assert_eq!((v[[5, 0]], v[[5, 1]]), (0.0, 0.0));
+        let (_, s) = training_pairs(&ds, 1.0, &[0.0, 0.0], Loss::Step);
+        assert!((s[[0, 1]] - 2.0).abs() < 1e-12 && (s[[0, 0]] - (3.0 * t[1] - 1.0)).abs() < 1e-12);
+    }
 }
