@@ -125,6 +125,46 @@ pub struct Report {
     /// along 2 ms Euler rollouts from the same starts over one longest demo
     /// duration (see [`lyapunov_max_increase`]; ≤ 0: V decreased everywhere).
     pub v_max_increase: Option<f64>,
+    /// The paper's contraction figure: mean distance between rollouts from
+    /// pairs of starts 1 mm apart, `(t, mean distance)` at t = 0, T/4, T/2,
+    /// T, 3T (T: longest demo duration).
+    pub nearby_mean_dist: Vec<(f64, f64)>,
+    /// Whether that mean distance decreased at every 20 ms step.
+    pub nearby_monotone: bool,
+}
+
+/// Rollouts from 20 seeded random starts in the 50 % margin box, each with a
+/// partner `delta` away in a seeded random direction (20 ms Euler steps over
+/// 3 T): the mean partner distance at 0, T/4, T/2, T, 3T, and whether it
+/// fell at every step (contraction *seen*; a contracting field must show it,
+/// a converging one may not).
+pub fn nearby_rollouts(m: &dyn Deployed, ds: &Dataset, delta: f64) -> (Vec<(f64, f64)>, bool) {
+    let (lo, hi) = ds.margin_box(0.5);
+    let d = lo.len();
+    let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let dt = 0.02;
+    let t_long = ds.longest_duration();
+    let steps = (3.0 * t_long / dt).ceil() as usize;
+    let mut mean = vec![0.0; steps + 1];
+    let pairs = 20;
+    for _ in 0..pairs {
+        let a: Vec<f64> = (0..d).map(|k| r.gen_range(lo[k]..=hi[k])).collect();
+        let dir: Vec<f64> = (0..d).map(|_| r.gen_range(-1.0..1.0)).collect();
+        let n = dir.iter().map(|c| c * c).sum::<f64>().sqrt().max(1e-12);
+        let b: Vec<f64> = a.iter().zip(&dir).map(|(x, u)| x + delta * u / n).collect();
+        let ta = rollout(m, &a, dt, steps);
+        let tb = rollout(m, &b, dt, steps);
+        for (k, (p, q)) in ta.iter().zip(&tb).enumerate() {
+            mean[k] += dist(p, q) / pairs as f64;
+        }
+    }
+    let monotone = mean.windows(2).all(|w| w[1] <= w[0]);
+    let at = |t: f64| {
+        let k = ((t / dt).round() as usize).min(steps);
+        (k as f64 * dt, mean[k])
+    };
+    let marks = [0.0, 0.25 * t_long, 0.5 * t_long, t_long, 3.0 * t_long];
+    (marks.iter().map(|&t| at(t)).collect(), monotone)
 }
 
 /// Starts for the convergence check: 20 seeded random points in the 50 %
@@ -198,6 +238,7 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
         .collect();
     let (dm, dsd) = mean_std(&sums);
     let (pm, psd) = mean_std(&means);
+    let nearby = nearby_rollouts(m, ds, 1.0);
     Report {
         kind: m.header().kind.name().to_string(),
         source: ds.source.clone(),
@@ -217,6 +258,8 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
         contraction_box: contraction(m, &grid),
         contraction_demos: contraction(m, &demo_pts),
         v_max_increase: v_inc,
+        nearby_mean_dist: nearby.0,
+        nearby_monotone: nearby.1,
     }
 }
 

@@ -625,5 +625,16 @@ fn eval_table(r: &eval::Report) -> String {
             "V = |psi(x)-psi(x*)|^2          largest step change {v:+.3e} (<= 0: decreasing)"
         );
     }
+    let marks: Vec<String> = r
+        .nearby_mean_dist
+        .iter()
+        .map(|(t, d)| format!("{d:.3} @ {t:.1} s"))
+        .collect();
+    let _ = writeln!(
+        s,
+        "nearby rollouts (1 mm apart)   mean distance {}; decreasing at every step: {}",
+        marks.join(", "),
+        if r.nearby_monotone { "yes" } else { "no" }
+    );
     s
 }
