@@ -5,6 +5,7 @@
 
 use anyhow::{bail, Context, Result};
 use ncds_embedded::blob::{AlignedBytes, Blob, Header};
+use ncds_embedded::Dual;
 use ncds_embedded::{Model, VelocityField};
 
 /// Dimensions the tools are built for.
@@ -24,6 +25,9 @@ pub trait Deployed: Send + Sync {
     fn latent(&self, x: &[f32]) -> Vec<f32>;
     /// Anchor of the field in latent coordinates.
     fn latent_target(&self) -> Vec<f32>;
+    /// `(ψ(x), J_ψ(x)·v)`: latent point and the exact (forward-mode)
+    /// directional derivative of the latent map along `v` (physical units).
+    fn latent_jvp(&self, x: &[f32], v: &[f32]) -> (Vec<f32>, Vec<f32>);
     /// Finite and within bounds.
     fn accepts(&self, x: &[f32]) -> bool;
     /// `f(x)` through the same generic code in `f64` (reference).
@@ -51,6 +55,17 @@ impl<const D: usize> Deployed for Wrap<D> {
     }
     fn latent_target(&self) -> Vec<f32> {
         self.0.anchor().to_vec()
+    }
+    fn latent_jvp(&self, x: &[f32], v: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        let mut xd = [Dual::<f32, 1>::constant(0.0); D];
+        for k in 0..D {
+            xd[k] = Dual { v: x[k], d: [v[k]] };
+        }
+        let y = self.0.to_latent(&self.0.normalize(&xd));
+        (
+            y.iter().map(|c| c.v).collect(),
+            y.iter().map(|c| c.d[0]).collect(),
+        )
     }
     fn accepts(&self, x: &[f32]) -> bool {
         self.0.accepts(&arr(x))

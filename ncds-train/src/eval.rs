@@ -291,24 +291,28 @@ pub fn lyapunov_max_increase(m: &dyn Deployed, starts: &[Vec<f64>], dt: f64, ste
     worst
 }
 
-/// Largest `V̇(x) / V(x)` over `pts`, where
-/// `V̇ = ∇V · f` is taken by a central difference along `f`
-/// (`(V(x + h f) − V(x − h f)) / 2h`, `h = 1e-5 s`, points with `V > 1e-2`
-/// so f32 rounding of `ψ` stays below ~0.1 1/s). The theorem says
-/// `V̇ ≤ −2ε V`, so this must be ≤ −2ε up to f32 rounding.
+/// Largest `V̇/V` over `pts` (where `V > 1e-6`), with `V̇ = 2 (ψ(x) − ψ(x*))ᵀ
+/// J_ψ(x) f(x)` computed exactly: `J_ψ f` by forward-mode dual numbers
+/// through the deployed f32 latent map, not by finite differences. The
+/// theorem (docs/method.md) gives `V̇ ≤ −2ε V`.
 pub fn lyapunov_rate_max(m: &dyn Deployed, pts: &[Vec<f64>]) -> f64 {
-    let h = 1e-5;
+    let target = m.latent_target();
     let mut worst = f64::NEG_INFINITY;
     for x in pts {
-        let v0 = lyapunov(m, x);
-        if v0 <= 1e-2 {
-            continue;
-        }
         let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
         let f = m.velocity(&xf);
-        let xp: Vec<f64> = x.iter().zip(&f).map(|(a, b)| a + h * *b as f64).collect();
-        let xm: Vec<f64> = x.iter().zip(&f).map(|(a, b)| a - h * *b as f64).collect();
-        worst = worst.max((lyapunov(m, &xp) - lyapunov(m, &xm)) / (2.0 * h) / v0);
+        let (y, ydot) = m.latent_jvp(&xf, &f);
+        let e: Vec<f64> = y
+            .iter()
+            .zip(&target)
+            .map(|(a, b)| (*a - *b) as f64)
+            .collect();
+        let v = e.iter().map(|c| c * c).sum::<f64>();
+        if v <= 1e-6 {
+            continue;
+        }
+        let vdot = 2.0 * e.iter().zip(&ydot).map(|(a, b)| a * *b as f64).sum::<f64>();
+        worst = worst.max(vdot / v);
     }
     worst
 }

@@ -66,10 +66,11 @@ fn default_kind_fits_and_converges_on_ten_shapes() {
         let rate = r.v_rate_max.expect("metric kind reports dV/dt");
         let bound = -2.0 * spec.eps as f64;
         eprintln!("{shape:8} max dV/dt / V = {rate:+.3} 1/s (theorem: ≤ {bound})");
-        // V must strictly decrease along f. The rate itself (theorem: ≤ −2ε)
-        // is printed: the f32 finite difference is too noisy to assert it.
-        if rate >= 0.0 {
-            failures.push(format!("{shape}: dV/dt / V = {rate} >= 0"));
+        // V̇ is exact (dual numbers through the deployed f32 latent map), so
+        // the theorem's rate is asserted, with 1 % for f32 rounding where
+        // J_ψ is ill-conditioned.
+        if rate > 0.99 * bound {
+            failures.push(format!("{shape}: dV/dt / V = {rate}, theorem: <= {bound}"));
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");
