@@ -27,15 +27,17 @@ FLOOD_HZ = 2000
 FLOOD_IDS = (0x050, 0x7FF)  # below and above the block 0x120..0x127
 X = [-20.0, 15.0]
 
-TX_SETUP, SETTIMER, STARTTIMER, CAN_FD_FRAME = 1, 0x0001, 0x0002, 0x0800
+TX_SETUP, SETTIMER, STARTTIMER, TX_COUNTEVT, CAN_FD_FRAME = 1, 0x0001, 0x0002, 0x0004, 0x0800
+TX_EXPIRED = 9
 
 
 def bcm_task(frames, interval_us: int, count: int, fd: bool):
     """Starts a kernel-timed cyclic send of `frames` (one per interval,
-    cycling) for `count` frames; returns the socket (close to stop)."""
+    cycling) for `count` frames; returns the socket (close to stop). The
+    socket receives TX_EXPIRED when the last frame has gone out."""
     s = socket.socket(socket.AF_CAN, socket.SOCK_DGRAM, socket.CAN_BCM)
     s.connect(("vcan0",))
-    flags = SETTIMER | STARTTIMER | (CAN_FD_FRAME if fd else 0)
+    flags = SETTIMER | STARTTIMER | TX_COUNTEVT | (CAN_FD_FRAME if fd else 0)
     head = struct.pack("=IIIxxxxqqqqII", TX_SETUP, flags, count, 0, interval_us, 0, 0, frames[0][0], len(frames))
     body = b""
     for can_id, data in frames:
@@ -79,9 +81,16 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
         with open(log, "w") as f:
             dump = subprocess.Popen(["candump", "-L", "-r", "8000000", f"vcan0,{BASE:03X}:7F8"], stdout=f)
         time.sleep(0.5)
-        flooder = bcm_task(flood, 1_000_000 // FLOOD_HZ, FLOOD_HZ * (SECONDS + 2), fd=False)
+        flooder = bcm_task(flood, 1_000_000 // FLOOD_HZ, FLOOD_HZ * SECONDS * 10, fd=False)
+        t_send = time.monotonic()
         sender = bcm_task(states, 1_000_000 // RATE_HZ, total, fd=True)
-        time.sleep(SECONDS + 3)
+        # The emulated VM's timers can fall behind: wait for the BCM to report
+        # that all states went out (not a fixed time), then for the last answers.
+        sender.settimeout(SECONDS * 10)
+        head = sender.recv(4096)
+        assert struct.unpack_from("=I", head)[0] == TX_EXPIRED
+        send_s = time.monotonic() - t_send
+        time.sleep(1.0)
         sender.close()
         flooder.close()
         dump.terminate()
@@ -102,6 +111,7 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
         "answers": len(answers),
         "answers_in_order": in_order,
         "state_rate_hz": RATE_HZ,
+        "states_took_s": round(send_s, 2),
         "flood_rate_hz": FLOOD_HZ,
         "flood_ids": [hex(i) for i in FLOOD_IDS],
         "rtt_ms_p50": round(statistics.median(rtts), 3) if rtts else None,
