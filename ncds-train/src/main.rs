@@ -242,6 +242,17 @@ fn read_states(path: &Path, d: usize) -> Result<Vec<Vec<f64>>> {
     Ok(rows)
 }
 
+/// The LASA demonstrations `names` at full resolution (what `rollout`,
+/// `eval`, `plot` and `quadrature` compare against), checked to have the
+/// model's dimension `d`.
+fn lasa_for_model(names: &str, lasa_dir: Option<&Path>, d: usize) -> Result<Dataset> {
+    let ds = data::preprocess(&data::load_lasa(&data::lasa_dir(lasa_dir)?, names)?, 1);
+    if ds.dim() != d {
+        bail!("--lasa {names} has D = {}, the model has D = {d}", ds.dim());
+    }
+    Ok(ds)
+}
+
 fn fmt_f(v: f64) -> String {
     format!("{v}")
 }
@@ -357,13 +368,7 @@ fn run(cli: Cli) -> Result<()> {
             let (starts, default_steps) = match (starts, lasa) {
                 (Some(p), None) => (read_states(&p, d)?, 500),
                 (None, Some(names)) => {
-                    let ds = data::preprocess(
-                        &data::load_lasa(&data::lasa_dir(lasa_dir.as_deref())?, &names)?,
-                        1,
-                    );
-                    if ds.dim() != d {
-                        bail!("--lasa {names} has D = {}, the model has D = {d}", ds.dim());
-                    }
+                    let ds = lasa_for_model(&names, lasa_dir.as_deref(), d)?;
                     let n = (3.0 * ds.longest_duration() / dt).ceil() as usize;
                     (ds.demos.iter().map(|x| x.x[0].clone()).collect(), n)
                 }
@@ -486,17 +491,7 @@ fn run(cli: Cli) -> Result<()> {
             json,
         } => {
             let m = deployed::load(&model)?;
-            let ds = data::preprocess(
-                &data::load_lasa(&data::lasa_dir(lasa_dir.as_deref())?, &lasa)?,
-                1,
-            );
-            if ds.dim() != m.dim() {
-                bail!(
-                    "--lasa {lasa} has D = {}, the model has D = {}",
-                    ds.dim(),
-                    m.dim()
-                );
-            }
+            let ds = lasa_for_model(&lasa, lasa_dir.as_deref(), m.dim())?;
             let r = eval::evaluate(m.as_ref(), &ds);
             print!("{}", eval_table(&r));
             if let Some(p) = json {
@@ -513,10 +508,7 @@ fn run(cli: Cli) -> Result<()> {
             output,
         } => {
             let m = deployed::load(&model)?;
-            let ds = data::preprocess(
-                &data::load_lasa(&data::lasa_dir(lasa_dir.as_deref())?, &lasa)?,
-                1,
-            );
+            let ds = lasa_for_model(&lasa, lasa_dir.as_deref(), m.dim())?;
             let extra = match &trajectories {
                 Some(p) => Some(ncds_train::plot::read_trajectories(p)?),
                 None => None,
@@ -537,10 +529,10 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let bytes = std::fs::read(&model)
                 .with_context(|| format!("{}: cannot read", model.display()))?;
-            let ds = data::preprocess(
-                &data::load_lasa(&data::lasa_dir(lasa_dir.as_deref())?, &lasa)?,
-                1,
-            );
+            let dim = Blob::parse_header(&bytes)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", model.display()))?
+                .dim as usize;
+            let ds = lasa_for_model(&lasa, lasa_dir.as_deref(), dim)?;
             let rows = ncds_train::quadrature::study(&bytes, &ds)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", model.display()))?;
             print!("{}", ncds_train::quadrature::table(&rows, &ds.unit));
