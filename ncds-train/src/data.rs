@@ -243,9 +243,16 @@ pub fn load_lasa(dir: &Path, names: &str) -> Result<Dataset> {
     })
 }
 
-/// Reads a CSV file with a header `demo,t,x1..xD` (or `x1..xD` alone when
-/// `with_demo_t` is false). Errors name the file, line and column.
-pub fn read_points_csv(path: &Path, with_demo_t: bool) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
+/// Reads a CSV file with a header `ID,t,x1..xD`, where `ID` is `id_column`
+/// (e.g. `demo`, or `start` for trajectories), or `x1..xD` alone when
+/// `id_column` is `None`. Returns the first column's labels (empty without
+/// an id column) and the numeric rows (`t, x1..xD` or `x1..xD`). Errors
+/// name the file, line and column.
+pub fn read_points_csv(
+    path: &Path,
+    id_column: Option<&str>,
+) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
+    let with_demo_t = id_column.is_some();
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
@@ -258,12 +265,14 @@ pub fn read_points_csv(path: &Path, with_demo_t: bool) -> Result<(Vec<String>, V
         .map(str::to_string)
         .collect();
     let first_x = if with_demo_t { 2 } else { 0 };
-    if with_demo_t && (headers.len() < 3 || headers[0] != "demo" || headers[1] != "t") {
-        bail!(
-            "{}: line 1: header must be `demo,t,x1,…,xD`, found `{}`",
-            path.display(),
-            headers.join(",")
-        );
+    if let Some(id) = id_column {
+        if headers.len() < 3 || headers[0] != id || headers[1] != "t" {
+            bail!(
+                "{}: line 1: header must be `{id},t,x1,…,xD`, found `{}`",
+                path.display(),
+                headers.join(",")
+            );
+        }
     }
     for (j, h) in headers.iter().enumerate().skip(first_x) {
         let want = format!("x{}", j - first_x + 1);
@@ -333,7 +342,7 @@ pub fn read_points_csv(path: &Path, with_demo_t: bool) -> Result<(Vec<String>, V
 
 /// Loads a user's demonstrations from `demo,t,x1..xD` CSV.
 pub fn load_csv(path: &Path) -> Result<Dataset> {
-    let (labels, rows) = read_points_csv(path, true)?;
+    let (labels, rows) = read_points_csv(path, Some("demo"))?;
     let mut demos: Vec<(String, Demo)> = Vec::new();
     for (i, (label, row)) in labels.into_iter().zip(rows).enumerate() {
         let line = i + 2;

@@ -231,7 +231,7 @@ fn write_csv(
 
 /// Reads an `x1..xD` CSV and checks it has the model's `d` columns.
 fn read_states(path: &Path, d: usize) -> Result<Vec<Vec<f64>>> {
-    let (_, rows) = data::read_points_csv(path, false)?;
+    let (_, rows) = data::read_points_csv(path, None)?;
     if rows[0].len() != d {
         bail!(
             "{}: {} state columns, the model has D = {d}",

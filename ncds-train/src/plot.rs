@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use plotters::prelude::*;
 
-use crate::data::Dataset;
+use crate::data::{read_points_csv, Dataset};
 use crate::deployed::{rollout, Deployed};
 
 /// Standard places of a TrueType font for labels (`NCDS_FONT` overrides).
@@ -203,48 +203,46 @@ pub fn plot(m: &dyn Deployed, ds: &Dataset, overlay: Option<Overlay>, out: &Path
 }
 
 /// Reads trajectories from a `start,t,x1..xD` CSV (as `rollout` writes and
-/// the CAN robot records), one per value of `start`, in file order. Errors
-/// name the file, line and column.
+/// the CAN robot records), one per value of `start`, in file order (the
+/// checks and error messages of [`read_points_csv`]).
 pub fn read_trajectories(path: &Path) -> Result<Vec<Vec<Vec<f64>>>> {
-    let shown = path.display();
-    let mut rdr = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .from_path(path)
-        .with_context(|| format!("{shown}: cannot open"))?;
-    let headers = rdr
-        .headers()
-        .with_context(|| format!("{shown}: line 1: cannot read the header row"))?
-        .clone();
-    let ok = headers.len() >= 3
-        && &headers[0] == "start"
-        && &headers[1] == "t"
-        && headers
-            .iter()
-            .skip(2)
-            .enumerate()
-            .all(|(k, h)| h == format!("x{}", k + 1));
-    if !ok {
-        bail!("{shown}: line 1: header must be `start,t,x1,…,xD`");
-    }
+    let (starts, rows) = read_points_csv(path, Some("start"))?;
     let mut out: Vec<Vec<Vec<f64>>> = Vec::new();
-    let mut last: Option<String> = None;
-    for (i, rec) in rdr.records().enumerate() {
-        let line = i + 2;
-        let rec = rec.with_context(|| format!("{shown}: line {line}: malformed CSV"))?;
-        let mut x = Vec::with_capacity(rec.len() - 2);
-        for (j, f) in rec.iter().enumerate().skip(2) {
-            x.push(f.parse::<f64>().map_err(|_| {
-                anyhow::anyhow!(
-                    "{shown}: line {line}, column {}: `{f}` is not a number",
-                    j + 1
-                )
-            })?);
-        }
-        if last.as_deref() != Some(&rec[0]) {
+    let mut last: Option<&str> = None;
+    for (start, row) in starts.iter().zip(rows) {
+        if last != Some(start.as_str()) {
             out.push(Vec::new());
-            last = Some(rec[0].to_string());
+            last = Some(start);
         }
-        out.last_mut().expect("pushed").push(x);
+        out.last_mut().expect("pushed").push(row[1..].to_vec());
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trajectories_group_by_start_and_bad_headers_name_the_file() {
+        let dir = std::env::temp_dir().join(format!("ncds-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let ok = dir.join("t.csv");
+        std::fs::write(&ok, "start,t,x1,x2\n0,0,1,2\n0,0.02,3,4\n1,0,5,6\n").unwrap();
+        let t = read_trajectories(&ok).unwrap();
+        assert_eq!(
+            t,
+            vec![vec![vec![1.0, 2.0], vec![3.0, 4.0]], vec![vec![5.0, 6.0]]]
+        );
+        let bad = dir.join("bad.csv");
+        std::fs::write(&bad, "demo,t,x1,x2\n0,0,1,2\n").unwrap();
+        let e = read_trajectories(&bad).unwrap_err().to_string();
+        assert!(
+            e.contains("bad.csv: line 1") && e.contains("start,t,x1"),
+            "{e}"
+        );
+        std::fs::write(&bad, "start,t,x1,x2\n0,0,1,nan\n").unwrap();
+        let e = read_trajectories(&bad).unwrap_err().to_string();
+        assert!(e.contains("line 2, column 4"), "{e}");
+    }
 }
