@@ -89,91 +89,105 @@ fn block_filters(base: u16) -> Vec<CanFilter> {
         .collect()
 }
 
+/// What runs once the flash image is judged: the controller with the model
+/// (`Ok`) or in `fault` with the defect's code (`Err`).
+trait Session {
+    type Out;
+    fn run<P: Policy>(&mut self, image: Result<P, u8>) -> Self::Out;
+}
+
+/// Reads and validates the flash image like firmware at boot, says on
+/// stderr what it found, and runs `session` with the model or the fault.
+fn boot<S: Session>(image: &Path, session: &mut S) -> S::Out {
+    let shown = image.display();
+    let raw = match std::fs::read(image) {
+        Ok(raw) => raw,
+        Err(e) => {
+            eprintln!(
+                "firmware-sim: flash image {shown}: cannot read: {e}; refusing to run, state fault"
+            );
+            return session.run::<Model<2>>(Err(FaultCode::IMAGE_UNREADABLE));
+        }
+    };
+    let bytes = AlignedBytes::new(&raw);
+    let served = with_model!(bytes.as_bytes(), |model| {
+        eprintln!(
+            "firmware-sim: flash image {shown}: valid, model id {:#010x}, kind {}, dim {}",
+            model.model_id(),
+            model.header().kind.name(),
+            model.dim()
+        );
+        session.run(Ok(model))
+    });
+    match served {
+        Ok(Some(out)) => out,
+        Ok(None) => {
+            eprintln!("firmware-sim: flash image {shown}: dimension not supported by this build; state fault");
+            session.run::<Model<2>>(Err(FaultCode::IMAGE_UNSUPPORTED_DIM))
+        }
+        Err(e) => {
+            eprintln!(
+                "firmware-sim: flash image {shown}: {e}; refusing it, state fault (detail {})",
+                e.code()
+            );
+            session.run::<Model<2>>(Err(e.code()))
+        }
+    }
+}
+
+/// The controller on a bus until stop, signal or reload; counters carry
+/// over a reload.
+struct Serve<'a, C> {
+    can: &'a mut C,
+    clock: StdClock,
+    cfg: Config,
+    previous: Option<StatusReport>,
+    stop: &'a AtomicBool,
+}
+
+impl<C: embedded_can::nb::Can> Session for Serve<'_, C> {
+    type Out = Exit;
+    fn run<P: Policy>(&mut self, image: Result<P, u8>) -> Exit {
+        let mut ctl = Controller::new(self.cfg, image, self.previous.as_ref());
+        let stop = self.stop;
+        let exit = run_loop(self.can, &mut self.clock, &mut ctl, || {
+            stop.load(Ordering::Relaxed)
+        });
+        self.previous = Some(*ctl.report());
+        summary(ctl.report(), ctl.stats());
+        exit
+    }
+}
+
 fn serve<C: embedded_can::nb::Can>(
     can: &mut C,
     image: &Path,
     cfg: Config,
     stop: &AtomicBool,
 ) -> Result<i32> {
-    let mut clock = StdClock(Instant::now());
-    let mut previous: Option<StatusReport> = None;
-    let shown = image.display();
+    let mut s = Serve {
+        can,
+        clock: StdClock(Instant::now()),
+        cfg,
+        previous: None,
+        stop,
+    };
     loop {
-        announce_boot(can, cfg.base, previous.as_ref());
-        let exit = match std::fs::read(image) {
-            Err(e) => {
-                eprintln!("firmware-sim: flash image {shown}: cannot read: {e}; refusing to run, state fault");
-                session::<_, Model<2>>(
-                    can,
-                    &mut clock,
-                    cfg,
-                    Err(FaultCode::IMAGE_UNREADABLE),
-                    &mut previous,
-                    stop,
-                )
-            }
-            Ok(raw) => {
-                let bytes = AlignedBytes::new(&raw);
-                let served = with_model!(bytes.as_bytes(), |model| {
-                    eprintln!(
-                        "firmware-sim: flash image {shown}: valid, model id {:#010x}, kind {}, dim {}",
-                        model.model_id(),
-                        model.header().kind.name(),
-                        model.dim()
-                    );
-                    session(can, &mut clock, cfg, Ok(model), &mut previous, stop)
-                });
-                match served {
-                    Ok(Some(exit)) => exit,
-                    Ok(None) => {
-                        eprintln!("firmware-sim: flash image {shown}: dimension not supported by this build; state fault");
-                        let code = FaultCode::IMAGE_UNSUPPORTED_DIM;
-                        session::<_, Model<2>>(can, &mut clock, cfg, Err(code), &mut previous, stop)
-                    }
-                    Err(e) => {
-                        eprintln!("firmware-sim: flash image {shown}: {e}; refusing it, state fault (detail {})", e.code());
-                        session::<_, Model<2>>(
-                            can,
-                            &mut clock,
-                            cfg,
-                            Err(e.code()),
-                            &mut previous,
-                            stop,
-                        )
-                    }
-                }
-            }
-        };
+        announce_boot(s.can, cfg.base, s.previous.as_ref());
+        let exit = boot(image, &mut s);
         match exit {
             Exit::Reload => eprintln!("firmware-sim: reload commanded"),
             Exit::Stop | Exit::Shutdown => {
-                eprintln!(
-                    "firmware-sim: {}, exiting",
-                    if exit == Exit::Stop {
-                        "stop commanded"
-                    } else {
-                        "signal"
-                    }
-                );
+                let why = if exit == Exit::Stop {
+                    "stop commanded"
+                } else {
+                    "signal"
+                };
+                eprintln!("firmware-sim: {why}, exiting");
                 return Ok(0);
             }
         }
     }
-}
-
-fn session<C: embedded_can::nb::Can, P: Policy>(
-    can: &mut C,
-    clock: &mut StdClock,
-    cfg: Config,
-    image: Result<P, u8>,
-    previous: &mut Option<StatusReport>,
-    stop: &AtomicBool,
-) -> Exit {
-    let mut ctl = Controller::new(cfg, image, previous.as_ref());
-    let exit = run_loop(can, clock, &mut ctl, || stop.load(Ordering::Relaxed));
-    *previous = Some(*ctl.report());
-    summary(ctl.report(), ctl.stats());
-    exit
 }
 
 /// A histogram quantile as text: `<= N us`, or `> N us` in the overflow bin.
@@ -232,42 +246,30 @@ pub fn replay(a: &RunArgs) -> Result<i32> {
         timeout_ns: a.timeout_ms as u64 * 1_000_000,
         ..Config::new(a.base_id, if a.fd { Bus::Fd } else { Bus::Classic })
     };
-    let mut output = String::new();
-    let shown = image.display();
-    let code = match std::fs::read(image) {
-        Err(e) => {
-            eprintln!("firmware-sim: flash image {shown}: cannot read: {e}; state fault");
-            replay_frames::<Model<2>>(cfg, Err(FaultCode::IMAGE_UNREADABLE), &frames, &mut output)?;
-            3
-        }
-        Ok(raw) => {
-            let bytes = AlignedBytes::new(&raw);
-            match with_model!(bytes.as_bytes(), |model| replay_frames(
-                cfg,
-                Ok(model),
-                &frames,
-                &mut output
-            )) {
-                Ok(Some(r)) => {
-                    r?;
-                    0
-                }
-                Ok(None) => {
-                    eprintln!("firmware-sim: flash image {shown}: dimension not supported by this build; state fault");
-                    let code = FaultCode::IMAGE_UNSUPPORTED_DIM;
-                    replay_frames::<Model<2>>(cfg, Err(code), &frames, &mut output)?;
-                    3
-                }
-                Err(e) => {
-                    eprintln!("firmware-sim: flash image {shown}: {e}; refusing it, state fault (detail {})", e.code());
-                    replay_frames::<Model<2>>(cfg, Err(e.code()), &frames, &mut output)?;
-                    3
-                }
-            }
-        }
+    let mut session = ReplaySession {
+        cfg,
+        frames: &frames,
+        output: String::new(),
     };
-    crate::cli::write_atomic(out, output.as_bytes())?;
+    let code = boot(image, &mut session)?;
+    crate::cli::write_atomic(out, session.output.as_bytes())?;
     Ok(code)
+}
+
+/// The controller lock-step on a trace; exit code 0 with a model, 3 in fault.
+struct ReplaySession<'a> {
+    cfg: Config,
+    frames: &'a [TraceFrame],
+    output: String,
+}
+
+impl Session for ReplaySession<'_> {
+    type Out = Result<i32>;
+    fn run<P: Policy>(&mut self, image: Result<P, u8>) -> Result<i32> {
+        let code = if image.is_ok() { 0 } else { 3 };
+        replay_frames(self.cfg, image, self.frames, &mut self.output)?;
+        Ok(code)
+    }
 }
 
 fn replay_frames<P: Policy>(
