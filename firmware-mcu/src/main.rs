@@ -22,8 +22,6 @@
 mod measure;
 mod semi_io;
 
-use core::fmt::Write as _;
-
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use firmware_sim::controller::Request;
 use firmware_sim::replay::Replay;
@@ -74,6 +72,8 @@ struct Args {
     out: heapless::String<200>,
     base: u16,
     fd: bool,
+    /// Read unmapped memory at boot (tests the HardFault handler).
+    fault_test: bool,
 }
 
 fn parse_args() -> Option<Args> {
@@ -85,12 +85,13 @@ fn parse_args() -> Option<Args> {
         out: heapless::String::new(),
         base: 0x100,
         fd: false,
+        fault_test: false,
     };
     let mut positional = 0;
     while let Some(arg) = it.next() {
         match arg {
             "--fd" => a.fd = true,
-            "--fault-test" => {}
+            "--fault-test" => a.fault_test = true,
             "--base-id" => {
                 let v = it.next()?;
                 a.base = match v.strip_prefix("0x") {
@@ -115,7 +116,13 @@ fn parse_args() -> Option<Args> {
 #[entry]
 fn main() -> ! {
     let stack = Stack::paint();
-    if args_request_fault_test() {
+    let Some(args) = parse_args() else {
+        eprintln!(
+            "firmware: usage: TRACE OUT [--base-id ID] [--fd] [--fault-test] (semihosting args)"
+        );
+        process::exit(2);
+    };
+    if args.fault_test {
         // Reading unmapped memory: the HardFault handler must exit non-zero.
         // SAFETY: deliberately invalid; only reached with --fault-test.
         let v = unsafe { core::ptr::read_volatile(0xF000_0000 as *const u32) };
@@ -123,10 +130,6 @@ fn main() -> ! {
     }
     let mut ticks = Ticks::start();
     let insn_per_tick = ticks.calibrate();
-    let Some(args) = parse_args() else {
-        eprintln!("firmware: usage: TRACE OUT [--base-id ID] [--fd] (semihosting args)");
-        process::exit(2);
-    };
     let cfg = Config::new(args.base, if args.fd { Bus::Fd } else { Bus::Classic });
     let image: Result<Served, BlobError> = Served::from_blob(model_region());
     let code = match image {
@@ -151,14 +154,6 @@ fn main() -> ! {
     };
     println!("firmware: SysTick calibration {insn_per_tick:.3} instructions per tick");
     process::exit(code);
-}
-
-fn args_request_fault_test() -> bool {
-    let Ok(args) = semihosting::experimental::env::args::<1024>() else {
-        return false;
-    };
-    let mut all = &args;
-    all.any(|a| a == Ok("--fault-test"))
 }
 
 fn report_stack(stack: &Stack) {
@@ -203,14 +198,11 @@ fn run_trace<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) {
         eprintln!("firmware: cannot write {}", args.out.as_str());
         process::exit(2);
     }
-    let c = replay.ctl.report().counters;
-    let mut s: heapless::String<256> = heapless::String::new();
-    let _ = write!(
-        s,
-        "firmware: answered {} states; counters bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={}",
-        replay.ctl.stats().count, c.bad_frames, c.incomplete_vectors, c.sequence_gaps, c.stale_input, c.non_finite_input, c.out_of_bounds_input
+    println!(
+        "firmware: answered {} states; counters {}",
+        replay.ctl.stats().count,
+        replay.ctl.report().counters
     );
-    println!("{}", s.as_str());
 }
 
 #[exception]

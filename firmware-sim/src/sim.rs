@@ -201,7 +201,6 @@ fn quantile(s: &ComputeStats, q: f64) -> String {
 }
 
 fn summary(r: &StatusReport, s: &ComputeStats) {
-    let c = &r.counters;
     let mean = if s.count > 0 {
         s.total_ns as f64 / s.count as f64 / 1000.0
     } else {
@@ -215,9 +214,8 @@ fn summary(r: &StatusReport, s: &ComputeStats) {
         s.max_ns as f64 / 1000.0
     );
     eprintln!(
-        "firmware-sim: counters bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={} deadline_misses={} tx_dropped={} rx_errors={}",
-        c.bad_frames, c.incomplete_vectors, c.sequence_gaps, c.stale_input, c.non_finite_input,
-        c.out_of_bounds_input, c.deadline_misses, s.tx_dropped, s.rx_errors
+        "firmware-sim: counters {} tx_dropped={} rx_errors={}",
+        r.counters, s.tx_dropped, s.rx_errors
     );
 }
 

@@ -81,6 +81,23 @@ pub struct Counters {
     pub deadline_misses: u16,
 }
 
+impl core::fmt::Display for Counters {
+    /// `name=value` pairs in the DBC's signal names and page order.
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={} deadline_misses={}",
+            self.bad_frames,
+            self.incomplete_vectors,
+            self.sequence_gaps,
+            self.stale_input,
+            self.non_finite_input,
+            self.out_of_bounds_input,
+            self.deadline_misses
+        )
+    }
+}
+
 /// Everything STATUS reports.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct StatusReport {
