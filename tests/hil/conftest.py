@@ -7,7 +7,6 @@ NCDS_HIL_SHAPE its LASA shape."""
 
 from __future__ import annotations
 
-import csv
 import os
 import signal
 import subprocess
@@ -19,7 +18,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from ncds_can import Client, open_bus  # noqa: E402
+from ncds_can import Client, open_bus, read_rollout  # noqa: E402
 
 BASE = 0x120
 
@@ -84,12 +83,7 @@ def reference(model, shape, out_dir):
         ["ncds-train", "rollout", str(model), "--lasa", shape, "--dt", str(dt), "-o", str(path)],
         check=True,
     )
-    trajs: dict[int, list[list[float]]] = {}
-    with open(path) as f:
-        for row in csv.DictReader(f):
-            xs = [float(v) for k, v in row.items() if k.startswith("x")]
-            trajs.setdefault(int(row["start"]), []).append(xs)
-    return trajs, dt
+    return read_rollout(path)
 
 
 @pytest.fixture

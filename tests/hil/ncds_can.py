@@ -4,6 +4,8 @@ frame is encoded and decoded through the DBC with cantools."""
 
 from __future__ import annotations
 
+import csv
+import os
 import re
 import time
 from dataclasses import dataclass, field
@@ -167,7 +169,7 @@ class Client:
         raise TimeoutError(f"no VELOCITY for seq {seq} within {timeout} s")
 
     def expect_silence(self, seconds: float):
-        """Asserts no VELOCITY completes for `seconds`; returns statuses seen."""
+        """Asserts that no VELOCITY completes for `seconds`."""
         deadline = time.monotonic() + seconds
         while (left := deadline - time.monotonic()) > 0:
             got = self.poll(left)
@@ -228,3 +230,31 @@ def closed_loop(client: Client, x0, dt: float, steps: int, seq0: int = 0, push=N
         x = [a + dt * b for a, b in zip(x, v)]
         traj.append(list(x))
     return traj, pairs
+
+
+def read_rollout(path) -> tuple[dict[int, list[list[float]]], float]:
+    """A `start,t,x1..xD` CSV (`ncds-train rollout`): the states per start,
+    and the step dt."""
+    trajs: dict[int, list[list[float]]] = {}
+    times: dict[int, list[float]] = {}
+    with open(path) as f:
+        for row in csv.DictReader(f):
+            s = int(row["start"])
+            trajs.setdefault(s, []).append([float(v) for k, v in row.items() if k.startswith("x")])
+            times.setdefault(s, []).append(float(row["t"]))
+    first = times[min(times)]
+    return trajs, first[1] - first[0]
+
+
+def write_trajectories(path, trajs: dict[int, list[list[float]]], dt: float):
+    """Writes trajectories as `start,t,x1..xD` (the format of `ncds-train
+    rollout`, exact `repr` floats), through a temporary file and a rename."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        dim = len(next(iter(trajs.values()))[0])
+        w.writerow(["start", "t"] + [f"x{k + 1}" for k in range(dim)])
+        for s in sorted(trajs):
+            for k, x in enumerate(trajs[s]):
+                w.writerow([s, repr(k * dt)] + [repr(c) for c in x])
+    os.replace(tmp, path)

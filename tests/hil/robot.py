@@ -10,24 +10,13 @@ usage: robot.py --image MODEL --reference ROLLOUT_CSV -o OUT_CSV [--fd] [--base-
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import subprocess
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from ncds_can import Client, closed_loop, open_bus  # noqa: E402
-
-
-def read_rollout(path):
-    trajs, times = {}, {}
-    with open(path) as f:
-        for row in csv.DictReader(f):
-            s = int(row["start"])
-            trajs.setdefault(s, []).append([float(v) for k, v in row.items() if k.startswith("x")])
-            times.setdefault(s, []).append(float(row["t"]))
-    return trajs, times
+from ncds_can import Client, closed_loop, open_bus, read_rollout, write_trajectories  # noqa: E402
 
 
 def main() -> int:
@@ -43,8 +32,7 @@ def main() -> int:
     dbc = out.with_suffix(".dbc")
     fd = ["--fd"] if a.fd else []
     subprocess.run(["firmware-sim", "dbc", "--image", a.image, "--base-id", a.base_id, *fd, "-o", str(dbc)], check=True)
-    trajs, times = read_rollout(a.reference)
-    dt = times[0][1] - times[0][0]
+    trajs, dt = read_rollout(a.reference)
     bus = open_bus(base)
     client = Client(bus, str(dbc))
     fw = subprocess.Popen(
@@ -52,16 +40,17 @@ def main() -> int:
     )
     try:
         client.status(timeout=30, bursts=1)
-        rows, worst_dev, worst_end, seq = [], 0.0, 0.0, 0
-        target = trajs[0][-1]  # every rollout ends at the target (measured by eval)
+        got, worst_dev, worst_end, seq = {}, 0.0, 0.0, 0
+        target = [0.0] * client.dim  # every LASA demo ends at the origin
         for s in sorted(trajs):
             ref = trajs[s]
             traj, _ = closed_loop(client, ref[0], dt, len(ref) - 1, seq0=seq)
             seq = (seq + len(ref) - 1) % 256
             worst_dev = max(worst_dev, max(math.dist(p, q) for p, q in zip(traj, ref)))
-            worst_end = max(worst_end, math.dist(traj[-1], [0.0] * len(traj[-1])))
-            rows += [[s, repr(times[s][k])] + [repr(c) for c in x] for k, x in enumerate(traj)]
-            print(f"start {s}: {len(traj) - 1} CAN round trips, ends {math.dist(traj[-1], [0.0] * len(traj[-1])):.4f} mm from the target")
+            end = math.dist(traj[-1], target)
+            worst_end = max(worst_end, end)
+            got[s] = traj
+            print(f"start {s}: {len(traj) - 1} CAN round trips, ends {end:.4f} mm from the target")
         st = client.status()
         client.command("stop")
         fw.wait(timeout=20)
@@ -70,12 +59,7 @@ def main() -> int:
             fw.terminate()
             fw.wait()
         bus.shutdown()
-    tmp = out.with_suffix(".tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["start", "t"] + [f"x{k + 1}" for k in range(client.dim)])
-        w.writerows(rows)
-    tmp.rename(out)
+    write_trajectories(out, got, dt)
     print(f"CAN closed loop vs ncds-train rollout: max deviation {worst_dev:.3g} mm; worst end {worst_end:.4f} mm from the target")
     print(f"controller status: {st.state}, counters {st.counters}, compute max {st.compute_us_max} us (emulated CPU)")
     return 0 if worst_dev == 0.0 and worst_end <= 0.5 else 1

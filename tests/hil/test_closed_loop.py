@@ -8,7 +8,7 @@ import csv
 import math
 import subprocess
 
-from ncds_can import Client, closed_loop
+from ncds_can import Client, closed_loop, write_trajectories
 
 
 def _query(model, states, out_dir, name):
@@ -21,15 +21,6 @@ def _query(model, states, out_dir, name):
     subprocess.run(["ncds-train", "query", str(model), str(pts), "-o", str(res)], check=True)
     with open(res) as f:
         return [[float(v) for v in row.values()] for row in csv.DictReader(f)]
-
-
-def _write_traj(path, trajs, dt):
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["start", "t"] + [f"x{k + 1}" for k in range(len(trajs[0][0]))])
-        for s, traj in enumerate(trajs):
-            for k, x in enumerate(traj):
-                w.writerow([s, repr(k * dt)] + [repr(c) for c in x])
 
 
 def test_closed_loop_matches_rollout_and_query_bit_for_bit(model, dbc, reference, bus, firmware, out_dir):
@@ -45,7 +36,7 @@ def test_closed_loop_matches_rollout_and_query_bit_for_bit(model, dbc, reference
             got_trajs.append(traj)
             pairs.extend(p)
         status = client.status()
-    _write_traj(out_dir / "can-trajectories.csv", got_trajs, dt)
+    write_trajectories(out_dir / "can-trajectories.csv", dict(enumerate(got_trajs)), dt)
     assert status.state == "running"
     misses = status.counters.pop("deadline_misses")
     print(f"deadline misses {misses} (emulated CPU), compute max {status.compute_us_max} us")

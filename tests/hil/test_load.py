@@ -95,8 +95,8 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
         flooder.close()
         dump.terminate()
         dump.wait()
-        while client.poll(0.2) is not None or client.bus.recv(0) is not None:
-            pass
+        while client.bus.recv(0) is not None:
+            pass  # drop the backlog: the status below must be a fresh burst
         st = client.status()
         stderr = fw.stderr
     frames = parse_candump(log)

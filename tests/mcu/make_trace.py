@@ -10,13 +10,12 @@ usage: make_trace.py --dbc DBC --reference ROLLOUT_CSV [--starts N] [--steps N] 
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "hil"))
 import cantools  # noqa: E402
-from ncds_can import VectorMessage  # noqa: E402
+from ncds_can import VectorMessage, read_rollout  # noqa: E402
 
 
 def main() -> int:
@@ -31,10 +30,7 @@ def main() -> int:
     db = cantools.database.load_file(a.dbc)
     state = VectorMessage(db.get_message_by_name("STATE"), "x")
     command = db.get_message_by_name("COMMAND")
-    trajs: dict[int, list] = {}
-    with open(a.reference) as f:
-        for row in csv.DictReader(f):
-            trajs.setdefault(int(row["start"]), []).append([float(v) for k, v in row.items() if k.startswith("x")])
+    trajs, _ = read_rollout(a.reference)
     lines = []
     t_us = 1_000_000
 
