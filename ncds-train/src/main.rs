@@ -165,10 +165,8 @@ enum Cmd {
     /// Evaluate against LASA demonstrations.
     Eval {
         model: PathBuf,
-        #[arg(long)]
-        lasa: String,
-        #[arg(long)]
-        lasa_dir: Option<PathBuf>,
+        #[command(flatten)]
+        demos: LasaSet,
         #[arg(long)]
         json: Option<PathBuf>,
     },
@@ -176,10 +174,8 @@ enum Cmd {
     /// plot corners (2-D models), optionally other trajectories on top.
     Plot {
         model: PathBuf,
-        #[arg(long)]
-        lasa: String,
-        #[arg(long)]
-        lasa_dir: Option<PathBuf>,
+        #[command(flatten)]
+        demos: LasaSet,
         /// Extra trajectories to draw (`start,t,x1,x2` CSV, e.g. the CAN closed loop).
         #[arg(long)]
         trajectories: Option<PathBuf>,
@@ -193,10 +189,8 @@ enum Cmd {
     /// against an f64 reference at Q = 32, and DTWD vs Q.
     Quadrature {
         model: PathBuf,
-        #[arg(long)]
-        lasa: String,
-        #[arg(long)]
-        lasa_dir: Option<PathBuf>,
+        #[command(flatten)]
+        demos: LasaSet,
         #[arg(long)]
         json: Option<PathBuf>,
     },
@@ -240,6 +234,23 @@ fn read_states(path: &Path, d: usize) -> Result<Vec<Vec<f64>>> {
         );
     }
     Ok(rows)
+}
+
+/// `--lasa NAME[,NAME…] [--lasa-dir DIR]`: the demonstrations a command
+/// compares a model against.
+#[derive(clap::Args, Debug)]
+struct LasaSet {
+    #[arg(long)]
+    lasa: String,
+    #[arg(long)]
+    lasa_dir: Option<PathBuf>,
+}
+
+impl LasaSet {
+    /// The set at full resolution, checked to have the model's dimension `d`.
+    fn load(&self, d: usize) -> Result<Dataset> {
+        lasa_for_model(&self.lasa, self.lasa_dir.as_deref(), d)
+    }
 }
 
 /// The LASA demonstrations `names` at full resolution (what `rollout`,
@@ -484,14 +495,9 @@ fn run(cli: Cli) -> Result<()> {
             print!("{s}");
             Ok(())
         }
-        Cmd::Eval {
-            model,
-            lasa,
-            lasa_dir,
-            json,
-        } => {
+        Cmd::Eval { model, demos, json } => {
             let m = deployed::load(&model)?;
-            let ds = lasa_for_model(&lasa, lasa_dir.as_deref(), m.dim())?;
+            let ds = demos.load(m.dim())?;
             let r = eval::evaluate(m.as_ref(), &ds);
             print!("{}", eval_table(&r));
             if let Some(p) = json {
@@ -501,14 +507,13 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Plot {
             model,
-            lasa,
-            lasa_dir,
+            demos,
             trajectories,
             label,
             output,
         } => {
             let m = deployed::load(&model)?;
-            let ds = lasa_for_model(&lasa, lasa_dir.as_deref(), m.dim())?;
+            let ds = demos.load(m.dim())?;
             let extra = match &trajectories {
                 Some(p) => Some(ncds_train::plot::read_trajectories(p)?),
                 None => None,
@@ -521,18 +526,13 @@ fn run(cli: Cli) -> Result<()> {
             eprintln!("wrote {}", output.display());
             Ok(())
         }
-        Cmd::Quadrature {
-            model,
-            lasa,
-            lasa_dir,
-            json,
-        } => {
+        Cmd::Quadrature { model, demos, json } => {
             let bytes = std::fs::read(&model)
                 .with_context(|| format!("{}: cannot read", model.display()))?;
             let dim = Blob::parse_header(&bytes)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", model.display()))?
                 .dim as usize;
-            let ds = lasa_for_model(&lasa, lasa_dir.as_deref(), dim)?;
+            let ds = demos.load(dim)?;
             let rows = ncds_train::quadrature::study(&bytes, &ds)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", model.display()))?;
             print!("{}", ncds_train::quadrature::table(&rows, &ds.unit));
