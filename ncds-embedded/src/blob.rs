@@ -127,6 +127,13 @@ impl Header {
         }
     }
 
+    /// The widest hidden layer of any network in the model (field or flow):
+    /// the scratch capacity `HMAX` a [`crate::Model`] needs for it.
+    pub fn max_hidden(&self) -> usize {
+        let flow = self.flow.map_or(0, |f| f.hidden as usize);
+        (self.hidden as usize).max(flow)
+    }
+
     /// Number of `f32` weights the header's dims imply, per section:
     /// `(field, kind extras, flow)`.
     pub fn section_lens(&self) -> (usize, usize, usize) {

@@ -105,6 +105,7 @@ impl<T: Real, const N: usize> Div for Dual<T, N> {
 }
 
 impl<T: Real, const N: usize> Real for Dual<T, N> {
+    const BATCH_NODES: bool = false;
     fn from_f32(v: f32) -> Self {
         Self::constant(T::from_f32(v))
     }

@@ -95,7 +95,8 @@ pub struct ContractiveField<'a> {
 
 impl ContractiveField<'_> {
     /// `Σ_i w_i Ĵ(c + t_i (y − c)) (y − c)`; fixed work: `Q` network calls.
-    #[inline]
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
     pub fn eval<T: Real, const D: usize, const HMAX: usize>(
         &self,
         c: &[T; D],
@@ -105,33 +106,77 @@ impl ContractiveField<'_> {
         for k in 0..D {
             v[k] = y[k] - c[k];
         }
-        let mut raw = [T::zero(); MAX_NET_OUT];
-        let n_out = self.form.outputs(D);
         let mut g = [T::zero(); D];
         match self.source {
             JacobianSource::Constant(k) => {
+                let n_out = self.form.outputs(D);
+                let mut raw = [[[T::zero(); D]; D]; 2];
+                let raw = raw.as_flattened_mut().as_flattened_mut();
                 for (r, &w) in raw[..n_out].iter_mut().zip(k) {
                     *r = T::from_f32(w);
                 }
                 g = self.form.apply(&raw[..n_out], &v);
             }
             JacobianSource::Network(net) => {
-                for i in 0..self.nodes_len {
-                    let t = self.nodes[i];
-                    let mut p = [T::zero(); D];
-                    for k in 0..D {
-                        p[k] = c[k] + v[k].scale(t);
+                // Nodes in groups of 8, then 4, then singly; a group is one
+                // batched network evaluation (see `MlpView::eval_lanes`),
+                // bit-identical to node-by-node evaluation.
+                let q = self.nodes_len;
+                let mut i = 0;
+                if T::BATCH_NODES {
+                    while i + 8 <= q {
+                        self.add_nodes::<T, D, HMAX, 8>(&net, i, c, &v, &mut g);
+                        i += 8;
                     }
-                    net.eval::<T, HMAX>(&p, &mut raw[..n_out]);
-                    let jv = self.form.apply(&raw[..n_out], &v);
-                    let w = self.weights[i];
-                    for k in 0..D {
-                        g[k] += jv[k].scale(w);
+                    while i + 4 <= q {
+                        self.add_nodes::<T, D, HMAX, 4>(&net, i, c, &v, &mut g);
+                        i += 4;
                     }
+                }
+                while i < q {
+                    self.add_nodes::<T, D, HMAX, 1>(&net, i, c, &v, &mut g);
+                    i += 1;
                 }
             }
         }
         g
+    }
+
+    /// Adds `Σ_{i ∈ first..first+NB} w_i Ĵ(c + t_i v) v` to `g`, in node order.
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
+    fn add_nodes<T: Real, const D: usize, const HMAX: usize, const NB: usize>(
+        &self,
+        net: &MlpView<'_>,
+        first: usize,
+        c: &[T; D],
+        v: &[T; D],
+        g: &mut [T; D],
+    ) {
+        let n_out = self.form.outputs(D);
+        let mut p = [[T::zero(); NB]; D];
+        for k in 0..D {
+            for l in 0..NB {
+                p[k][l] = c[k] + v[k].scale(self.nodes[first + l]);
+            }
+        }
+        // Output scratch sized by `D` (`2 D² ≥ D² + D(D−1)/2`), not `MAX_DIM`:
+        // it is zero-filled on every call.
+        let mut raw = [[[[T::zero(); NB]; D]; D]; 2];
+        let raw = raw.as_flattened_mut().as_flattened_mut();
+        net.eval_lanes::<T, HMAX, NB>(&p, &mut raw[..n_out]);
+        for l in 0..NB {
+            let mut node = [[[T::zero(); D]; D]; 2];
+            let node = node.as_flattened_mut().as_flattened_mut();
+            for (o, r) in node[..n_out].iter_mut().zip(&raw[..n_out]) {
+                *o = r[l];
+            }
+            let jv = self.form.apply(&node[..n_out], v);
+            let w = self.weights[first + l];
+            for k in 0..D {
+                g[k] += jv[k].scale(w);
+            }
+        }
     }
 }
 
@@ -159,6 +204,64 @@ mod tests {
             let q: f64 = (0..3).map(|k| v[k] * jv[k]).sum();
             let n2: f64 = v.iter().map(|x| x * x).sum();
             assert!(q <= -0.3 * n2 * (1.0 - 1e-6) + 1e-12, "{q} vs {n2}");
+        }
+    }
+    #[test]
+    fn batched_nodes_equal_node_by_node_bit_for_bit() {
+        use crate::mlp::mlp_param_count;
+        use crate::quadrature::GaussLegendre;
+        let mut seed = 99u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1 << 23) as f32 - 1.0
+        };
+        for (skew, unconstrained) in [(false, false), (true, false), (false, true)] {
+            let form = JacobianForm {
+                eps: 0.5,
+                skew,
+                unconstrained,
+            };
+            let n_out = form.outputs(3);
+            let params: std::vec::Vec<f32> = (0..mlp_param_count(3, 19, n_out))
+                .map(|_| 0.5 * next())
+                .collect();
+            let net = MlpView::from_slice(&params, 3, 19, n_out, crate::Activation::Tanh).unwrap();
+            // 1, 4, 8 and mixed group sizes (13 = 8 + 4 + 1, 7 = 4 + 1 + 1 + 1).
+            for q in [1usize, 3, 4, 7, 8, 13, 16, 32] {
+                let rule = GaussLegendre::new(q).unwrap();
+                let mut field = ContractiveField {
+                    source: JacobianSource::Network(net),
+                    form,
+                    nodes: [0.0; MAX_NODES],
+                    weights: [0.0; MAX_NODES],
+                    nodes_len: q,
+                };
+                for i in 0..q {
+                    field.nodes[i] = rule.nodes[i] as f32;
+                    field.weights[i] = rule.weights[i] as f32;
+                }
+                let c = [0.1f32, -0.2, 0.3];
+                let y = [next(), next(), next()];
+                let got = field.eval::<f32, 3, 32>(&c, &y);
+                let v: [f32; 3] = core::array::from_fn(|k| y[k] - c[k]);
+                let mut want = [0.0f32; 3];
+                for i in 0..q {
+                    let p: [f32; 3] = core::array::from_fn(|k| c[k] + v[k] * field.nodes[i]);
+                    let mut raw = [0.0f32; MAX_NET_OUT];
+                    net.eval::<f32, 32>(&p, &mut raw[..n_out]);
+                    let jv = form.apply(&raw[..n_out], &v);
+                    for k in 0..3 {
+                        want[k] += jv[k] * field.weights[i];
+                    }
+                }
+                for k in 0..3 {
+                    assert_eq!(
+                        got[k].to_bits(),
+                        want[k].to_bits(),
+                        "skew {skew} q {q} k {k}"
+                    );
+                }
+            }
         }
     }
 }

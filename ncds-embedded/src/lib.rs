@@ -5,6 +5,12 @@
 //! `ẋ = f(x)` with fixed work, [`VelocityField::jacobian`] its exact Jacobian.
 //! The same generic code runs on `f32` (target), `f64` (reference) and
 //! [`Dual`] numbers (Jacobian).
+//!
+//! Inlining: on x86-64 the whole `f(x)` is inlined into its caller, so that
+//! the host tools' runtime dispatch (`ncds-train`, `multiversion`) compiles
+//! it for AVX2 in one piece. Elsewhere (the MCU) the large pieces are left
+//! to the compiler, so `f(x)` exists once in flash instead of once per caller
+//! (measured: 402 KB of `.text` with everything inlined).
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]

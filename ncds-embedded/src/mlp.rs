@@ -72,7 +72,8 @@ impl<'a> MlpView<'a> {
     /// `out = MLP(x)`. `x.len()` must be `inputs`, `out.len()` `outputs`, and
     /// `hidden <= HMAX` (checked when the blob is loaded); the work is fixed
     /// by the widths alone. Stack: `2 · HMAX` scalars.
-    #[inline]
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
     pub fn eval<T: Real, const HMAX: usize>(&self, x: &[T], out: &mut [T]) {
         let mut h1 = [T::zero(); HMAX];
         let mut h2 = [T::zero(); HMAX];
@@ -89,8 +90,12 @@ impl<'a> MlpView<'a> {
     }
 
     /// Value and directional derivative: `(MLP(x), J_MLP(x)·dx)`, for `tanh`
-    /// networks (the flow's conditioners). Stack: `4 · HMAX` scalars.
-    #[inline]
+    /// networks (the flow's conditioners, at most [`MAX_JVP_IO`] inputs and
+    /// outputs, checked when the blob is loaded). Value and tangent travel as
+    /// two lanes through each layer, so every weight is loaded once for both.
+    /// Stack: `4 · HMAX` scalars.
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
     pub fn eval_jvp<T: Real, const HMAX: usize>(
         &self,
         x: &[T],
@@ -98,27 +103,175 @@ impl<'a> MlpView<'a> {
         out: &mut [T],
         dout: &mut [T],
     ) {
-        let mut h1 = [T::zero(); HMAX];
-        let mut h2 = [T::zero(); HMAX];
-        let mut d1 = [T::zero(); HMAX];
-        let mut d2 = [T::zero(); HMAX];
+        let mut input = [[T::zero(); 2]; MAX_JVP_IO];
+        for ((lane, &v), &d) in input.iter_mut().zip(x).zip(dx) {
+            *lane = [v, d];
+        }
+        let mut h1 = [[T::zero(); 2]; HMAX];
+        let mut h2 = [[T::zero(); 2]; HMAX];
+        let mut o = [[T::zero(); 2]; MAX_JVP_IO];
         let h = self.hidden;
-        let one = T::from_f32(1.0);
-        affine(self.w1, self.b1, x, &mut h1[..h]);
-        linear(self.w1, dx, &mut d1[..h]);
-        for (v, d) in h1[..h].iter_mut().zip(d1[..h].iter_mut()) {
-            *v = v.tanh();
-            *d = *d * (one - *v * *v);
+        jvp_layer(self.w1, self.b1, &input[..x.len()], &mut h1[..h]);
+        tanh_jvp(&mut h1[..h]);
+        jvp_layer(self.w2, self.b2, &h1[..h], &mut h2[..h]);
+        tanh_jvp(&mut h2[..h]);
+        let n = out.len();
+        jvp_layer(self.w3, self.b3, &h2[..h], &mut o[..n]);
+        for ((v, d), lane) in out.iter_mut().zip(dout.iter_mut()).zip(&o[..n]) {
+            *v = lane[0];
+            *d = lane[1];
         }
-        affine(self.w2, self.b2, &h1[..h], &mut h2[..h]);
-        linear(self.w2, &d1[..h], &mut d2[..h]);
-        for (v, d) in h2[..h].iter_mut().zip(d2[..h].iter_mut()) {
-            *v = v.tanh();
-            *d = *d * (one - *v * *v);
-        }
-        affine(self.w3, self.b3, &h2[..h], out);
-        linear(self.w3, &d2[..h], dout);
     }
+}
+
+/// The widest input and output of a network evaluated by
+/// [`MlpView::eval_jvp`]: a coupling conditioner's, `2 · MAX_DIM`.
+pub const MAX_JVP_IO: usize = 2 * crate::field::MAX_DIM;
+
+/// `[value, tangent] ↦ [W value + b, W tangent]` over all units.
+#[inline(always)]
+fn jvp_layer<T: Real>(w: &[f32], b: &[f32], x: &[[T; 2]], y: &mut [[T; 2]]) {
+    for (yi, &bi) in y.iter_mut().zip(b) {
+        *yi = [T::from_f32(bi), T::zero()];
+    }
+    accumulate_lanes(w, x, y);
+}
+
+/// `[a, da] ↦ [tanh a, (1 − tanh² a) da]` for every unit.
+#[inline(always)]
+fn tanh_jvp<T: Real>(h: &mut [[T; 2]]) {
+    let one = T::from_f32(1.0);
+    for u in h.iter_mut() {
+        let t = u[0].tanh();
+        u[1] = u[1] * (one - t * t);
+        u[0] = t;
+    }
+}
+
+impl MlpView<'_> {
+    /// `out[o][l] = MLP(x[·][l])[o]` for `NB` points ("lanes") at once:
+    /// `x[i]` holds input `i` of every lane. Each weight is loaded once and
+    /// used for all lanes, and the lane loops are what compilers vectorize.
+    /// Per lane the operations and their order are those of [`Self::eval`],
+    /// so the results are bit-identical to `NB` separate calls (tested).
+    /// Stack: `2 · HMAX · NB` scalars.
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
+    pub fn eval_lanes<T: Real, const HMAX: usize, const NB: usize>(
+        &self,
+        x: &[[T; NB]],
+        out: &mut [[T; NB]],
+    ) {
+        let mut h1 = [[T::zero(); NB]; HMAX];
+        let mut h2 = [[T::zero(); NB]; HMAX];
+        let h = self.hidden;
+        affine_lanes(self.w1, self.b1, x, &mut h1[..h]);
+        activate_lanes(self.activation, &mut h1[..h]);
+        affine_lanes(self.w2, self.b2, &h1[..h], &mut h2[..h]);
+        activate_lanes(self.activation, &mut h2[..h]);
+        affine_lanes(self.w3, self.b3, &h2[..h], out);
+    }
+}
+
+/// Applies `act` to every lane of every unit (the match hoisted out of the loop).
+#[inline(always)]
+fn activate_lanes<T: Real, const NB: usize>(act: Activation, h: &mut [[T; NB]]) {
+    match act {
+        Activation::Tanh => {
+            for unit in h.iter_mut() {
+                for v in unit.iter_mut() {
+                    *v = v.tanh();
+                }
+            }
+        }
+        Activation::Softplus => {
+            for unit in h.iter_mut() {
+                for v in unit.iter_mut() {
+                    *v = v.softplus();
+                }
+            }
+        }
+        Activation::Sigmoid => {
+            for unit in h.iter_mut() {
+                for v in unit.iter_mut() {
+                    *v = v.sigmoid();
+                }
+            }
+        }
+    }
+}
+
+/// `y = W x + b` over lanes, `W` input-major.
+#[inline(always)]
+fn affine_lanes<T: Real, const NB: usize>(w: &[f32], b: &[f32], x: &[[T; NB]], y: &mut [[T; NB]]) {
+    for (yi, &bi) in y.iter_mut().zip(b) {
+        *yi = [T::from_f32(bi); NB];
+    }
+    accumulate_lanes(w, x, y);
+}
+
+/// How many running sums [`accumulate_lanes`] keeps in registers: four
+/// 8-wide AVX registers on x86-64 (measured: 64 made LLVM spill them and
+/// ran 6× slower), half the 32 single-precision registers of a Cortex-M4F
+/// elsewhere (the rest hold inputs and weights).
+#[cfg(target_arch = "x86_64")]
+const ACC_SCALARS: usize = 32;
+#[cfg(not(target_arch = "x86_64"))]
+const ACC_SCALARS: usize = 16;
+
+/// `y += W x` over lanes. Outputs are taken in blocks of `B` with their
+/// `B · NB` sums held in registers across all inputs, so a weight load is
+/// shared by `NB` multiply-adds and a load of an input's lanes by `B`; the
+/// block size is the largest of 32, 16, 8, 4, 2, 1 whose sums fit
+/// [`ACC_SCALARS`] (counted in `f32` words), and smaller blocks take the
+/// outputs left over. The
+/// summation order per output and lane is input by input whatever the
+/// blocking (tested against the plain loop), so results do not depend on it.
+#[cfg_attr(target_arch = "x86_64", inline(always))]
+#[cfg_attr(not(target_arch = "x86_64"), inline)]
+fn accumulate_lanes<T: Real, const NB: usize>(w: &[f32], x: &[[T; NB]], y: &mut [[T; NB]]) {
+    let w = &w[..x.len() * y.len()];
+    let mut start = 0;
+    start = accumulate_blocks::<T, NB, 32>(w, x, y, start);
+    start = accumulate_blocks::<T, NB, 16>(w, x, y, start);
+    start = accumulate_blocks::<T, NB, 8>(w, x, y, start);
+    start = accumulate_blocks::<T, NB, 4>(w, x, y, start);
+    start = accumulate_blocks::<T, NB, 2>(w, x, y, start);
+    accumulate_blocks::<T, NB, 1>(w, x, y, start);
+}
+
+/// Accumulates as many whole `B`-output blocks as fit from output `start`
+/// (none if `B · NB` exceeds [`ACC_SCALARS`] and `B > 1`); returns the first
+/// output left.
+#[inline(always)]
+fn accumulate_blocks<T: Real, const NB: usize, const B: usize>(
+    w: &[f32],
+    x: &[[T; NB]],
+    y: &mut [[T; NB]],
+    mut start: usize,
+) -> usize {
+    // Register budget in f32 units (an f64 counts two, a dual number its size).
+    let words = core::mem::size_of::<T>() / core::mem::size_of::<f32>();
+    if B > 1 && B * NB * words > ACC_SCALARS {
+        return start;
+    }
+    let n = y.len();
+    while start + B <= n {
+        let out = &mut y[start..start + B];
+        let mut acc = [[T::zero(); NB]; B];
+        acc.copy_from_slice(out);
+        for (col, xj) in w.chunks_exact(n).zip(x) {
+            let c = &col[start..start + B];
+            for k in 0..B {
+                for l in 0..NB {
+                    acc[k][l] += xj[l].scale(c[k]);
+                }
+            }
+        }
+        out.copy_from_slice(&acc);
+        start += B;
+    }
+    start
 }
 
 /// `y = W x + b` with `W` input-major.
@@ -130,49 +283,11 @@ fn affine<T: Real>(w: &[f32], b: &[f32], x: &[T], y: &mut [T]) {
     accumulate(w, x, y);
 }
 
-/// `y = W x` with `W` input-major.
-#[inline(always)]
-fn linear<T: Real>(w: &[f32], x: &[T], y: &mut [T]) {
-    for yi in y.iter_mut() {
-        *yi = T::zero();
-    }
-    accumulate(w, x, y);
-}
-
-/// Outputs accumulated in registers at once by [`accumulate`].
-const BLOCK: usize = 8;
-
-/// `y += W x` (`W` input-major: column `j` is contiguous). Outputs are taken
-/// [`BLOCK`] at a time with their sums held in registers across all inputs,
-/// so each multiply-add costs one weight load instead of a load and a store
-/// of `y` too (measured on the Cortex-M4F image: see `docs/mcu.md`). The
-/// summation order per output is unchanged (input by input).
+/// `y += W x` (`W` input-major: column `j` is contiguous): one lane of
+/// [`accumulate_lanes`], with the same blocking and summation order.
 #[inline(always)]
 fn accumulate<T: Real>(w: &[f32], x: &[T], y: &mut [T]) {
-    let n = y.len();
-    let w = &w[..x.len() * n];
-    let mut blocks = y.chunks_exact_mut(BLOCK);
-    let mut start = 0;
-    for out in &mut blocks {
-        let mut acc = [T::zero(); BLOCK];
-        acc.copy_from_slice(out);
-        for (col, &xj) in w.chunks_exact(n).zip(x) {
-            let c = &col[start..start + BLOCK];
-            for k in 0..BLOCK {
-                acc[k] += xj.scale(c[k]);
-            }
-        }
-        out.copy_from_slice(&acc);
-        start += BLOCK;
-    }
-    let rest = blocks.into_remainder();
-    for (r, yi) in rest.iter_mut().enumerate() {
-        let mut acc = *yi;
-        for (col, &xj) in w.chunks_exact(n).zip(x) {
-            acc += xj.scale(col[start + r]);
-        }
-        *yi = acc;
-    }
+    accumulate_lanes::<T, 1>(w, x.as_chunks::<1>().0, y.as_chunks_mut::<1>().0);
 }
 
 #[cfg(test)]
@@ -201,6 +316,42 @@ mod tests {
                 }
                 let bits = |v: &[f32]| v.iter().map(|c| c.to_bits()).collect::<std::vec::Vec<_>>();
                 assert_eq!(bits(&fast), bits(&plain), "inputs {inputs}, outputs {n}");
+            }
+        }
+    }
+    #[test]
+    fn lanes_equal_separate_calls_bit_for_bit() {
+        let mut seed = 7u32;
+        let mut next = || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1 << 22) as f32 - 2.0
+        };
+        for act in [Activation::Tanh, Activation::Softplus, Activation::Sigmoid] {
+            for (inputs, hidden, outputs) in [(2usize, 16usize, 4usize), (3, 21, 12), (8, 33, 92)] {
+                let params: std::vec::Vec<f32> = (0..mlp_param_count(inputs, hidden, outputs))
+                    .map(|_| 0.4 * next())
+                    .collect();
+                let net = MlpView::from_slice(&params, inputs, hidden, outputs, act).unwrap();
+                let mut x = [[0.0f32; 8]; 8];
+                for row in x.iter_mut().take(inputs) {
+                    for v in row.iter_mut() {
+                        *v = next();
+                    }
+                }
+                let mut lanes = [[0.0f32; 8]; 92];
+                net.eval_lanes::<f32, 64, 8>(&x[..inputs], &mut lanes[..outputs]);
+                for l in 0..8 {
+                    let xl: std::vec::Vec<f32> = (0..inputs).map(|i| x[i][l]).collect();
+                    let mut single = [0.0f32; 92];
+                    net.eval::<f32, 64>(&xl, &mut single[..outputs]);
+                    for o in 0..outputs {
+                        assert_eq!(
+                            lanes[o][l].to_bits(),
+                            single[o].to_bits(),
+                            "{act:?} {inputs}-{hidden}-{outputs} lane {l} output {o}"
+                        );
+                    }
+                }
             }
         }
     }

@@ -2,7 +2,7 @@
 
 use crate::blob::{Blob, FieldKind, Header, ModelKind};
 use crate::field::{ContractiveField, JacobianSource};
-use crate::flow::{split_sizes, CouplingFlow, MAX_LAYERS};
+use crate::flow::{split_sizes, CouplingFlow, FlowTrace};
 use crate::mlp::{mlp_param_count, MlpView};
 use crate::quadrature::{GaussLegendre, MAX_NODES};
 use crate::{Activation, BlobError, Dual, Real};
@@ -20,7 +20,9 @@ pub trait VelocityField<const D: usize> {
 
 /// A model read in place from a blob. `HMAX` is the scratch capacity for
 /// hidden widths (checked at load). Stack per `f(x)` call, in scalars `T`:
-/// about `4·HMAX + MAX_NET_OUT + (MAX_LAYERS + 8)·D + 4·MAX_DIM`.
+/// about `16·HMAX + 18·D² + 5·MAX_LAYERS·D` (the 8-lane hidden scratch
+/// dominates; node by node for dual numbers, `6·HMAX` there). Measured and
+/// tested bounds: `docs/performance.md` (host), `docs/mcu.md` (Cortex-M4F).
 #[derive(Clone, Debug)]
 pub struct Model<'a, const D: usize, const HMAX: usize = 512> {
     header: Header,
@@ -106,8 +108,7 @@ impl<'a, const D: usize, const HMAX: usize> Model<'a, D, HMAX> {
         }
         if let Some(flow) = &flow {
             // Target in y: ψ(x*) with x* = 0 in model coordinates.
-            let mut trace = [[0.0f32; D]; MAX_LAYERS];
-            anchor = flow.forward::<f32, D, HMAX>(&[0.0; D], &mut trace);
+            anchor = flow.forward::<f32, D, HMAX>(&[0.0; D]);
         }
         let arr = |v: &heapless::Vec<f32, { crate::field::MAX_DIM }>| {
             let mut a = [0.0f32; D];
@@ -137,6 +138,8 @@ impl<'a, const D: usize, const HMAX: usize> Model<'a, D, HMAX> {
     }
 
     /// `f` in model coordinates, for any scalar (f32, f64, dual numbers).
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
     pub fn velocity_model<T: Real>(&self, x: &[T; D]) -> [T; D] {
         let mut c = [T::zero(); D];
         for k in 0..D {
@@ -151,8 +154,8 @@ impl<'a, const D: usize, const HMAX: usize> Model<'a, D, HMAX> {
                 v
             }
             Some(flow) => {
-                let mut trace = [[T::zero(); D]; MAX_LAYERS];
-                let y = flow.forward::<T, D, HMAX>(x, &mut trace);
+                let mut trace = FlowTrace::new();
+                let y = flow.forward_traced::<T, D, HMAX>(x, &mut trace);
                 let g = self.field.eval::<T, D, HMAX>(&c, &y);
                 flow.pullback::<T, D, HMAX>(&trace, &g)
             }
@@ -162,10 +165,7 @@ impl<'a, const D: usize, const HMAX: usize> Model<'a, D, HMAX> {
     /// `ψ(x)` for a metric model (model coordinates), or `x` itself otherwise.
     pub fn to_latent<T: Real>(&self, x: &[T; D]) -> [T; D] {
         match &self.flow {
-            Some(flow) => {
-                let mut trace = [[T::zero(); D]; MAX_LAYERS];
-                flow.forward::<T, D, HMAX>(x, &mut trace)
-            }
+            Some(flow) => flow.forward::<T, D, HMAX>(x),
             None => *x,
         }
     }
@@ -176,6 +176,7 @@ impl<'a, const D: usize, const HMAX: usize> Model<'a, D, HMAX> {
     }
 
     /// Physical → model coordinates.
+    #[inline(always)]
     pub fn normalize<T: Real>(&self, x: &[T; D]) -> [T; D] {
         let inv = 1.0 / self.header.scale;
         let mut z = [T::zero(); D];
@@ -185,7 +186,10 @@ impl<'a, const D: usize, const HMAX: usize> Model<'a, D, HMAX> {
         z
     }
 
-    /// `f` in physical units for any scalar.
+    /// `f` in physical units for any scalar. Inlined all the way down, so a
+    /// caller compiled for wider SIMD (see `ncds-train`'s dispatch) gets it.
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
     pub fn velocity_generic<T: Real>(&self, x: &[T; D]) -> [T; D] {
         let z = self.normalize(x);
         let mut v = self.velocity_model(&z);
@@ -201,6 +205,8 @@ impl<const D: usize, const HMAX: usize> VelocityField<D> for Model<'_, D, HMAX> 
         self.velocity_generic(x)
     }
 
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
     fn jacobian(&self, x: &[f32; D]) -> [[f32; D]; D] {
         let mut xd = [Dual::<f32, D>::constant(0.0); D];
         for k in 0..D {

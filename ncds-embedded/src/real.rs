@@ -29,6 +29,10 @@ pub trait Real:
     fn sigmoid(self) -> Self;
     /// Softplus `ln(1 + e^x)`, computed without overflow.
     fn softplus(self) -> Self;
+    /// Whether the field evaluates quadrature nodes in batches of this
+    /// scalar (`[Self; 8]` per hidden unit: cheap for `f32` and `f64`, too
+    /// much stack for dual numbers, which go node by node).
+    const BATCH_NODES: bool = true;
     /// Zero.
     fn zero() -> Self {
         Self::from_f32(0.0)

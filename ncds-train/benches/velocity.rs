@@ -1,4 +1,5 @@
-//! Criterion benchmark of one `f(x)` on the deployed no_std f32 path, 2-D,
+//! Criterion benchmark of one `f(x)` on the deployed no_std f32 path (as the
+//! tools run it: AVX2 when the CPU has it, scratch sized to the model), 2-D,
 //! H = 100 and 500 (the paper's width), Q = 8 and 16, for the `metric`
 //! kind (default flow) and the flow-free `anchored` kind; plus the exact
 //! Jacobian at H = 100, Q = 8. Weights are random (timing does not depend on
@@ -9,6 +10,7 @@ use std::hint::black_box;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use ncds_embedded::blob::{AlignedBytes, ModelKind};
 use ncds_embedded::{Model, VelocityField};
+use ncds_train::deployed::{velocity_dispatched, LARGE_HMAX, SMALL_HMAX};
 use ncds_train::net::Net;
 use ncds_train::spec::ModelSpec;
 use rand::SeedableRng;
@@ -33,14 +35,26 @@ fn velocity(c: &mut Criterion) {
     let mut g = c.benchmark_group("f(x) 2-D f32");
     for kind in [ModelKind::Metric, ModelKind::Anchored] {
         for (hidden, q) in [(100, 8), (100, 16), (500, 8), (500, 16)] {
-            let m: Model<2> = Model::from_blob(blob(kind, hidden, q)).expect("valid blob");
             let x = [12.5f32, -30.0];
             let id = BenchmarkId::new(kind.name(), format!("H{hidden}-Q{q}"));
-            g.bench_with_input(id, &x, |b, x| b.iter(|| m.velocity(black_box(x))));
+            if hidden <= SMALL_HMAX {
+                let m: Model<2, SMALL_HMAX> =
+                    Model::from_blob(blob(kind, hidden, q)).expect("valid blob");
+                g.bench_with_input(id, &x, |b, x| {
+                    b.iter(|| velocity_dispatched(&m, black_box(x)))
+                });
+            } else {
+                let m: Model<2, LARGE_HMAX> =
+                    Model::from_blob(blob(kind, hidden, q)).expect("valid blob");
+                g.bench_with_input(id, &x, |b, x| {
+                    b.iter(|| velocity_dispatched(&m, black_box(x)))
+                });
+            }
         }
     }
     g.finish();
-    let m: Model<2> = Model::from_blob(blob(ModelKind::Metric, 100, 8)).expect("valid blob");
+    let m: Model<2, SMALL_HMAX> =
+        Model::from_blob(blob(ModelKind::Metric, 100, 8)).expect("valid blob");
     c.bench_function("jacobian 2-D f32 metric H100-Q8", |b| {
         b.iter(|| m.jacobian(black_box(&[12.5f32, -30.0])))
     });

@@ -34,9 +34,18 @@ pub trait Deployed: Send + Sync {
     fn velocity_f64(&self, x: &[f64]) -> Vec<f64>;
 }
 
-struct Wrap<const D: usize>(Model<'static, D>);
+/// Scratch capacities the tools are built for: a model whose networks are
+/// all at most [`SMALL_HMAX`] wide gets the small one, because every
+/// `f(x)` zero-fills its scratch (about `2 · HMAX · 8` scalars per batch of
+/// quadrature nodes), and at H = 100 that fill of a 512-wide buffer was a
+/// measured tenth of the call.
+pub const SMALL_HMAX: usize = 128;
+/// The largest hidden width the tools accept.
+pub const LARGE_HMAX: usize = 512;
 
-impl<const D: usize> Deployed for Wrap<D> {
+struct Wrap<const D: usize, const H: usize>(Model<'static, D, H>);
+
+impl<const D: usize, const H: usize> Deployed for Wrap<D, H> {
     fn dim(&self) -> usize {
         D
     }
@@ -44,10 +53,14 @@ impl<const D: usize> Deployed for Wrap<D> {
         self.0.header()
     }
     fn velocity(&self, x: &[f32]) -> Vec<f32> {
-        self.0.velocity(&arr(x)).to_vec()
+        velocity_dispatched(&self.0, &arr(x)).to_vec()
     }
     fn jacobian(&self, x: &[f32]) -> Vec<f32> {
-        self.0.jacobian(&arr(x)).iter().flatten().copied().collect()
+        jacobian_dispatched(&self.0, &arr(x))
+            .iter()
+            .flatten()
+            .copied()
+            .collect()
     }
     fn latent(&self, x: &[f32]) -> Vec<f32> {
         let z = self.0.normalize(&arr(x));
@@ -77,6 +90,28 @@ impl<const D: usize> Deployed for Wrap<D> {
     }
 }
 
+/// `f(x)` through the core's portable code, compiled here a second time for
+/// AVX2 and selected at run time when the CPU has it (`multiversion`): the
+/// core stays portable and free of `unsafe`. The result is bit-identical to
+/// the portable build's (tested): no operation is fused or reordered, only
+/// executed on wider registers.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+pub fn velocity_dispatched<const D: usize, const H: usize>(
+    m: &Model<'_, D, H>,
+    x: &[f32; D],
+) -> [f32; D] {
+    m.velocity_generic(x)
+}
+
+/// The exact Jacobian (dual numbers), dispatched as [`velocity_dispatched`].
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+pub fn jacobian_dispatched<const D: usize, const H: usize>(
+    m: &Model<'_, D, H>,
+    x: &[f32; D],
+) -> [[f32; D]; D] {
+    m.jacobian(x)
+}
+
 fn arr<const D: usize>(x: &[f32]) -> [f32; D] {
     let mut a = [0.0f32; D];
     a.copy_from_slice(x);
@@ -90,10 +125,14 @@ pub fn load_bytes(bytes: &[u8], what: &str) -> Result<Box<dyn Deployed>> {
     let d = header.dim as usize;
     let aligned: &'static AlignedBytes = Box::leak(Box::new(AlignedBytes::new(bytes)));
     let b = aligned.as_bytes();
+    let small = header.max_hidden() <= SMALL_HMAX;
     macro_rules! dims {
         ($($n:literal),*) => {
-            match d {
-                $($n => Box::new(Wrap::<$n>(Model::from_blob(b).map_err(|e| anyhow::anyhow!("{what}: {e}"))?)) as Box<dyn Deployed>,)*
+            match (d, small) {
+                $(
+                    ($n, true) => Box::new(Wrap::<$n, SMALL_HMAX>(Model::from_blob(b).map_err(|e| anyhow::anyhow!("{what}: {e}"))?)) as Box<dyn Deployed>,
+                    ($n, false) => Box::new(Wrap::<$n, LARGE_HMAX>(Model::from_blob(b).map_err(|e| anyhow::anyhow!("{what}: {e}"))?)) as Box<dyn Deployed>,
+                )*
                 _ => bail!("{what}: dimension {d} is not one this build supports ({SUPPORTED_DIMS:?})"),
             }
         };

@@ -131,3 +131,49 @@ fn anchored_and_metric_stop_exactly_on_target() {
         assert!(m.velocity(&target).iter().all(|v| *v == 0.0), "{kind:?}");
     }
 }
+
+/// `f(x)` through the core compiled here, without any dispatch (what the
+/// firmware runs), on the full-size scratch.
+fn portable_velocity(blob: &[u8], dim: usize, x: &[f32]) -> Vec<f32> {
+    use ncds_embedded::blob::AlignedBytes;
+    use ncds_embedded::{Model, VelocityField};
+    let aligned = AlignedBytes::new(blob);
+    macro_rules! dims {
+        ($($n:literal),*) => {
+            match dim {
+                $($n => {
+                    let m = Model::<$n, 512>::from_blob(aligned.as_bytes()).unwrap();
+                    m.velocity(&x.try_into().unwrap()).to_vec()
+                })*
+                _ => unreachable!("dimension {dim}"),
+            }
+        };
+    }
+    dims!(2, 3, 4, 7, 8)
+}
+
+#[test]
+fn dispatched_path_equals_the_portable_core_bit_for_bit() {
+    // The tools run `f` compiled for AVX2 when the CPU has it, on a scratch
+    // sized to the model; the firmware runs the portable build. Every bit
+    // must agree, at quadrature sizes that use every node grouping.
+    for base in all_specs() {
+        for q in [4, 8, 13] {
+            let s = ncds_train::spec::ModelSpec {
+                quadrature: q,
+                ..base.clone()
+            };
+            let blob = random_model(&s, 11).to_blob();
+            let m = deployed::load_bytes(&blob, "fixture").unwrap();
+            for p in points(s.dim, 40, 4) {
+                let x: Vec<f32> = p.iter().map(|&v| v as f32).collect();
+                let fast: Vec<u32> = m.velocity(&x).iter().map(|v| v.to_bits()).collect();
+                let portable: Vec<u32> = portable_velocity(&blob, s.dim, &x)
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .collect();
+                assert_eq!(fast, portable, "{:?} D {} Q {q} at {x:?}", s.kind, s.dim);
+            }
+        }
+    }
+}
