@@ -56,11 +56,9 @@ impl<const D: usize, const H: usize> Deployed for Wrap<D, H> {
         velocity_dispatched(&self.0, &arr(x)).to_vec()
     }
     fn jacobian(&self, x: &[f32]) -> Vec<f32> {
-        jacobian_dispatched(&self.0, &arr(x))
-            .iter()
-            .flatten()
-            .copied()
-            .collect()
+        // Not dispatched: the dual-number path measured 2× slower built for
+        // AVX2 (86 vs 33 µs at H = 100, Q = 8, default flow).
+        self.0.jacobian(&arr(x)).iter().flatten().copied().collect()
     }
     fn latent(&self, x: &[f32]) -> Vec<f32> {
         let z = self.0.normalize(&arr(x));
@@ -101,15 +99,6 @@ pub fn velocity_dispatched<const D: usize, const H: usize>(
     x: &[f32; D],
 ) -> [f32; D] {
     m.velocity_generic(x)
-}
-
-/// The exact Jacobian (dual numbers), dispatched as [`velocity_dispatched`].
-#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
-pub fn jacobian_dispatched<const D: usize, const H: usize>(
-    m: &Model<'_, D, H>,
-    x: &[f32; D],
-) -> [[f32; D]; D] {
-    m.jacobian(x)
 }
 
 fn arr<const D: usize>(x: &[f32]) -> [f32; D] {
