@@ -74,6 +74,9 @@ impl Real for f32 {
 }
 
 impl Real for f64 {
+    // The f64 path is the reference, not the deployed one: node by node
+    // keeps its code (and the host tools' compile time) small.
+    const BATCH_NODES: bool = false;
     #[inline(always)]
     fn from_f32(v: f32) -> Self {
         v as f64

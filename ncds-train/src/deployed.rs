@@ -93,7 +93,7 @@ impl<const D: usize, const H: usize> Deployed for Wrap<D, H> {
 /// core stays portable and free of `unsafe`. The result is bit-identical to
 /// the portable build's (tested): no operation is fused or reordered, only
 /// executed on wider registers.
-#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 pub fn velocity_dispatched<const D: usize, const H: usize>(
     m: &Model<'_, D, H>,
     x: &[f32; D],
