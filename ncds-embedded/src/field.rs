@@ -192,11 +192,8 @@ mod tests {
             skew: true,
             unconstrained: false,
         };
-        let mut seed = 12345u32;
-        let mut rnd = || {
-            seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
-            (seed >> 8) as f64 / (1u32 << 24) as f64 * 2.0 - 1.0
-        };
+        let mut rng = crate::TestRng::new(12345);
+        let mut rnd = || rng.next_f32() as f64;
         for _ in 0..200 {
             let raw: [f64; 12] = core::array::from_fn(|_| 3.0 * rnd());
             let v: [f64; 3] = core::array::from_fn(|_| rnd());
@@ -210,11 +207,8 @@ mod tests {
     fn batched_nodes_equal_node_by_node_bit_for_bit() {
         use crate::mlp::mlp_param_count;
         use crate::quadrature::GaussLegendre;
-        let mut seed = 99u32;
-        let mut next = || {
-            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            (seed >> 8) as f32 / (1 << 23) as f32 - 1.0
-        };
+        let mut rng = crate::TestRng::new(99);
+        let mut next = || rng.next_f32();
         for (skew, unconstrained) in [(false, false), (true, false), (false, true)] {
             let form = JacobianForm {
                 eps: 0.5,

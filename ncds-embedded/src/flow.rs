@@ -214,16 +214,12 @@ mod tests {
 
     /// Random conditioners for a 3-D flow of 4 layers: they alternate
     /// between one and two conditioning coordinates, so both pullback paths run.
-    fn params(seed: &mut u32) -> std::vec::Vec<std::vec::Vec<f32>> {
-        let mut next = || {
-            *seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            (*seed >> 8) as f32 / (1 << 23) as f32 - 1.0
-        };
+    fn params(rng: &mut crate::TestRng) -> std::vec::Vec<std::vec::Vec<f32>> {
         (0..4)
             .map(|k| {
                 let (na, nb) = split_sizes(k, 3);
                 (0..mlp_param_count(na, 10, 2 * nb))
-                    .map(|_| 0.6 * next())
+                    .map(|_| 0.6 * rng.next_f32())
                     .collect()
             })
             .collect()
@@ -244,8 +240,7 @@ mod tests {
 
     #[test]
     fn traced_forward_is_the_forward_and_pullback_inverts_the_jacobian() {
-        let mut seed = 3u32;
-        let p = params(&mut seed);
+        let p = params(&mut crate::TestRng::new(3));
         let f = flow(&p);
         assert_eq!(split_sizes(0, 3).0, 2);
         assert_eq!(split_sizes(1, 3).0, 1);

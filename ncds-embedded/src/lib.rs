@@ -42,3 +42,21 @@ pub use field::{ContractiveField, JacobianForm, JacobianSource};
 pub use mlp::MlpView;
 pub use model::{Model, VelocityField};
 pub use real::Real;
+
+/// A small deterministic generator for the unit tests (a 32-bit LCG).
+#[cfg(test)]
+pub(crate) struct TestRng(u32);
+
+#[cfg(test)]
+impl TestRng {
+    /// Starts from `seed`.
+    pub(crate) fn new(seed: u32) -> Self {
+        Self(seed)
+    }
+
+    /// The next value, uniform on `[-1, 1)` on a grid of `2^-23`.
+    pub(crate) fn next_f32(&mut self) -> f32 {
+        self.0 = self.0.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        (self.0 >> 8) as f32 / (1 << 23) as f32 - 1.0
+    }
+}

@@ -296,11 +296,8 @@ mod tests {
 
     #[test]
     fn blocked_accumulate_equals_the_plain_axpy_bit_for_bit() {
-        let mut seed = 1u32;
-        let mut next = || {
-            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            (seed >> 8) as f32 / (1 << 23) as f32 - 1.0
-        };
+        let mut rng = crate::TestRng::new(1);
+        let mut next = || rng.next_f32();
         for inputs in [1usize, 3, 8] {
             for n in [1usize, 5, 7, 8, 9, 16, 23, 100] {
                 let w: std::vec::Vec<f32> = (0..inputs * n).map(|_| next()).collect();
@@ -321,11 +318,8 @@ mod tests {
     }
     #[test]
     fn lanes_equal_separate_calls_bit_for_bit() {
-        let mut seed = 7u32;
-        let mut next = || {
-            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-            (seed >> 8) as f32 / (1 << 22) as f32 - 2.0
-        };
+        let mut rng = crate::TestRng::new(7);
+        let mut next = || 2.0 * rng.next_f32();
         for act in [Activation::Tanh, Activation::Softplus, Activation::Sigmoid] {
             for (inputs, hidden, outputs) in [(2usize, 16usize, 4usize), (3, 21, 12), (8, 33, 92)] {
                 let params: std::vec::Vec<f32> = (0..mlp_param_count(inputs, hidden, outputs))

@@ -21,7 +21,7 @@ pub trait VelocityField<const D: usize> {
 /// A model read in place from a blob. `HMAX` is the scratch capacity for
 /// hidden widths (checked at load). Stack per `f(x)` call, in scalars `T`:
 /// about `16·HMAX + 18·D² + 5·MAX_LAYERS·D` (the 8-lane hidden scratch
-/// dominates; node by node for dual numbers, `6·HMAX` there). Measured and
+/// dominates; `f64` and dual numbers go node by node, `6·HMAX` there). Measured and
 /// tested bounds: `docs/performance.md` (host), `docs/mcu.md` (Cortex-M4F).
 #[derive(Clone, Debug)]
 pub struct Model<'a, const D: usize, const HMAX: usize = 512> {

@@ -30,8 +30,9 @@ pub trait Real:
     /// Softplus `ln(1 + e^x)`, computed without overflow.
     fn softplus(self) -> Self;
     /// Whether the field evaluates quadrature nodes in batches of this
-    /// scalar (`[Self; 8]` per hidden unit: cheap for `f32` and `f64`, too
-    /// much stack for dual numbers, which go node by node).
+    /// scalar (`[Self; 8]` per hidden unit). Only `f32`, the deployed path,
+    /// does: dual numbers would need too much stack, and the `f64`
+    /// reference path stays node by node to keep its code small.
     const BATCH_NODES: bool = true;
     /// Zero.
     fn zero() -> Self {
