@@ -92,8 +92,9 @@ enum Cmd {
         /// Gauss–Legendre nodes.
         #[arg(long, default_value_t = spec::DEFAULT_QUADRATURE)]
         quadrature: usize,
-        #[arg(long, default_value_t = train::DEFAULT_EPOCHS)]
-        epochs: usize,
+        /// Passes over the data [default: 200 for metric, 300 for ncds and anchored].
+        #[arg(long)]
+        epochs: Option<usize>,
         #[arg(long, value_enum, default_value = "metric")]
         kind: KindArg,
         /// Add the skew-symmetric part to Ĵ.
@@ -126,6 +127,13 @@ enum Cmd {
         batch: usize,
         #[arg(long, default_value_t = 5e-3)]
         lr: f64,
+        /// Restart candidates: each trains --restart-epochs epochs from its own
+        /// initialization, the lowest-loss one continues (1 = no search).
+        #[arg(long, default_value_t = train::TrainConfig::default().restarts)]
+        restarts: usize,
+        /// Epochs per restart candidate before the best is kept.
+        #[arg(long, default_value_t = train::TrainConfig::default().restart_epochs)]
+        restart_epochs: usize,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -289,6 +297,8 @@ fn run(cli: Cli) -> Result<()> {
             max_log_scale,
             batch,
             lr,
+            restarts,
+            restart_epochs,
             quiet,
         } => {
             let raw = data.raw()?;
@@ -336,12 +346,14 @@ fn run(cli: Cli) -> Result<()> {
                 .map_err(|e| anyhow::anyhow!("invalid model settings: {e}"))?;
             let cfg = TrainConfig {
                 seed,
-                epochs,
+                epochs: epochs.unwrap_or(train::default_epochs(kind)),
                 batch,
                 lr,
                 downsample: data.downsample,
                 progress: !quiet,
                 loss: data.loss,
+                restarts,
+                restart_epochs,
                 ..Default::default()
             };
             let trained = train::train(&spec, &ds, &cfg);

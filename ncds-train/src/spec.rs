@@ -10,7 +10,7 @@ pub const DEFAULT_QUADRATURE: usize = 8;
 /// Default coupling layers.
 pub const DEFAULT_FLOW_LAYERS: usize = 8;
 /// Default conditioner width.
-pub const DEFAULT_FLOW_HIDDEN: usize = 32;
+pub const DEFAULT_FLOW_HIDDEN: usize = 64;
 /// Default log-scale bound.
 pub const DEFAULT_MAX_LOG_SCALE: f32 = 1.0;
 /// Default ε (1/s) for the kinds with a guarantee; `ncds` uses 1e-3 as the paper's setting.

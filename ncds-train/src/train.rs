@@ -9,8 +9,20 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use std::time::Instant;
 
-/// Default epochs.
+/// Default epochs of the `ncds` and `anchored` kinds.
 pub const DEFAULT_EPOCHS: usize = 300;
+/// Default epochs of the `metric` kind (the default kind): with the 64-wide
+/// couplings it fits better at 200 epochs than at 300 on the 10-shape table
+/// (docs/results.md), in about two thirds of the time.
+pub const DEFAULT_METRIC_EPOCHS: usize = 200;
+
+/// The default number of epochs for `kind`.
+pub fn default_epochs(kind: ncds_embedded::blob::ModelKind) -> usize {
+    match kind {
+        ncds_embedded::blob::ModelKind::Metric => DEFAULT_METRIC_EPOCHS,
+        _ => DEFAULT_EPOCHS,
+    }
+}
 /// Default downsampling factor.
 pub const DEFAULT_DOWNSAMPLE: usize = 4;
 
@@ -33,6 +45,10 @@ pub struct TrainConfig {
     pub progress: bool,
     /// Which loss.
     pub loss: Loss,
+    /// Restart candidates (1 = no search): see [`train`].
+    pub restarts: usize,
+    /// Epochs each restart candidate trains before the best one is kept.
+    pub restart_epochs: usize,
 }
 
 /// The training loss.
@@ -47,17 +63,30 @@ pub enum Loss {
     Velocity,
 }
 
+impl TrainConfig {
+    /// The defaults for `kind` (only the epoch count depends on it).
+    pub fn for_kind(kind: ncds_embedded::blob::ModelKind) -> Self {
+        Self {
+            epochs: default_epochs(kind),
+            ..Self::default()
+        }
+    }
+}
+
 impl Default for TrainConfig {
+    /// The defaults of the default kind (`metric`).
     fn default() -> Self {
         Self {
             seed: 0,
-            epochs: DEFAULT_EPOCHS,
+            epochs: DEFAULT_METRIC_EPOCHS,
             batch: 128,
             lr: 5e-3,
             clip: 1.0,
             downsample: DEFAULT_DOWNSAMPLE,
             progress: true,
             loss: Loss::Step,
+            restarts: 1,
+            restart_epochs: 20,
         }
     }
 }
@@ -146,45 +175,60 @@ fn add_into(a: &mut [f64], b: &[f64]) {
     }
 }
 
-/// Trains `spec` on `ds` (already preprocessed).
-pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
-    let start = Instant::now();
-    let header = dataset_header(spec, ds);
-    let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
-    let (x, v) = training_pairs(ds, header.scale as f64, &shift, cfg.loss);
-    let net = Net::new(header);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut p = net.init(&mut rng);
-    let np = p.len();
-    let (mut m1, mut m2) = (vec![0.0; np], vec![0.0; np]);
-    let (b1, b2, adam_eps) = (0.9, 0.999, 1e-8);
-    let n = x.nrows();
-    let batch = cfg.batch.min(n).max(2);
-    let steps_per_epoch = n.div_ceil(batch);
-    let total = (cfg.epochs * steps_per_epoch).max(1);
-    let mut order: Vec<usize> = (0..n).collect();
-    let mut best = (f64::INFINITY, p.clone());
-    let bar = if cfg.progress {
-        let b = indicatif::ProgressBar::new(cfg.epochs as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:40} {pos}/{len} epochs  loss {msg}  eta {eta}",
-            )
-            .expect("template"),
-        );
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    let mut step = 0usize;
-    for _epoch in 0..cfg.epochs {
-        order.shuffle(&mut rng);
+/// One optimization run: parameters, Adam moments, step count, shuffling
+/// generator and the best parameters seen. Candidates of a restart search
+/// are runs that differ only in their generator.
+struct Run {
+    p: Vec<f64>,
+    m1: Vec<f64>,
+    m2: Vec<f64>,
+    step: usize,
+    rng: rand_chacha::ChaCha8Rng,
+    order: Vec<usize>,
+    best: (f64, Vec<f64>),
+    last_loss: f64,
+}
+
+/// The fixed inputs of every epoch.
+struct Problem<'a> {
+    net: &'a Net,
+    x: &'a Array2<f64>,
+    v: &'a Array2<f64>,
+    batch: usize,
+    total_steps: usize,
+    cfg: &'a TrainConfig,
+}
+
+impl Run {
+    fn new(net: &Net, n: usize, mut rng: rand_chacha::ChaCha8Rng) -> Self {
+        let p = net.init(&mut rng);
+        let np = p.len();
+        Self {
+            m1: vec![0.0; np],
+            m2: vec![0.0; np],
+            best: (f64::INFINITY, p.clone()),
+            p,
+            step: 0,
+            rng,
+            order: (0..n).collect(),
+            last_loss: f64::INFINITY,
+        }
+    }
+
+    /// One pass over the data in a fresh random order.
+    fn epoch(&mut self, pb: &Problem) {
+        let (b1, b2, adam_eps) = (0.9, 0.999, 1e-8);
+        let (net, x, v, cfg) = (pb.net, pb.x, pb.v, pb.cfg);
+        let n = x.nrows();
+        let np = self.p.len();
+        self.order.shuffle(&mut self.rng);
         let mut epoch_loss = 0.0;
-        let epoch_params = p.clone();
-        for chunk in order.chunks(batch) {
+        let epoch_params = self.p.clone();
+        for chunk in self.order.chunks(pb.batch) {
             let half = chunk.len() / 2;
             let (ia, ib) = chunk.split_at(half.max(1));
             let frac_a = ia.len() as f64 / chunk.len() as f64;
+            let p = &self.p;
             let part = |idx: &[usize], w: f64| {
                 let mut g = vec![0.0; np];
                 if idx.is_empty() {
@@ -192,7 +236,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
                 }
                 let xb = x.select(ndarray::Axis(0), idx);
                 let vb = v.select(ndarray::Axis(0), idx);
-                let l = net.loss_and_grad(&p, xb.view(), vb.view(), w, &mut g);
+                let l = net.loss_and_grad(p, xb.view(), vb.view(), w, &mut g);
                 (l * w, g)
             };
             let ((la, mut ga), (lb, gb)) =
@@ -205,26 +249,108 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
             } else {
                 1.0
             };
-            step += 1;
-            let progress = step as f64 / total as f64;
+            self.step += 1;
+            let progress = self.step as f64 / pb.total_steps as f64;
             let lr = cfg.lr * (0.01 + 0.99 * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos()));
-            let (c1, c2) = (1.0 - b1f(b1, step), 1.0 - b1f(b2, step));
+            let (c1, c2) = (1.0 - b1f(b1, self.step), 1.0 - b1f(b2, self.step));
             for k in 0..np {
                 let g = ga[k] * clip;
-                m1[k] = b1 * m1[k] + (1.0 - b1) * g;
-                m2[k] = b2 * m2[k] + (1.0 - b2) * g * g;
-                p[k] -= lr * (m1[k] / c1) / ((m2[k] / c2).sqrt() + adam_eps);
+                self.m1[k] = b1 * self.m1[k] + (1.0 - b1) * g;
+                self.m2[k] = b2 * self.m2[k] + (1.0 - b2) * g * g;
+                self.p[k] -= lr * (self.m1[k] / c1) / ((self.m2[k] / c2).sqrt() + adam_eps);
             }
         }
         // The epoch loss is measured along the way, so it belongs to the
         // parameters at the epoch's start (approximately); keep those.
-        if epoch_loss.is_finite() && epoch_loss < best.0 {
-            best = (epoch_loss, epoch_params);
+        if epoch_loss.is_finite() && epoch_loss < self.best.0 {
+            self.best = (epoch_loss, epoch_params);
         }
-        bar.set_message(format!("{epoch_loss:.3e}"));
+        self.last_loss = epoch_loss;
+    }
+
+    /// The score a restart search ranks candidates by: the last epoch's loss
+    /// (non-finite ranks last).
+    fn score(&self) -> f64 {
+        if self.last_loss.is_finite() {
+            self.last_loss
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// The generator of restart candidate `k`: candidate 0 is the seed's own
+/// stream, so one candidate trains exactly as without a search.
+fn candidate_rng(seed: u64, k: usize) -> rand_chacha::ChaCha8Rng {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    if k > 0 {
+        rng.set_stream(k as u64);
+    }
+    rng
+}
+
+/// Trains `spec` on `ds` (already preprocessed).
+///
+/// With `cfg.restarts = K > 1`, K candidates (different initializations and
+/// orders) first train `cfg.restart_epochs` epochs each on the same schedule;
+/// the one with the lowest loss continues to `cfg.epochs`. Those warm-up
+/// epochs count toward the winner's budget, so the search costs
+/// `(K − 1) · restart_epochs` extra epochs.
+pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
+    let start = Instant::now();
+    let header = dataset_header(spec, ds);
+    let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
+    let (x, v) = training_pairs(ds, header.scale as f64, &shift, cfg.loss);
+    let net = Net::new(header);
+    let np = net.len;
+    let n = x.nrows();
+    let batch = cfg.batch.min(n).max(2);
+    let steps_per_epoch = n.div_ceil(batch);
+    let pb = Problem {
+        net: &net,
+        x: &x,
+        v: &v,
+        batch,
+        total_steps: (cfg.epochs * steps_per_epoch).max(1),
+        cfg,
+    };
+    let restarts = cfg.restarts.max(1);
+    let warm = if restarts > 1 {
+        cfg.restart_epochs.min(cfg.epochs)
+    } else {
+        0
+    };
+    let bar = if cfg.progress {
+        let b = indicatif::ProgressBar::new((cfg.epochs + (restarts - 1) * warm) as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} epochs  loss {msg}  eta {eta}",
+            )
+            .expect("template"),
+        );
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let mut run = (0..restarts)
+        .map(|k| {
+            let mut r = Run::new(&net, n, candidate_rng(cfg.seed, k));
+            for _ in 0..warm {
+                r.epoch(&pb);
+                bar.set_message(format!("{:.3e} (candidate {})", r.last_loss, k + 1));
+                bar.inc(1);
+            }
+            r
+        })
+        .reduce(|a, b| if b.score() < a.score() { b } else { a })
+        .expect("at least one candidate");
+    for _ in warm..cfg.epochs {
+        run.epoch(&pb);
+        bar.set_message(format!("{:.3e}", run.last_loss));
         bar.inc(1);
     }
     bar.finish_and_clear();
+    let Run { p, mut best, .. } = run;
     // Score the final parameters exactly too.
     let final_loss = net.loss_and_grad(&p, x.view(), v.view(), 1.0, &mut vec![0.0; np]);
     if final_loss.is_finite() && final_loss <= best.0 {
@@ -306,5 +432,137 @@ mod pair_tests {
         assert_eq!((v[[5, 0]], v[[5, 1]]), (0.0, 0.0));
         let (_, s) = training_pairs(&ds, 1.0, &[0.0, 0.0], Loss::Step);
         assert!((s[[0, 1]] - 2.0).abs() < 1e-12 && (s[[0, 0]] - (3.0 * t[1] - 1.0)).abs() < 1e-12);
+    }
+}
+
+#[cfg(test)]
+mod restart_tests {
+    use super::*;
+    use crate::data::Demo;
+    use ncds_embedded::blob::ModelKind;
+
+    /// Two short spirals into the origin.
+    fn spirals() -> Dataset {
+        let demo = |phase: f64| {
+            let t: Vec<f64> = (0..40).map(|i| 0.05 * i as f64).collect();
+            let x = t
+                .iter()
+                .map(|&s| {
+                    let (r, a) = (10.0 * (1.0 - s / 1.95), phase + 2.0 * s);
+                    vec![r * a.cos(), r * a.sin()]
+                })
+                .collect();
+            Demo { t, x }
+        };
+        Dataset {
+            source: "spirals".into(),
+            unit: "mm".into(),
+            demos: vec![demo(0.0), demo(0.7)],
+        }
+    }
+
+    fn small_spec() -> ModelSpec {
+        let mut spec = ModelSpec::defaults(ModelKind::Metric, 2);
+        spec.hidden = 8;
+        spec.flow_layers = 2;
+        spec.flow_hidden = 8;
+        spec
+    }
+
+    /// Each candidate alone, `epochs` epochs on the full schedule: its
+    /// last-epoch loss.
+    fn candidate_loss(k: usize, epochs: usize, cfg: &TrainConfig) -> f64 {
+        let ds = spirals();
+        let header = dataset_header(&small_spec(), &ds);
+        let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
+        let (x, v) = training_pairs(&ds, header.scale as f64, &shift, cfg.loss);
+        let net = Net::new(header);
+        let batch = cfg.batch.min(x.nrows());
+        let pb = Problem {
+            net: &net,
+            x: &x,
+            v: &v,
+            batch,
+            total_steps: cfg.epochs * x.nrows().div_ceil(batch),
+            cfg,
+        };
+        let mut run = Run::new(&net, x.nrows(), candidate_rng(cfg.seed, k));
+        for _ in 0..epochs {
+            run.epoch(&pb);
+        }
+        run.score()
+    }
+
+    #[test]
+    fn the_search_keeps_the_lowest_loss_candidate_and_one_candidate_is_no_search() {
+        let base = TrainConfig {
+            epochs: 6,
+            batch: 16,
+            progress: false,
+            ..Default::default()
+        };
+        let ds = spirals();
+        let plain = train(&small_spec(), &ds, &base);
+        // Candidate 0 is the seed's own stream: with the search switched
+        // off, or given no warm-up epochs to tell candidates apart, the
+        // result is the plain run's, bit for bit.
+        let no_warm = TrainConfig {
+            restarts: 3,
+            restart_epochs: 0,
+            ..base.clone()
+        };
+        assert_eq!(train(&small_spec(), &ds, &no_warm).params, plain.params);
+        // Three candidates, warmed 3 epochs each: the kept one is the
+        // argmin of their losses, and continues from where it was.
+        let searched = TrainConfig {
+            restarts: 3,
+            restart_epochs: 3,
+            ..base.clone()
+        };
+        let losses: Vec<f64> = (0..3).map(|k| candidate_loss(k, 3, &searched)).collect();
+        assert!(
+            losses.windows(2).all(|w| w[0] != w[1]),
+            "candidates must differ: {losses:?}"
+        );
+        let winner = (0..3)
+            .min_by(|&a, &b| losses[a].total_cmp(&losses[b]))
+            .unwrap();
+        let got = train(&small_spec(), &ds, &searched);
+        let alone = TrainConfig {
+            restarts: 1,
+            ..searched.clone()
+        };
+        // The winner trained alone for all 6 epochs on its own stream.
+        let expect = {
+            let ds = spirals();
+            let header = dataset_header(&small_spec(), &ds);
+            let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
+            let (x, v) = training_pairs(&ds, header.scale as f64, &shift, alone.loss);
+            let net = Net::new(header);
+            let batch = alone.batch.min(x.nrows());
+            let pb = Problem {
+                net: &net,
+                x: &x,
+                v: &v,
+                batch,
+                total_steps: alone.epochs * x.nrows().div_ceil(batch),
+                cfg: &alone,
+            };
+            let mut run = Run::new(&net, x.nrows(), candidate_rng(alone.seed, winner));
+            for _ in 0..alone.epochs {
+                run.epoch(&pb);
+            }
+            let np = run.p.len();
+            let last = net.loss_and_grad(&run.p, x.view(), v.view(), 1.0, &mut vec![0.0; np]);
+            if last <= run.best.0 {
+                run.p
+            } else {
+                run.best.1
+            }
+        };
+        assert_eq!(got.params, expect, "winner {winner} of {losses:?}");
+        if winner != 0 {
+            assert_ne!(got.params, plain.params);
+        }
     }
 }
