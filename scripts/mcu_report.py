@@ -16,10 +16,12 @@ MHZ = 168
 CPI = 1.5  # assumed cycles per instruction on a 168 MHz M4F (FPU code, flash wait states hidden by the ART cache)
 
 # (shape, H, Q, extra train flags, name suffix): the default kind (metric,
-# flow of 8 couplings × 32) over H and Q, smaller flows, the flow-free
-# anchored kind, and a direct LASA-8D model.
+# flow of 8 couplings × 64, 200 epochs) over H and Q, the previous default
+# flow (8 × 32, 300 epochs), smaller flows, the flow-free anchored kind, and
+# a direct LASA-8D model.
 CONFIGS = (
     [("Sshape", h, q, [], "") for h in (32, 64, 100) for q in (4, 8)]
+    + [("Sshape", 100, 8, ["--flow-hidden", "32", "--epochs", "300"], "-flow8x32")]
     + [("Sshape", 32, 4, ["--flow-layers", "4", "--flow-hidden", "16"], "-flow4x16")]
     + [("Sshape", 32, 4, ["--flow-layers", "2", "--flow-hidden", "8"], "-flow2x8")]
     + [("Sshape", h, q, ["--kind", "anchored"], "-anchored") for h, q in ((32, 4), (100, 8))]
