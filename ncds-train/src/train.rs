@@ -469,9 +469,9 @@ mod restart_tests {
         spec
     }
 
-    /// Each candidate alone, `epochs` epochs on the full schedule: its
-    /// last-epoch loss.
-    fn candidate_loss(k: usize, epochs: usize, cfg: &TrainConfig) -> f64 {
+    /// Candidate `k` alone, `epochs` epochs on `cfg`'s schedule: its
+    /// last-epoch loss and the parameters `train` would keep from it.
+    fn candidate_alone(k: usize, epochs: usize, cfg: &TrainConfig) -> (f64, Vec<f64>) {
         let ds = spirals();
         let header = dataset_header(&small_spec(), &ds);
         let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
@@ -490,7 +490,14 @@ mod restart_tests {
         for _ in 0..epochs {
             run.epoch(&pb);
         }
-        run.score()
+        let np = run.p.len();
+        let last = net.loss_and_grad(&run.p, x.view(), v.view(), 1.0, &mut vec![0.0; np]);
+        let kept = if last <= run.best.0 {
+            run.p.clone()
+        } else {
+            run.best.1.clone()
+        };
+        (run.score(), kept)
     }
 
     #[test]
@@ -519,7 +526,7 @@ mod restart_tests {
             restart_epochs: 3,
             ..base.clone()
         };
-        let losses: Vec<f64> = (0..3).map(|k| candidate_loss(k, 3, &searched)).collect();
+        let losses: Vec<f64> = (0..3).map(|k| candidate_alone(k, 3, &searched).0).collect();
         assert!(
             losses.windows(2).all(|w| w[0] != w[1]),
             "candidates must differ: {losses:?}"
@@ -528,38 +535,8 @@ mod restart_tests {
             .min_by(|&a, &b| losses[a].total_cmp(&losses[b]))
             .unwrap();
         let got = train(&small_spec(), &ds, &searched);
-        let alone = TrainConfig {
-            restarts: 1,
-            ..searched.clone()
-        };
         // The winner trained alone for all 6 epochs on its own stream.
-        let expect = {
-            let ds = spirals();
-            let header = dataset_header(&small_spec(), &ds);
-            let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
-            let (x, v) = training_pairs(&ds, header.scale as f64, &shift, alone.loss);
-            let net = Net::new(header);
-            let batch = alone.batch.min(x.nrows());
-            let pb = Problem {
-                net: &net,
-                x: &x,
-                v: &v,
-                batch,
-                total_steps: alone.epochs * x.nrows().div_ceil(batch),
-                cfg: &alone,
-            };
-            let mut run = Run::new(&net, x.nrows(), candidate_rng(alone.seed, winner));
-            for _ in 0..alone.epochs {
-                run.epoch(&pb);
-            }
-            let np = run.p.len();
-            let last = net.loss_and_grad(&run.p, x.view(), v.view(), 1.0, &mut vec![0.0; np]);
-            if last <= run.best.0 {
-                run.p
-            } else {
-                run.best.1
-            }
-        };
+        let expect = candidate_alone(winner, searched.epochs, &searched).1;
         assert_eq!(got.params, expect, "winner {winner} of {losses:?}");
         if winner != 0 {
             assert_ne!(got.params, plain.params);
