@@ -1,6 +1,5 @@
 //! Hidden-layer activations of the Jacobian network (the paper's ablation).
 
-use crate::Real;
 use serde::{Deserialize, Serialize};
 
 /// A hidden-layer activation.
@@ -15,16 +14,6 @@ pub enum Activation {
 }
 
 impl Activation {
-    /// Applies the activation.
-    #[inline(always)]
-    pub fn apply<T: Real>(self, x: T) -> T {
-        match self {
-            Activation::Tanh => x.tanh(),
-            Activation::Softplus => x.softplus(),
-            Activation::Sigmoid => x.sigmoid(),
-        }
-    }
-
     /// The activation's name as the command line spells it.
     pub fn name(self) -> &'static str {
         match self {

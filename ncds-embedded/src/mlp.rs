@@ -71,22 +71,12 @@ impl<'a> MlpView<'a> {
 
     /// `out = MLP(x)`. `x.len()` must be `inputs`, `out.len()` `outputs`, and
     /// `hidden <= HMAX` (checked when the blob is loaded); the work is fixed
-    /// by the widths alone. Stack: `2 · HMAX` scalars.
+    /// by the widths alone. One lane of [`Self::eval_lanes`]. Stack:
+    /// `2 · HMAX` scalars.
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
     pub fn eval<T: Real, const HMAX: usize>(&self, x: &[T], out: &mut [T]) {
-        let mut h1 = [T::zero(); HMAX];
-        let mut h2 = [T::zero(); HMAX];
-        let h = self.hidden;
-        affine(self.w1, self.b1, x, &mut h1[..h]);
-        for v in h1[..h].iter_mut() {
-            *v = self.activation.apply(*v);
-        }
-        affine(self.w2, self.b2, &h1[..h], &mut h2[..h]);
-        for v in h2[..h].iter_mut() {
-            *v = self.activation.apply(*v);
-        }
-        affine(self.w3, self.b3, &h2[..h], out);
+        self.eval_lanes::<T, HMAX, 1>(x.as_chunks::<1>().0, out.as_chunks_mut::<1>().0);
     }
 
     /// Value and directional derivative: `(MLP(x), J_MLP(x)·dx)`, for `tanh`
@@ -152,8 +142,9 @@ impl MlpView<'_> {
     /// `out[o][l] = MLP(x[·][l])[o]` for `NB` points ("lanes") at once:
     /// `x[i]` holds input `i` of every lane. Each weight is loaded once and
     /// used for all lanes, and the lane loops are what compilers vectorize.
-    /// Per lane the operations and their order are those of [`Self::eval`],
-    /// so the results are bit-identical to `NB` separate calls (tested).
+    /// Per lane the operations and their order do not depend on `NB` (only
+    /// the output blocking does, which keeps each sum's order), so the
+    /// results are bit-identical to `NB` one-lane calls (tested).
     /// Stack: `2 · HMAX · NB` scalars.
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
@@ -274,22 +265,6 @@ fn accumulate_blocks<T: Real, const NB: usize, const B: usize>(
     start
 }
 
-/// `y = W x + b` with `W` input-major.
-#[inline(always)]
-fn affine<T: Real>(w: &[f32], b: &[f32], x: &[T], y: &mut [T]) {
-    for (yi, bi) in y.iter_mut().zip(b) {
-        *yi = T::from_f32(*bi);
-    }
-    accumulate(w, x, y);
-}
-
-/// `y += W x` (`W` input-major: column `j` is contiguous): one lane of
-/// [`accumulate_lanes`], with the same blocking and summation order.
-#[inline(always)]
-fn accumulate<T: Real>(w: &[f32], x: &[T], y: &mut [T]) {
-    accumulate_lanes::<T, 1>(w, x.as_chunks::<1>().0, y.as_chunks_mut::<1>().0);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -304,7 +279,8 @@ mod tests {
                 let x: std::vec::Vec<f32> = (0..inputs).map(|_| next()).collect();
                 let y0: std::vec::Vec<f32> = (0..n).map(|_| next()).collect();
                 let mut fast = y0.clone();
-                accumulate(&w, &x, &mut fast);
+                // One lane: the blocking `eval` uses.
+                accumulate_lanes::<f32, 1>(&w, x.as_chunks::<1>().0, fast.as_chunks_mut::<1>().0);
                 let mut plain = y0.clone();
                 for (j, &xj) in x.iter().enumerate() {
                     for i in 0..n {
