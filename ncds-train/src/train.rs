@@ -199,7 +199,44 @@ struct Problem<'a> {
     cfg: &'a TrainConfig,
 }
 
+impl<'a> Problem<'a> {
+    /// Minibatch size and schedule length for `x` under `cfg`.
+    fn new(net: &'a Net, x: &'a Array2<f64>, v: &'a Array2<f64>, cfg: &'a TrainConfig) -> Self {
+        let batch = cfg.batch.min(x.nrows()).max(2);
+        Self {
+            net,
+            x,
+            v,
+            batch,
+            total_steps: (cfg.epochs * x.nrows().div_ceil(batch)).max(1),
+            cfg,
+        }
+    }
+}
+
+/// The network for `spec` on `ds` and its training pairs in model coordinates.
+fn setup(spec: &ModelSpec, ds: &Dataset, loss: Loss) -> (Net, Array2<f64>, Array2<f64>) {
+    let header = dataset_header(spec, ds);
+    let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
+    let (x, v) = training_pairs(ds, header.scale as f64, &shift, loss);
+    (Net::new(header), x, v)
+}
+
 impl Run {
+    /// The loss and parameters to keep: the best epoch's, or the final
+    /// parameters if their exact loss is at least as low.
+    fn into_kept(self, pb: &Problem) -> (f64, Vec<f64>) {
+        let np = self.p.len();
+        let last = pb
+            .net
+            .loss_and_grad(&self.p, pb.x.view(), pb.v.view(), 1.0, &mut vec![0.0; np]);
+        if last.is_finite() && last <= self.best.0 {
+            (last, self.p)
+        } else {
+            self.best
+        }
+    }
+
     fn new(net: &Net, n: usize, mut rng: rand_chacha::ChaCha8Rng) -> Self {
         let p = net.init(&mut rng);
         let np = p.len();
@@ -298,22 +335,9 @@ fn candidate_rng(seed: u64, k: usize) -> rand_chacha::ChaCha8Rng {
 /// `(K − 1) · restart_epochs` extra epochs.
 pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     let start = Instant::now();
-    let header = dataset_header(spec, ds);
-    let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
-    let (x, v) = training_pairs(ds, header.scale as f64, &shift, cfg.loss);
-    let net = Net::new(header);
-    let np = net.len;
+    let (net, x, v) = setup(spec, ds, cfg.loss);
     let n = x.nrows();
-    let batch = cfg.batch.min(n).max(2);
-    let steps_per_epoch = n.div_ceil(batch);
-    let pb = Problem {
-        net: &net,
-        x: &x,
-        v: &v,
-        batch,
-        total_steps: (cfg.epochs * steps_per_epoch).max(1),
-        cfg,
-    };
+    let pb = Problem::new(&net, &x, &v, cfg);
     let restarts = cfg.restarts.max(1);
     let warm = if restarts > 1 {
         cfg.restart_epochs.min(cfg.epochs)
@@ -350,12 +374,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         bar.inc(1);
     }
     bar.finish_and_clear();
-    let Run { p, mut best, .. } = run;
-    // Score the final parameters exactly too.
-    let final_loss = net.loss_and_grad(&p, x.view(), v.view(), 1.0, &mut vec![0.0; np]);
-    if final_loss.is_finite() && final_loss <= best.0 {
-        best = (final_loss, p);
-    }
+    let best = run.into_kept(&pb);
     let mut net = net;
     net.header.meta = TrainMeta {
         seed: cfg.seed,
@@ -472,32 +491,14 @@ mod restart_tests {
     /// Candidate `k` alone, `epochs` epochs on `cfg`'s schedule: its
     /// last-epoch loss and the parameters `train` would keep from it.
     fn candidate_alone(k: usize, epochs: usize, cfg: &TrainConfig) -> (f64, Vec<f64>) {
-        let ds = spirals();
-        let header = dataset_header(&small_spec(), &ds);
-        let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
-        let (x, v) = training_pairs(&ds, header.scale as f64, &shift, cfg.loss);
-        let net = Net::new(header);
-        let batch = cfg.batch.min(x.nrows());
-        let pb = Problem {
-            net: &net,
-            x: &x,
-            v: &v,
-            batch,
-            total_steps: cfg.epochs * x.nrows().div_ceil(batch),
-            cfg,
-        };
+        let (net, x, v) = setup(&small_spec(), &spirals(), cfg.loss);
+        let pb = Problem::new(&net, &x, &v, cfg);
         let mut run = Run::new(&net, x.nrows(), candidate_rng(cfg.seed, k));
         for _ in 0..epochs {
             run.epoch(&pb);
         }
-        let np = run.p.len();
-        let last = net.loss_and_grad(&run.p, x.view(), v.view(), 1.0, &mut vec![0.0; np]);
-        let kept = if last <= run.best.0 {
-            run.p.clone()
-        } else {
-            run.best.1.clone()
-        };
-        (run.score(), kept)
+        let score = run.score();
+        (score, run.into_kept(&pb).1)
     }
 
     #[test]
