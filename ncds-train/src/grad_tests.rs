@@ -98,3 +98,70 @@ fn metric_gradient_matches_finite_differences() {
         ..spec(ModelKind::Metric, 3)
     });
 }
+
+/// The rollout-window loss (three Euler steps, back-propagated through all
+/// of them) against central finite differences, per kind.
+fn check_window(spec: ModelSpec) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let net = Net::new(spec.header());
+    let mut p = net.init(&mut rng);
+    for x in p.iter_mut() {
+        *x += rng.gen_range(-0.3..0.3);
+    }
+    let (d, n, steps) = (spec.dim, 4, 3);
+    let x0 = Array2::from_shape_fn((n, d), |_| rng.gen_range(-1.0..1.0));
+    let targets: Vec<Array2<f64>> = (0..steps)
+        .map(|_| Array2::from_shape_fn((n, d), |_| rng.gen_range(-1.0..1.0)))
+        .collect();
+    let h = Array2::from_shape_fn((n, steps), |_| rng.gen_range(0.05..0.3));
+    let loss = |p: &[f64]| {
+        net.window_loss_and_grad(
+            p,
+            x0.view(),
+            &targets,
+            h.view(),
+            1.0,
+            &mut vec![0.0; p.len()],
+        )
+    };
+    let mut grad = vec![0.0; p.len()];
+    net.window_loss_and_grad(&p, x0.view(), &targets, h.view(), 1.0, &mut grad);
+    let fd_step = 1e-6;
+    for k in 0..p.len() {
+        let (mut pp, mut pm) = (p.clone(), p.clone());
+        pp[k] += fd_step;
+        pm[k] -= fd_step;
+        let fd = (loss(&pp) - loss(&pm)) / (2.0 * fd_step);
+        let err = (fd - grad[k]).abs() / (1e-3 + fd.abs().max(grad[k].abs()));
+        assert!(
+            err < 1e-5,
+            "{:?} window param {k}/{}: fd {fd} vs analytic {}",
+            spec.kind,
+            p.len(),
+            grad[k]
+        );
+    }
+    // One step of the window loss is the one-step loss against the
+    // forward-difference velocity.
+    let v = (&targets[0] - &x0) / &h.column(0).insert_axis(ndarray::Axis(1));
+    let one = net.window_loss_and_grad(
+        &p,
+        x0.view(),
+        &targets[..1],
+        h.slice(ndarray::s![.., ..1]),
+        1.0,
+        &mut vec![0.0; p.len()],
+    );
+    let pair = net.loss_and_grad(&p, x0.view(), v.view(), 1.0, &mut vec![0.0; p.len()]);
+    assert!((one - pair).abs() < 1e-10 * (1.0 + pair), "{one} vs {pair}");
+}
+
+#[test]
+fn window_loss_gradient_matches_finite_differences() {
+    check_window(spec(ModelKind::Metric, 2));
+    check_window(spec(ModelKind::Ncds, 2));
+    check_window(ModelSpec {
+        skew: true,
+        ..spec(ModelKind::Anchored, 3)
+    });
+}

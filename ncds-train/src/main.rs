@@ -134,6 +134,15 @@ enum Cmd {
         /// Epochs per restart candidate before the best is kept.
         #[arg(long, default_value_t = train::TrainConfig::default().restart_epochs)]
         restart_epochs: usize,
+        /// What ranks restart candidates: their training loss, or the DTWD
+        /// of their rollouts from the training demos' starts.
+        #[arg(long, value_enum, default_value_t = train::TrainConfig::default().restart_by)]
+        restart_by: train::RestartScore,
+        /// Rollout windows for the step loss: from each sample, N explicit
+        /// Euler steps at the demo's own time step, compared with the next N
+        /// samples and back-propagated through (1 = the one-step loss).
+        #[arg(long, default_value_t = train::TrainConfig::default().horizon)]
+        horizon: usize,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -299,8 +308,13 @@ fn run(cli: Cli) -> Result<()> {
             lr,
             restarts,
             restart_epochs,
+            restart_by,
+            horizon,
             quiet,
         } => {
+            if horizon == 0 || (horizon > 1 && data.loss != train::Loss::Step) {
+                bail!("--horizon must be at least 1, and above 1 only with --loss step");
+            }
             let raw = data.raw()?;
             let ds = data::preprocess(&raw, data.downsample);
             let kind = match kind {
@@ -354,6 +368,8 @@ fn run(cli: Cli) -> Result<()> {
                 loss: data.loss,
                 restarts,
                 restart_epochs,
+                restart_by,
+                horizon,
                 ..Default::default()
             };
             let trained = train::train(&spec, &ds, &cfg);

@@ -1,7 +1,7 @@
 //! The trainable model: kind, parameters in blob order, loss and gradient.
 
-use crate::field::Field;
-use crate::flow::Flow;
+use crate::field::{Field, FieldCache};
+use crate::flow::{Flow, ForwardTape, PullTape};
 use ncds_embedded::blob::{Header, ModelKind};
 use ndarray::{Array1, Array2, ArrayView2, Axis};
 use rand::Rng;
@@ -111,6 +111,98 @@ impl Net {
         }
     }
 
+    /// Velocities `f(x)` for the rows of `x`, keeping what
+    /// [`Self::velocity_backward`] needs.
+    pub fn velocity_traced(&self, p: &[f64], x: ArrayView2<f64>) -> (Array2<f64>, VelocityTape) {
+        let fp = &p[self.field_range.clone()];
+        let (c, off) = self.anchor_and_offset(p);
+        match &self.flow {
+            None => {
+                let (g, cache) = self.field.forward(fp, c.view(), x);
+                (g + &off, VelocityTape::Field { cache })
+            }
+            Some(flow) => {
+                let d = self.dim();
+                let zero = Array2::zeros((1, d));
+                let (ystar, star) = flow.forward(p, zero.view());
+                let (y, fwd) = flow.forward(p, x);
+                let (g, fcache) = self.field.forward(fp, ystar.row(0), y.view());
+                let (u, pull) = flow.pullback(p, &fwd, g.view());
+                (
+                    u,
+                    VelocityTape::Flow {
+                        star,
+                        fwd,
+                        fcache,
+                        pull,
+                    },
+                )
+            }
+        }
+    }
+
+    /// Reverse pass through `f` at the batch `tape` was taken at: adds the
+    /// parameter gradient of `Σ ūᵀ f(x)` into `grad` and returns `x̄`.
+    pub fn velocity_backward(
+        &self,
+        p: &[f64],
+        tape: &VelocityTape,
+        ubar: ArrayView2<f64>,
+        grad: &mut [f64],
+    ) -> Array2<f64> {
+        let fr = self.field_range.clone();
+        let d = self.dim();
+        match (tape, &self.flow) {
+            (VelocityTape::Field { cache }, None) => {
+                let (xbar, cbar) = self
+                    .field
+                    .backward(&p[fr.clone()], cache, ubar, &mut grad[fr]);
+                if self.header.kind == ModelKind::Ncds {
+                    let e = self.extras_range.start;
+                    let obar = ubar.sum_axis(Axis(0));
+                    for k in 0..d {
+                        grad[e + k] += cbar[k];
+                        grad[e + d + k] += obar[k];
+                    }
+                }
+                xbar
+            }
+            (
+                VelocityTape::Flow {
+                    star,
+                    fwd,
+                    fcache,
+                    pull,
+                },
+                Some(flow),
+            ) => {
+                let mut field_grad = vec![0.0; fr.len()];
+                let mut cbar_total = Array1::<f64>::zeros(d);
+                let field = &self.field;
+                let fp = &p[fr.clone()];
+                let xbar = flow.backward(
+                    p,
+                    fwd,
+                    pull,
+                    ubar,
+                    |gbar| {
+                        let (ybar, cbar) = field.backward(fp, fcache, gbar, &mut field_grad);
+                        cbar_total += &cbar;
+                        ybar
+                    },
+                    grad,
+                );
+                for (g, f) in grad[fr].iter_mut().zip(&field_grad) {
+                    *g += f;
+                }
+                let cbar2 = cbar_total.insert_axis(Axis(0));
+                flow.backward_forward_only(p, star, cbar2.view(), grad);
+                xbar
+            }
+            _ => unreachable!("a tape is only taken by the same model"),
+        }
+    }
+
     /// Mean squared velocity error `(1/N) Σ ‖f(x_n) − v_n‖²` and its
     /// gradient (added into `grad`, scaled by `weight`).
     pub fn loss_and_grad(
@@ -122,61 +214,78 @@ impl Net {
         grad: &mut [f64],
     ) -> f64 {
         let n = x.nrows() as f64;
-        let fr = self.field_range.clone();
-        let (c, off) = self.anchor_and_offset(p);
-        match &self.flow {
-            None => {
-                let (g, cache) = self.field.forward(&p[fr.clone()], c.view(), x);
-                let r = g + &off - &v;
-                let loss = r.mapv(|e| e * e).sum() / n;
-                let ubar = r * (2.0 * weight / n);
-                let (_, cbar) =
-                    self.field
-                        .backward(&p[fr.clone()], &cache, ubar.view(), &mut grad[fr]);
-                if self.header.kind == ModelKind::Ncds {
-                    let d = self.dim();
-                    let e = self.extras_range.start;
-                    let obar = ubar.sum_axis(Axis(0));
-                    for k in 0..d {
-                        grad[e + k] += cbar[k];
-                        grad[e + d + k] += obar[k];
-                    }
-                }
-                loss
-            }
-            Some(flow) => {
-                let d = self.dim();
-                let zero = Array2::zeros((1, d));
-                let (ystar, star_tape) = flow.forward(p, zero.view());
-                let (y, tape) = flow.forward(p, x);
-                let (g, fcache) = self.field.forward(&p[fr.clone()], ystar.row(0), y.view());
-                let (u, pull) = flow.pullback(p, &tape, g.view());
-                let r = u - &v;
-                let loss = r.mapv(|e| e * e).sum() / n;
-                let ubar = r * (2.0 * weight / n);
-                let mut field_grad = vec![0.0; fr.len()];
-                let mut cbar_total = Array1::<f64>::zeros(d);
-                let field = &self.field;
-                let fp = &p[fr.clone()];
-                flow.backward(
-                    p,
-                    &tape,
-                    &pull,
-                    ubar.view(),
-                    |gbar| {
-                        let (ybar, cbar) = field.backward(fp, &fcache, gbar, &mut field_grad);
-                        cbar_total += &cbar;
-                        ybar
-                    },
-                    grad,
-                );
-                for (g, f) in grad[fr].iter_mut().zip(&field_grad) {
-                    *g += f;
-                }
-                let cbar2 = cbar_total.insert_axis(Axis(0));
-                flow.backward_forward_only(p, &star_tape, cbar2.view(), grad);
-                loss
-            }
-        }
+        let (u, tape) = self.velocity_traced(p, x);
+        let r = u - &v;
+        let loss = r.mapv(|e| e * e).sum() / n;
+        let ubar = r * (2.0 * weight / n);
+        self.velocity_backward(p, &tape, ubar.view(), grad);
+        loss
     }
+
+    /// The rollout-window loss and its gradient (added into `grad`, scaled by
+    /// `weight`): from each row of `x0`, `L` explicit Euler steps
+    /// `x̂_{k+1} = x̂_k + h_k f(x̂_k)` (`h` is `N × L`), each compared with the
+    /// demo's sample `targets[k]` as the mean velocity error since the
+    /// window's start, `(x̂_{k+1} − x_{k+1}) / (h_0 + … + h_k)`; the loss is
+    /// the mean of its squared norm over rows and steps. With `L = 1` it is
+    /// the one-step loss. Back-propagated through the whole window.
+    pub fn window_loss_and_grad(
+        &self,
+        p: &[f64],
+        x0: ArrayView2<f64>,
+        targets: &[Array2<f64>],
+        h: ArrayView2<f64>,
+        weight: f64,
+        grad: &mut [f64],
+    ) -> f64 {
+        let (n, steps) = (x0.nrows(), targets.len());
+        let scale = 1.0 / (n * steps) as f64;
+        let mut x = x0.to_owned();
+        let mut tau = Array1::<f64>::zeros(n);
+        let mut tapes = Vec::with_capacity(steps);
+        let mut residuals = Vec::with_capacity(steps);
+        let mut loss = 0.0;
+        for (k, target) in targets.iter().enumerate() {
+            let (u, tape) = self.velocity_traced(p, x.view());
+            let hk = h.column(k);
+            tau += &hk;
+            let step = &u * &hk.insert_axis(Axis(1));
+            x += &step;
+            let r = (&x - target) / &tau.view().insert_axis(Axis(1));
+            loss += r.mapv(|e| e * e).sum() * scale;
+            tapes.push(tape);
+            residuals.push(r);
+        }
+        let mut xbar = Array2::<f64>::zeros(x.dim());
+        for k in (0..steps).rev() {
+            let inv_tau = tau.mapv(|t| 1.0 / t);
+            xbar +=
+                &(&residuals[k] * &inv_tau.view().insert_axis(Axis(1)) * (2.0 * weight * scale));
+            let ubar = &xbar * &h.column(k).insert_axis(Axis(1));
+            let xf = self.velocity_backward(p, &tapes[k], ubar.view(), grad);
+            xbar += &xf;
+            tau -= &h.column(k);
+        }
+        loss
+    }
+}
+
+/// What [`Net::velocity_backward`] needs of a batch.
+pub enum VelocityTape {
+    /// `ncds` and `anchored`: the field's cache.
+    Field {
+        /// Field cache.
+        cache: FieldCache,
+    },
+    /// `metric`: both flow passes (at `x*` and at `x`), the field and the pullback.
+    Flow {
+        /// Flow at `x*`.
+        star: ForwardTape,
+        /// Flow at `x`.
+        fwd: ForwardTape,
+        /// Field at `ψ(x)`.
+        fcache: FieldCache,
+        /// Pullback.
+        pull: PullTape,
+    },
 }

@@ -49,6 +49,23 @@ pub struct TrainConfig {
     pub restarts: usize,
     /// Epochs each restart candidate trains before the best one is kept.
     pub restart_epochs: usize,
+    /// What ranks restart candidates.
+    pub restart_by: RestartScore,
+    /// Euler steps per rollout window of the step loss (1 = the one-step
+    /// loss): see [`Net::window_loss_and_grad`](crate::net::Net::window_loss_and_grad).
+    pub horizon: usize,
+}
+
+/// What ranks the candidates of a restart search.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum RestartScore {
+    /// The last warm-up epoch's training loss.
+    #[default]
+    Loss,
+    /// The mean per-point DTWD between the training demos and explicit
+    /// Euler rollouts from their starts at their own mean step (`f64`,
+    /// model units): what the one-step loss cannot see.
+    Rollout,
 }
 
 /// The training loss.
@@ -87,6 +104,8 @@ impl Default for TrainConfig {
             loss: Loss::Step,
             restarts: 1,
             restart_epochs: 20,
+            restart_by: RestartScore::Loss,
+            horizon: 1,
         }
     }
 }
@@ -144,6 +163,68 @@ pub fn training_pairs(
     )
 }
 
+/// Rollout windows in model coordinates, one per sample (the rows of
+/// [`training_pairs`]): the start `x0`, the next `L` samples `targets[k]`
+/// and the time steps `h` (`N × L`) between them. Past a demo's end the
+/// window rests on its last sample (the target) at the demo's mean step.
+pub struct Windows {
+    /// Window starts, `N × D`.
+    pub x0: Array2<f64>,
+    /// The samples `k + 1` steps after each start, `L` arrays of `N × D`.
+    pub targets: Vec<Array2<f64>>,
+    /// Time steps, `N × L`.
+    pub h: Array2<f64>,
+}
+
+impl Windows {
+    /// The windows of the rows `idx`.
+    fn select(&self, idx: &[usize]) -> Self {
+        let ax = ndarray::Axis(0);
+        Self {
+            x0: self.x0.select(ax, idx),
+            targets: self.targets.iter().map(|t| t.select(ax, idx)).collect(),
+            h: self.h.select(ax, idx),
+        }
+    }
+}
+
+/// The [`Windows`] of `horizon` steps for `ds`.
+pub fn training_windows(ds: &Dataset, scale: f64, shift: &[f64], horizon: usize) -> Windows {
+    let d = ds.dim();
+    let horizon = horizon.max(1);
+    let norm = |x: &[f64]| -> Vec<f64> { (0..d).map(|k| (x[k] - shift[k]) / scale).collect() };
+    let (mut x0, mut h) = (Vec::new(), Vec::new());
+    let mut targets = vec![Vec::new(); horizon];
+    for demo in &ds.demos {
+        let n = demo.x.len();
+        let mean_dt = if n > 1 {
+            (demo.t[n - 1] - demo.t[0]) / (n - 1) as f64
+        } else {
+            1.0
+        };
+        for i in 0..n {
+            x0.extend(norm(&demo.x[i]));
+            for (k, target) in targets.iter_mut().enumerate() {
+                let j = i + k + 1;
+                if j < n {
+                    target.extend(norm(&demo.x[j]));
+                    h.push(demo.t[j] - demo.t[j - 1]);
+                } else {
+                    target.extend(norm(&demo.x[n - 1]));
+                    h.push(mean_dt);
+                }
+            }
+        }
+    }
+    let n = x0.len() / d;
+    let arr = |v: Vec<f64>| Array2::from_shape_vec((n, d), v).expect("shape");
+    Windows {
+        x0: arr(x0),
+        targets: targets.into_iter().map(arr).collect(),
+        h: Array2::from_shape_vec((n, horizon), h).expect("shape"),
+    }
+}
+
 /// The header for a dataset: isotropic normalization (shift = target, scale =
 /// largest coordinate deviation from it), bounds = bounding box with its full
 /// extent added on every side.
@@ -194,6 +275,12 @@ struct Problem<'a> {
     net: &'a Net,
     x: &'a Array2<f64>,
     v: &'a Array2<f64>,
+    windows: Option<&'a Windows>,
+    demos: &'a [RolloutDemo],
+    /// Rows drawn per epoch: all of them, or with rollout windows of `L`
+    /// steps one in `L` (a fresh random draw each epoch), so that an epoch
+    /// costs the same number of velocity evaluations either way.
+    per_epoch: usize,
     batch: usize,
     total_steps: usize,
     cfg: &'a TrainConfig,
@@ -201,25 +288,160 @@ struct Problem<'a> {
 
 impl<'a> Problem<'a> {
     /// Minibatch size and schedule length for `x` under `cfg`.
-    fn new(net: &'a Net, x: &'a Array2<f64>, v: &'a Array2<f64>, cfg: &'a TrainConfig) -> Self {
-        let batch = cfg.batch.min(x.nrows()).max(2);
+    fn new(
+        net: &'a Net,
+        x: &'a Array2<f64>,
+        v: &'a Array2<f64>,
+        windows: Option<&'a Windows>,
+        demos: &'a [RolloutDemo],
+        cfg: &'a TrainConfig,
+    ) -> Self {
+        // With windows, a minibatch of `batch / L` windows costs what a
+        // one-step minibatch of `batch` rows costs.
+        let steps = windows.map_or(1, |w| w.targets.len());
+        let per_epoch = x.nrows().div_ceil(steps);
+        let batch = (cfg.batch / steps).min(per_epoch).max(2);
         Self {
             net,
             x,
             v,
+            windows,
+            demos,
+            per_epoch,
             batch,
-            total_steps: (cfg.epochs * x.nrows().div_ceil(batch)).max(1),
+            total_steps: (cfg.epochs * per_epoch.div_ceil(batch)).max(1),
             cfg,
+        }
+    }
+
+    /// The loss of `p` on the rows `idx` (all rows if `None`), its gradient
+    /// scaled by `weight` added into `grad`.
+    fn loss_and_grad(
+        &self,
+        p: &[f64],
+        idx: Option<&[usize]>,
+        weight: f64,
+        grad: &mut [f64],
+    ) -> f64 {
+        let ax = ndarray::Axis(0);
+        match (self.windows, idx) {
+            (None, None) => self
+                .net
+                .loss_and_grad(p, self.x.view(), self.v.view(), weight, grad),
+            (None, Some(idx)) => {
+                let (xb, vb) = (self.x.select(ax, idx), self.v.select(ax, idx));
+                self.net
+                    .loss_and_grad(p, xb.view(), vb.view(), weight, grad)
+            }
+            (Some(w), idx) => {
+                let sel;
+                let w = match idx {
+                    Some(idx) => {
+                        sel = w.select(idx);
+                        &sel
+                    }
+                    None => w,
+                };
+                self.net
+                    .window_loss_and_grad(p, w.x0.view(), &w.targets, w.h.view(), weight, grad)
+            }
         }
     }
 }
 
-/// The network for `spec` on `ds` and its training pairs in model coordinates.
-fn setup(spec: &ModelSpec, ds: &Dataset, loss: Loss) -> (Net, Array2<f64>, Array2<f64>) {
+impl Problem<'_> {
+    /// What a restart search ranks `run` by (lower is better).
+    fn rank(&self, run: &Run) -> f64 {
+        match self.cfg.restart_by {
+            RestartScore::Loss => run.score(),
+            RestartScore::Rollout => self.rollout_score(&run.p),
+        }
+    }
+
+    /// The score of `p` for [`RestartScore::Rollout`]: the mean over demos
+    /// of the per-point DTWD of a rollout from the demo's start against the
+    /// demo (non-finite ranks last).
+    fn rollout_score(&self, p: &[f64]) -> f64 {
+        let d = self.net.dim();
+        let total: f64 = self
+            .demos
+            .iter()
+            .map(|demo| {
+                let mut x = Array2::from_shape_vec((1, d), demo.x[0].clone()).expect("shape");
+                let mut traj = vec![demo.x[0].clone()];
+                for _ in 1..demo.x.len() {
+                    let u = self.net.velocity(p, x.view());
+                    x = x + u * demo.dt;
+                    traj.push(x.row(0).to_vec());
+                }
+                crate::eval::dtwd(&traj, &demo.x).1
+            })
+            .sum();
+        let score = total / self.demos.len().max(1) as f64;
+        if score.is_finite() {
+            score
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// A training demo in model coordinates with its mean step, for
+/// [`RestartScore::Rollout`].
+struct RolloutDemo {
+    x: Vec<Vec<f64>>,
+    dt: f64,
+}
+
+/// Everything [`Problem`] borrows.
+struct Setup {
+    net: Net,
+    x: Array2<f64>,
+    v: Array2<f64>,
+    windows: Option<Windows>,
+    demos: Vec<RolloutDemo>,
+}
+
+impl Setup {
+    fn problem<'a>(&'a self, cfg: &'a TrainConfig) -> Problem<'a> {
+        Problem::new(
+            &self.net,
+            &self.x,
+            &self.v,
+            self.windows.as_ref(),
+            &self.demos,
+            cfg,
+        )
+    }
+}
+
+/// The network for `spec` on `ds`, its training pairs in model coordinates
+/// and, for a horizon above one, its rollout windows.
+fn setup(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Setup {
     let header = dataset_header(spec, ds);
     let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
-    let (x, v) = training_pairs(ds, header.scale as f64, &shift, loss);
-    (Net::new(header), x, v)
+    let scale = header.scale as f64;
+    let (x, v) = training_pairs(ds, scale, &shift, cfg.loss);
+    let windows = (cfg.horizon > 1).then(|| training_windows(ds, scale, &shift, cfg.horizon));
+    let demos = ds
+        .demos
+        .iter()
+        .map(|demo| RolloutDemo {
+            x: demo
+                .x
+                .iter()
+                .map(|p| p.iter().zip(&shift).map(|(a, b)| (a - b) / scale).collect())
+                .collect(),
+            dt: demo.duration() / (demo.x.len().max(2) - 1) as f64,
+        })
+        .collect();
+    Setup {
+        net: Net::new(header),
+        x,
+        v,
+        windows,
+        demos,
+    }
 }
 
 impl Run {
@@ -227,9 +449,7 @@ impl Run {
     /// parameters if their exact loss is at least as low.
     fn into_kept(self, pb: &Problem) -> (f64, Vec<f64>) {
         let np = self.p.len();
-        let last = pb
-            .net
-            .loss_and_grad(&self.p, pb.x.view(), pb.v.view(), 1.0, &mut vec![0.0; np]);
+        let last = pb.loss_and_grad(&self.p, None, 1.0, &mut vec![0.0; np]);
         if last.is_finite() && last <= self.best.0 {
             (last, self.p)
         } else {
@@ -255,13 +475,13 @@ impl Run {
     /// One pass over the data in a fresh random order.
     fn epoch(&mut self, pb: &Problem) {
         let (b1, b2, adam_eps) = (0.9, 0.999, 1e-8);
-        let (net, x, v, cfg) = (pb.net, pb.x, pb.v, pb.cfg);
-        let n = x.nrows();
+        let cfg = pb.cfg;
+        let n = pb.per_epoch;
         let np = self.p.len();
         self.order.shuffle(&mut self.rng);
         let mut epoch_loss = 0.0;
         let epoch_params = self.p.clone();
-        for chunk in self.order.chunks(pb.batch) {
+        for chunk in self.order[..n].chunks(pb.batch) {
             let half = chunk.len() / 2;
             let (ia, ib) = chunk.split_at(half.max(1));
             let frac_a = ia.len() as f64 / chunk.len() as f64;
@@ -271,9 +491,7 @@ impl Run {
                 if idx.is_empty() {
                     return (0.0, g);
                 }
-                let xb = x.select(ndarray::Axis(0), idx);
-                let vb = v.select(ndarray::Axis(0), idx);
-                let l = net.loss_and_grad(p, xb.view(), vb.view(), w, &mut g);
+                let l = pb.loss_and_grad(p, Some(idx), w, &mut g);
                 (l * w, g)
             };
             let ((la, mut ga), (lb, gb)) =
@@ -305,8 +523,8 @@ impl Run {
         self.last_loss = epoch_loss;
     }
 
-    /// The score a restart search ranks candidates by: the last epoch's loss
-    /// (non-finite ranks last).
+    /// The last epoch's loss, for [`RestartScore::Loss`] (non-finite ranks
+    /// last).
     fn score(&self) -> f64 {
         if self.last_loss.is_finite() {
             self.last_loss
@@ -335,9 +553,10 @@ fn candidate_rng(seed: u64, k: usize) -> rand_chacha::ChaCha8Rng {
 /// `(K − 1) · restart_epochs` extra epochs.
 pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     let start = Instant::now();
-    let (net, x, v) = setup(spec, ds, cfg.loss);
-    let n = x.nrows();
-    let pb = Problem::new(&net, &x, &v, cfg);
+    let su = setup(spec, ds, cfg);
+    let net = &su.net;
+    let n = su.x.nrows();
+    let pb = su.problem(cfg);
     let restarts = cfg.restarts.max(1);
     let warm = if restarts > 1 {
         cfg.restart_epochs.min(cfg.epochs)
@@ -358,16 +577,18 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     };
     let mut run = (0..restarts)
         .map(|k| {
-            let mut r = Run::new(&net, n, candidate_rng(cfg.seed, k));
+            let mut r = Run::new(net, n, candidate_rng(cfg.seed, k));
             for _ in 0..warm {
                 r.epoch(&pb);
                 bar.set_message(format!("{:.3e} (candidate {})", r.last_loss, k + 1));
                 bar.inc(1);
             }
-            r
+            let score = if restarts > 1 { pb.rank(&r) } else { 0.0 };
+            (score, r)
         })
-        .reduce(|a, b| if b.score() < a.score() { b } else { a })
-        .expect("at least one candidate");
+        .reduce(|a, b| if b.0 < a.0 { b } else { a })
+        .expect("at least one candidate")
+        .1;
     for _ in warm..cfg.epochs {
         run.epoch(&pb);
         bar.set_message(format!("{:.3e}", run.last_loss));
@@ -375,7 +596,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     }
     bar.finish_and_clear();
     let best = run.into_kept(&pb);
-    let mut net = net;
+    let mut net = su.net.clone();
     net.header.meta = TrainMeta {
         seed: cfg.seed,
         epochs: cfg.epochs as u32,
@@ -455,6 +676,47 @@ mod pair_tests {
 }
 
 #[cfg(test)]
+mod window_tests {
+    use super::*;
+    use crate::data::Demo;
+
+    #[test]
+    fn windows_follow_the_demo_and_rest_on_its_last_sample() {
+        let t = vec![0.0, 0.1, 0.3, 0.4];
+        let x: Vec<Vec<f64>> = (0..4).map(|i| vec![i as f64, 2.0 * i as f64]).collect();
+        let ds = Dataset {
+            source: "w".into(),
+            unit: "mm".into(),
+            demos: vec![Demo { t, x }],
+        };
+        let (shift, scale) = ([1.0, 1.0], 2.0);
+        let w = training_windows(&ds, scale, &shift, 3);
+        let (px, pv) = training_pairs(&ds, scale, &shift, Loss::Step);
+        assert_eq!(w.x0, px, "one window per training pair, same rows");
+        assert_eq!(w.targets.len(), 3);
+        // First step: the forward-difference target of the one-step loss.
+        for r in 0..4 {
+            for k in 0..2 {
+                let v = (w.targets[0][[r, k]] - w.x0[[r, k]]) / w.h[[r, 0]];
+                assert!(
+                    (v - pv[[r, k]]).abs() < 1e-12,
+                    "row {r}: {v} vs {}",
+                    pv[[r, k]]
+                );
+            }
+        }
+        // Row 1 (t = 0.1): steps 0.2 and 0.1 to samples 2 and 3, then rest
+        // on sample 3 at the mean step 0.4 / 3.
+        let row1: Vec<f64> = (0..3).map(|k| w.h[[1, k]]).collect();
+        assert!((row1[0] - 0.2).abs() < 1e-12 && (row1[1] - 0.1).abs() < 1e-12);
+        assert!((row1[2] - 0.4 / 3.0).abs() < 1e-12);
+        let last = [(3.0 - 1.0) / 2.0, (6.0 - 1.0) / 2.0];
+        assert_eq!([w.targets[2][[1, 0]], w.targets[2][[1, 1]]], last);
+        assert_eq!([w.targets[0][[3, 0]], w.targets[0][[3, 1]]], last);
+    }
+}
+
+#[cfg(test)]
 mod restart_tests {
     use super::*;
     use crate::data::Demo;
@@ -491,13 +753,13 @@ mod restart_tests {
     /// Candidate `k` alone, `epochs` epochs on `cfg`'s schedule: its
     /// last-epoch loss and the parameters `train` would keep from it.
     fn candidate_alone(k: usize, epochs: usize, cfg: &TrainConfig) -> (f64, Vec<f64>) {
-        let (net, x, v) = setup(&small_spec(), &spirals(), cfg.loss);
-        let pb = Problem::new(&net, &x, &v, cfg);
-        let mut run = Run::new(&net, x.nrows(), candidate_rng(cfg.seed, k));
+        let su = setup(&small_spec(), &spirals(), cfg);
+        let pb = su.problem(cfg);
+        let mut run = Run::new(&su.net, su.x.nrows(), candidate_rng(cfg.seed, k));
         for _ in 0..epochs {
             run.epoch(&pb);
         }
-        let score = run.score();
+        let score = pb.rank(&run);
         (score, run.into_kept(&pb).1)
     }
 
@@ -542,5 +804,65 @@ mod restart_tests {
         if winner != 0 {
             assert_ne!(got.params, plain.params);
         }
+    }
+
+    #[test]
+    fn windows_train_at_the_cost_of_one_step_epochs_and_lower_their_loss() {
+        let cfg = TrainConfig {
+            epochs: 40,
+            batch: 16,
+            progress: false,
+            horizon: 3,
+            ..Default::default()
+        };
+        let su = setup(&small_spec(), &spirals(), &cfg);
+        let pb = su.problem(&cfg);
+        // One window in three per epoch, a third of the minibatch: the same
+        // number of velocity evaluations per epoch and per step.
+        assert_eq!(pb.per_epoch, su.x.nrows().div_ceil(3));
+        assert_eq!(pb.batch, 5);
+        let p0 = su.net.init(&mut candidate_rng(cfg.seed, 0));
+        let np = p0.len();
+        let before = pb.loss_and_grad(&p0, None, 1.0, &mut vec![0.0; np]);
+        let got = train(&small_spec(), &spirals(), &cfg);
+        let after = pb.loss_and_grad(&got.params, None, 1.0, &mut vec![0.0; np]);
+        assert!(after < 0.5 * before, "window loss {before} -> {after}");
+    }
+
+    #[test]
+    fn the_rollout_ranked_search_keeps_the_candidate_whose_rollouts_fit_best() {
+        let cfg = TrainConfig {
+            epochs: 6,
+            batch: 16,
+            progress: false,
+            restarts: 3,
+            restart_epochs: 3,
+            restart_by: RestartScore::Rollout,
+            ..Default::default()
+        };
+        let scores: Vec<f64> = (0..3).map(|k| candidate_alone(k, 3, &cfg).0).collect();
+        let losses: Vec<f64> = (0..3)
+            .map(|k| {
+                let by_loss = TrainConfig {
+                    restart_by: RestartScore::Loss,
+                    ..cfg.clone()
+                };
+                candidate_alone(k, 3, &by_loss).0
+            })
+            .collect();
+        assert!(
+            scores.iter().all(|s| s.is_finite() && *s > 0.0),
+            "{scores:?}"
+        );
+        assert_ne!(scores, losses, "the two rankings must use different scores");
+        let winner = (0..3)
+            .min_by(|&a, &b| scores[a].total_cmp(&scores[b]))
+            .unwrap();
+        let got = train(&small_spec(), &spirals(), &cfg);
+        assert_eq!(
+            got.params,
+            candidate_alone(winner, 6, &cfg).1,
+            "winner {winner} of {scores:?}"
+        );
     }
 }

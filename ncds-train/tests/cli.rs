@@ -243,3 +243,44 @@ fn lasa_of_another_dimension_is_an_error_for_every_command() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn rollout_windows_and_ranked_restarts_train_deterministically_and_bad_horizons_are_errors() {
+    let csv = tmp("demos-h.csv");
+    write(&csv, &demo_csv());
+    let train = |out: &Path, extra: &[&str]| {
+        run_ok(
+            bin()
+                .args(["train", "--csv"])
+                .arg(&csv)
+                .arg("-o")
+                .arg(out)
+                .args(["--epochs", "3", "--hidden", "16", "--quiet"])
+                .args(["--flow-layers", "2", "--flow-hidden", "8"])
+                .args(extra),
+        )
+    };
+    let flags = ["--horizon", "3", "--restarts", "2", "--restart-epochs", "1"];
+    let ranked = [&flags[..], &["--restart-by", "rollout"]].concat();
+    let (a, b, one) = (tmp("h-a.ncds"), tmp("h-b.ncds"), tmp("h-1.ncds"));
+    train(&a, &ranked);
+    train(&b, &ranked);
+    train(&one, &["--restarts", "2", "--restart-epochs", "1"]);
+    let bytes = |p: &Path| std::fs::read(p).unwrap();
+    assert!(bytes(&a) == bytes(&b), "same seed, different blob");
+    assert!(bytes(&a) != bytes(&one), "the windows changed nothing");
+    for bad in [
+        &["--horizon", "0"][..],
+        &["--horizon", "3", "--loss", "velocity"],
+    ] {
+        let err = run_err(
+            bin()
+                .args(["train", "--csv"])
+                .arg(&csv)
+                .arg("-o")
+                .arg(tmp("h-bad.ncds"))
+                .args(bad),
+        );
+        assert!(err.contains("--horizon"), "{err}");
+    }
+}
