@@ -112,6 +112,10 @@ pub struct Report {
     /// Largest distance to target after 3× the longest duration, from the
     /// demo starts, 20 random starts in the margin box and its corners (mm).
     pub dist_after_3t_max: f64,
+    /// The same at 1 ms steps, the firmware's default 1 kHz loop (mm). The
+    /// convergence theorem is about continuous time; an Euler step is
+    /// stable only where the field is not much stiffer than `1/Δt`.
+    pub dist_after_3t_max_1ms: f64,
     /// `‖f(x*)‖` (mm/s).
     pub f_at_target: f64,
     /// Contraction over the margin box (50 %).
@@ -211,14 +215,20 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
     }
     let horizon = 3.0 * ds.longest_duration();
     let dt = 0.02;
-    let steps = (horizon / dt).ceil() as usize;
     let mut starts: Vec<Vec<f64>> = ds.demos.iter().map(|d| d.x[0].clone()).collect();
     starts.extend(random_starts(ds, 7));
-    let mut worst = 0.0f64;
-    for s in &starts {
-        let traj = rollout(m, s, dt, steps);
-        worst = worst.max(dist(traj.last().expect("non-empty"), &target));
-    }
+    let worst_at = |dt: f64| {
+        let steps = (horizon / dt).ceil() as usize;
+        starts
+            .iter()
+            .map(|s| dist(rollout(m, s, dt, steps).last().expect("non-empty"), &target))
+            .fold(
+                0.0f64,
+                |a, b| if b.is_nan() { f64::INFINITY } else { a.max(b) },
+            )
+    };
+    let worst = worst_at(dt);
+    let worst_1ms = worst_at(0.001);
     let v_inc = (m.header().flow.is_some()).then(|| {
         lyapunov_max_increase(m, &starts, 0.002, (ds.longest_duration() / 0.002) as usize)
     });
@@ -249,6 +259,7 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
         dtwd_points: ds.demos[0].x.len(),
         final_dist_mean: mean_std(&finals).0,
         dist_after_3t_max: worst,
+        dist_after_3t_max_1ms: worst_1ms,
         f_at_target: f_t,
         v_rate_max: m
             .header()

@@ -616,6 +616,11 @@ fn eval_table(r: &eval::Report) -> String {
     );
     let _ = writeln!(
         s,
+        "  the same at 1 ms steps        {:.4} mm (the firmware's 1 kHz loop)",
+        r.dist_after_3t_max_1ms
+    );
+    let _ = writeln!(
+        s,
         "|f(target)|                    {:.3e} mm/s",
         r.f_at_target
     );

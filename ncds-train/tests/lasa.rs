@@ -57,6 +57,12 @@ fn default_kind_fits_and_converges_on_ten_shapes() {
                 r.dist_after_3t_max
             ));
         }
+        if r.dist_after_3t_max_1ms > 0.5 {
+            failures.push(format!(
+                "{shape}: {:.4} mm from the target after 3 durations at 1 ms steps",
+                r.dist_after_3t_max_1ms
+            ));
+        }
         if r.f_at_target != 0.0 {
             failures.push(format!("{shape}: f(target) = {} mm/s", r.f_at_target));
         }

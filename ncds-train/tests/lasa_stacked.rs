@@ -49,6 +49,11 @@ fn a_4d_stacked_model_trains_and_converges() {
         "{} mm from the target after 3T",
         r.dist_after_3t_max
     );
+    assert!(
+        r.dist_after_3t_max_1ms <= 0.5,
+        "{} mm from the target after 3T at 1 ms steps",
+        r.dist_after_3t_max_1ms
+    );
     assert_eq!(r.f_at_target, 0.0);
     assert!(r.v_rate_max.unwrap() <= 0.99 * -2.0 * spec.eps as f64);
     // A fit, not a fixed point: far better than standing still at the starts.
