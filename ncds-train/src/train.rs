@@ -287,7 +287,8 @@ struct Problem<'a> {
 }
 
 impl<'a> Problem<'a> {
-    /// Minibatch size and schedule length for `x` under `cfg`.
+    /// Rows per epoch, minibatch size and schedule length for `x` (and
+    /// `windows`, if any) under `cfg`.
     fn new(
         net: &'a Net,
         x: &'a Array2<f64>,
@@ -347,9 +348,7 @@ impl<'a> Problem<'a> {
             }
         }
     }
-}
 
-impl Problem<'_> {
     /// What a restart search ranks `run` by (lower is better).
     fn rank(&self, run: &Run) -> f64 {
         match self.cfg.restart_by {
