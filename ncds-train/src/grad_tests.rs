@@ -24,6 +24,33 @@ fn spec(kind: ModelKind, dim: usize) -> ModelSpec {
     }
 }
 
+/// Asserts that `grad` is the gradient of `loss` at `p` (central
+/// differences, step 1e-6, relative error < 1e-5); returns the worst error.
+fn assert_matches_central_differences(
+    p: &[f64],
+    grad: &[f64],
+    loss: impl Fn(&[f64]) -> f64,
+    label: &str,
+) -> f64 {
+    let h = 1e-6;
+    let mut worst = 0.0f64;
+    for k in 0..p.len() {
+        let (mut pp, mut pm) = (p.to_vec(), p.to_vec());
+        pp[k] += h;
+        pm[k] -= h;
+        let fd = (loss(&pp) - loss(&pm)) / (2.0 * h);
+        let err = (fd - grad[k]).abs() / (1e-3 + fd.abs().max(grad[k].abs()));
+        worst = worst.max(err);
+        assert!(
+            err < 1e-5,
+            "{label} param {k}/{}: fd {fd} vs analytic {}",
+            p.len(),
+            grad[k]
+        );
+    }
+    worst
+}
+
 fn check(spec: ModelSpec) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     let net = Net::new(spec.header());
@@ -42,24 +69,8 @@ fn check(spec: ModelSpec) {
         (u - &v).mapv(|e| e * e).sum() / 5.0
     };
     assert!((loss(&p) - l0).abs() < 1e-12 * (1.0 + l0));
-    let h = 1e-6;
-    let mut worst = 0.0f64;
-    for k in 0..p.len() {
-        let (mut pp, mut pm) = (p.clone(), p.clone());
-        pp[k] += h;
-        pm[k] -= h;
-        let fd = (loss(&pp) - loss(&pm)) / (2.0 * h);
-        let err = (fd - grad[k]).abs() / (1e-3 + fd.abs().max(grad[k].abs()));
-        worst = worst.max(err);
-        assert!(
-            err < 1e-5,
-            "{:?} {} param {k}/{}: fd {fd} vs analytic {}",
-            spec.kind,
-            spec.skew,
-            p.len(),
-            grad[k]
-        );
-    }
+    let label = format!("{:?} skew {}", spec.kind, spec.skew);
+    let worst = assert_matches_central_differences(&p, &grad, loss, &label);
     eprintln!("{:?} D={} worst relative error {worst:.2e}", spec.kind, d);
 }
 
@@ -126,21 +137,7 @@ fn check_window(spec: ModelSpec) {
     };
     let mut grad = vec![0.0; p.len()];
     net.window_loss_and_grad(&p, x0.view(), &targets, h.view(), 1.0, &mut grad);
-    let fd_step = 1e-6;
-    for k in 0..p.len() {
-        let (mut pp, mut pm) = (p.clone(), p.clone());
-        pp[k] += fd_step;
-        pm[k] -= fd_step;
-        let fd = (loss(&pp) - loss(&pm)) / (2.0 * fd_step);
-        let err = (fd - grad[k]).abs() / (1e-3 + fd.abs().max(grad[k].abs()));
-        assert!(
-            err < 1e-5,
-            "{:?} window param {k}/{}: fd {fd} vs analytic {}",
-            spec.kind,
-            p.len(),
-            grad[k]
-        );
-    }
+    assert_matches_central_differences(&p, &grad, loss, &format!("{:?} window", spec.kind));
     // One step of the window loss is the one-step loss against the
     // forward-difference velocity.
     let v = (&targets[0] - &x0) / &h.column(0).insert_axis(ndarray::Axis(1));

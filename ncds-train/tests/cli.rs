@@ -34,6 +34,13 @@ fn demo_csv() -> String {
     s
 }
 
+/// `ncds-train train --csv CSV -o OUT`, for more arguments.
+fn train_csv(csv: &Path, out: &Path) -> Command {
+    let mut c = bin();
+    c.args(["train", "--csv"]).arg(csv).arg("-o").arg(out);
+    c
+}
+
 fn run_ok(c: &mut Command) -> String {
     let o = c.output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -52,24 +59,17 @@ fn train_is_deterministic_and_tools_agree() {
     write(&csv, &demo_csv());
     let (a, b) = (tmp("a.ncds"), tmp("b.ncds"));
     for out in [&a, &b] {
-        run_ok(
-            bin()
-                .args(["train", "--csv"])
-                .arg(&csv)
-                .arg("-o")
-                .arg(out)
-                .args([
-                    "--seed",
-                    "3",
-                    "--epochs",
-                    "4",
-                    "--hidden",
-                    "16",
-                    "--quiet",
-                    "--downsample",
-                    "1",
-                ]),
-        );
+        run_ok(train_csv(&csv, out).args([
+            "--seed",
+            "3",
+            "--epochs",
+            "4",
+            "--hidden",
+            "16",
+            "--quiet",
+            "--downsample",
+            "1",
+        ]));
     }
     assert!(
         std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
@@ -168,13 +168,7 @@ fn bad_input_names_file_line_and_column() {
     // Training CSV errors.
     let p = tmp("train_bad.csv");
     write(&p, "demo,t,x1,x2\na,0,1,2\na,0,1,2\na,1,1,2\n");
-    let err = run_err(
-        bin()
-            .args(["train", "--csv"])
-            .arg(&p)
-            .arg("-o")
-            .arg(tmp("x.ncds")),
-    );
+    let err = run_err(&mut train_csv(&p, &tmp("x.ncds")));
     assert!(err.contains("line 3, column 2"), "{err}");
     assert!(!tmp("x.ncds").exists(), "a failed run left an output file");
 }
@@ -250,11 +244,7 @@ fn rollout_windows_and_ranked_restarts_train_deterministically_and_bad_horizons_
     write(&csv, &demo_csv());
     let train = |out: &Path, extra: &[&str]| {
         run_ok(
-            bin()
-                .args(["train", "--csv"])
-                .arg(&csv)
-                .arg("-o")
-                .arg(out)
+            train_csv(&csv, out)
                 .args(["--epochs", "3", "--hidden", "16", "--quiet"])
                 .args(["--flow-layers", "2", "--flow-hidden", "8"])
                 .args(extra),
@@ -273,14 +263,7 @@ fn rollout_windows_and_ranked_restarts_train_deterministically_and_bad_horizons_
         &["--horizon", "0"][..],
         &["--horizon", "3", "--loss", "velocity"],
     ] {
-        let err = run_err(
-            bin()
-                .args(["train", "--csv"])
-                .arg(&csv)
-                .arg("-o")
-                .arg(tmp("h-bad.ncds"))
-                .args(bad),
-        );
+        let err = run_err(train_csv(&csv, &tmp("h-bad.ncds")).args(bad));
         assert!(err.contains("--horizon"), "{err}");
     }
 }
