@@ -52,6 +52,12 @@ impl Demo {
     pub fn duration(&self) -> f64 {
         self.t.last().unwrap_or(&0.0) - self.t.first().unwrap_or(&0.0)
     }
+
+    /// Mean sampling step (s): the duration over the number of intervals
+    /// (0 for a single sample).
+    pub fn mean_step(&self) -> f64 {
+        self.duration() / (self.x.len().max(2) - 1) as f64
+    }
 }
 
 /// A set of demonstrations of one task.

@@ -206,7 +206,7 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
     let mut finals = Vec::new();
     for demo in &ds.demos {
         let n = demo.x.len();
-        let dt = demo.duration() / (n - 1) as f64;
+        let dt = demo.mean_step();
         let traj = rollout(m, &demo.x[0], dt, n - 1);
         let (s, p) = dtwd(&traj, &demo.x);
         sums.push(s);

@@ -77,7 +77,7 @@ pub fn study(bytes: &[u8], ds: &Dataset) -> Result<Vec<Row>> {
         let mut means = Vec::new();
         for demo in &ds.demos {
             let n = demo.x.len();
-            let dt = demo.duration() / (n - 1) as f64;
+            let dt = demo.mean_step();
             let traj = rollout(m.as_ref(), &demo.x[0], dt, n - 1);
             means.push(dtwd(&traj, &demo.x).1);
         }

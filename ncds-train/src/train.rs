@@ -121,6 +121,11 @@ pub struct Trained {
     pub seconds: f64,
 }
 
+/// A physical state in model coordinates: `(x − shift) / scale`.
+fn model_coords(x: &[f64], scale: f64, shift: &[f64]) -> Vec<f64> {
+    x.iter().zip(shift).map(|(a, b)| (a - b) / scale).collect()
+}
+
 /// Training pairs in model coordinates: states and velocity targets, plus
 /// the target itself (each demo's last sample) with zero velocity. With
 /// [`Loss::Step`] the targets are forward differences `(x_{t+1} − x_t)/Δt`
@@ -138,7 +143,7 @@ pub fn training_pairs(
     for demo in &ds.demos {
         let n = demo.x.len();
         for i in 0..n {
-            let x: Vec<f64> = (0..d).map(|k| (demo.x[i][k] - shift[k]) / scale).collect();
+            let x = model_coords(&demo.x[i], scale, shift);
             let (a, b) = match loss {
                 _ if i + 1 == n => (i, i),
                 Loss::Step => (i, i + 1),
@@ -192,16 +197,12 @@ impl Windows {
 pub fn training_windows(ds: &Dataset, scale: f64, shift: &[f64], horizon: usize) -> Windows {
     let d = ds.dim();
     let horizon = horizon.max(1);
-    let norm = |x: &[f64]| -> Vec<f64> { (0..d).map(|k| (x[k] - shift[k]) / scale).collect() };
+    let norm = |x: &[f64]| model_coords(x, scale, shift);
     let (mut x0, mut h) = (Vec::new(), Vec::new());
     let mut targets = vec![Vec::new(); horizon];
     for demo in &ds.demos {
         let n = demo.x.len();
-        let mean_dt = if n > 1 {
-            (demo.t[n - 1] - demo.t[0]) / (n - 1) as f64
-        } else {
-            1.0
-        };
+        let mean_dt = if n > 1 { demo.mean_step() } else { 1.0 };
         for i in 0..n {
             x0.extend(norm(&demo.x[i]));
             for (k, target) in targets.iter_mut().enumerate() {
@@ -429,9 +430,9 @@ fn setup(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Setup {
             x: demo
                 .x
                 .iter()
-                .map(|p| p.iter().zip(&shift).map(|(a, b)| (a - b) / scale).collect())
+                .map(|p| model_coords(p, scale, &shift))
                 .collect(),
-            dt: demo.duration() / (demo.x.len().max(2) - 1) as f64,
+            dt: demo.mean_step(),
         })
         .collect();
     Setup {
@@ -553,7 +554,6 @@ fn candidate_rng(seed: u64, k: usize) -> rand_chacha::ChaCha8Rng {
 pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     let start = Instant::now();
     let su = setup(spec, ds, cfg);
-    let net = &su.net;
     let n = su.x.nrows();
     let pb = su.problem(cfg);
     let restarts = cfg.restarts.max(1);
@@ -576,7 +576,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     };
     let mut run = (0..restarts)
         .map(|k| {
-            let mut r = Run::new(net, n, candidate_rng(cfg.seed, k));
+            let mut r = Run::new(&su.net, n, candidate_rng(cfg.seed, k));
             for _ in 0..warm {
                 r.epoch(&pb);
                 bar.set_message(format!("{:.3e} (candidate {})", r.last_loss, k + 1));
@@ -595,7 +595,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     }
     bar.finish_and_clear();
     let best = run.into_kept(&pb);
-    let mut net = su.net.clone();
+    let Setup { mut net, .. } = su;
     net.header.meta = TrainMeta {
         seed: cfg.seed,
         epochs: cfg.epochs as u32,
