@@ -7,7 +7,14 @@ Python in the emulated VM cannot keep a 1 ms grid itself, so both senders
 are kernel-timed by the SocketCAN broadcast manager (BCM): the states as
 one CAN FD frame each (seq 0..255 cycling, exactly 10 000 frames), the
 flood as classic frames on ids outside the controller's block. Traffic is
-recorded by `candump` (kernel timestamps) and analysed afterwards."""
+recorded by `candump` (kernel timestamps) and analysed afterwards. In the
+emulated VM candump can lag the bus by a second or more: it is left to
+drain its socket and exits on its own once states and answers (the only
+ids it records; the periodic status would keep it awake) have been idle
+for `CAPTURE_IDLE_MS` (killing it at a fixed time once cut the log short by
+1 094 state/answer pairs while the firmware had answered all 10 000). It
+also reports socket drops, so a loss of the capture is told apart from a
+lost answer."""
 
 from __future__ import annotations
 
@@ -26,6 +33,8 @@ SECONDS = 10
 FLOOD_HZ = 2000
 FLOOD_IDS = (0x050, 0x7FF)  # below and above the block 0x120..0x127
 X = [-20.0, 15.0]
+CAPTURE_IDLE_MS = 2000
+CAPTURE_RCVBUF = 32 * 1024 * 1024
 
 TX_SETUP, SETTIMER, STARTTIMER, TX_COUNTEVT, CAN_FD_FRAME = 1, 0x0001, 0x0002, 0x0004, 0x0800
 TX_EXPIRED = 9
@@ -50,9 +59,13 @@ def bcm_task(frames, interval_us: int, count: int, fd: bool):
 
 
 def parse_candump(path):
-    """(timestamp, id, data) of every frame of a `candump -L` log."""
-    out = []
+    """(frames, drops) of a `candump -L -d` log: (timestamp, id, data) of
+    every frame, and the socket drops candump reported (DROPCOUNT lines)."""
+    frames, drops = [], 0
     for line in open(path):
+        if line.startswith("DROPCOUNT"):
+            drops += int(line.split("dropped ")[1].split()[0])
+            continue
         ts, _iface, frame = line.split()[:3]
         if "##" in frame:
             cid, rest = frame.split("##")
@@ -60,8 +73,8 @@ def parse_candump(path):
         else:
             cid, rest = frame.split("#")
             data = bytes.fromhex(rest)
-        out.append((float(ts.strip("()")), int(cid, 16), data))
-    return out
+        frames.append((float(ts.strip("()")), int(cid, 16), data))
+    return frames, drops
 
 
 def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_dir):
@@ -79,7 +92,10 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
     # A timeout longer than the run: no hold answer after the last state.
     with firmware(load_model, client, fd=True, timeout_ms=60_000) as fw:
         with open(log, "w") as f:
-            dump = subprocess.Popen(["candump", "-L", "-r", "8000000", f"vcan0,{BASE:03X}:7F8"], stdout=f)
+            dump = subprocess.Popen(
+                ["candump", "-L", "-d", "-T", str(CAPTURE_IDLE_MS), "-r", str(CAPTURE_RCVBUF), f"vcan0,{BASE + 1:03X}:7FF,{BASE + 2:03X}:7FF"],
+                stdout=f,
+            )
         time.sleep(0.5)
         flooder = bcm_task(flood, 1_000_000 // FLOOD_HZ, FLOOD_HZ * SECONDS * 10, fd=False)
         t_send = time.monotonic()
@@ -93,13 +109,18 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
         time.sleep(1.0)
         sender.close()
         flooder.close()
-        dump.terminate()
-        dump.wait()
+        # candump exits by itself once its backlog is written and the bus idle.
+        try:
+            dump.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            dump.terminate()
+            dump.wait()
+            raise AssertionError("candump never saw the bus go idle") from None
         while client.bus.recv(0) is not None:
             pass  # drop the backlog: the status below must be a fresh burst
         st = client.status()
         stderr = fw.stderr
-    frames = parse_candump(log)
+    frames, capture_drops = parse_candump(log)
     sent = [(t, d[0]) for t, i, d in frames if i == BASE + 1]
     answers = [(t, d[0]) for t, i, d in frames if i == BASE + 2]
     # Lock the k-th answer to the k-th state: the controller answers in order.
@@ -120,10 +141,12 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
         "firmware_compute_us_last": st.compute_us_last,
         "firmware_compute_us_max": st.compute_us_max,
         "counters": st.counters,
+        "capture_drops": capture_drops,
     }
     (out_dir / "load-report.json").write_text(json.dumps(report, indent=2))
     print(json.dumps(report, indent=2))
     print(stderr())
+    assert capture_drops == 0, f"candump's socket dropped {capture_drops} frames: the capture, not the firmware"
     assert len(sent) == total, f"the BCM sent {len(sent)} states"
     assert len(answers) == total and in_order, f"{total - len(answers)} answers lost"
     c = dict(st.counters)
