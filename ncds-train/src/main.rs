@@ -143,6 +143,18 @@ enum Cmd {
         /// samples and back-propagated through (1 = the one-step loss).
         #[arg(long, default_value_t = train::TrainConfig::default().horizon)]
         horizon: usize,
+        /// Corrective noise: this many noisy copies of every training pair,
+        /// each moved by a uniform offset of deviation --augment-sigma
+        /// (data units, mm for LASA) with a velocity that returns at
+        /// --augment-gain (1/s). 0 = the demonstrations alone.
+        #[arg(long, default_value_t = 0)]
+        augment_copies: usize,
+        /// Deviation of the corrective-noise offset, data units.
+        #[arg(long, default_value_t = 1.0)]
+        augment_sigma: f64,
+        /// Return rate of the corrective noise, 1/s.
+        #[arg(long, default_value_t = 2.0)]
+        augment_gain: f64,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -310,10 +322,23 @@ fn run(cli: Cli) -> Result<()> {
             restart_epochs,
             restart_by,
             horizon,
+            augment_copies,
+            augment_sigma,
+            augment_gain,
             quiet,
         } => {
             if horizon == 0 || (horizon > 1 && data.loss != train::Loss::Step) {
                 bail!("--horizon must be at least 1, and above 1 only with --loss step");
+            }
+            if augment_copies > 0 && horizon > 1 {
+                bail!("--augment-copies needs --horizon 1 (windows follow the demonstrations)");
+            }
+            if !(augment_sigma.is_finite()
+                && augment_sigma > 0.0
+                && augment_gain.is_finite()
+                && augment_gain >= 0.0)
+            {
+                bail!("--augment-sigma must be positive and --augment-gain non-negative");
             }
             let raw = data.raw()?;
             let ds = data::preprocess(&raw, data.downsample);
@@ -370,6 +395,11 @@ fn run(cli: Cli) -> Result<()> {
                 restart_epochs,
                 restart_by,
                 horizon,
+                augment: (augment_copies > 0).then_some(train::Augment {
+                    copies: augment_copies,
+                    sigma: augment_sigma,
+                    gain: augment_gain,
+                }),
                 ..Default::default()
             };
             let trained = train::train(&spec, &ds, &cfg);

@@ -6,7 +6,7 @@ use crate::spec::ModelSpec;
 use ncds_embedded::blob::{Header, TrainMeta};
 use ndarray::Array2;
 use rand::seq::SliceRandom;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use std::time::Instant;
 
 /// Default epochs of the `ncds` and `anchored` kinds.
@@ -54,6 +54,24 @@ pub struct TrainConfig {
     /// Euler steps per rollout window of the step loss (1 = the one-step
     /// loss): see [`Net::window_loss_and_grad`](crate::net::Net::window_loss_and_grad).
     pub horizon: usize,
+    /// Noisy copies of the training pairs with a corrective velocity (see
+    /// [`Augment`]); `None` trains on the demonstrations alone.
+    pub augment: Option<Augment>,
+}
+
+/// Corrective noise: `copies` extra copies of every training pair `(x, v)`,
+/// each `(x + δ, v − gain · δ)` with `δ` uniform of standard deviation
+/// `sigma` (physical units) per coordinate. The field learns to return to
+/// the demonstrations at rate `gain` (1/s) from up to ≈ `√3 · sigma` away.
+/// An epoch still draws as many rows as there are demonstration samples.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Augment {
+    /// Noisy copies per pair.
+    pub copies: usize,
+    /// Standard deviation of the offset, physical units.
+    pub sigma: f64,
+    /// Return rate toward the demonstration, 1/s.
+    pub gain: f64,
 }
 
 /// What ranks the candidates of a restart search.
@@ -106,6 +124,7 @@ impl Default for TrainConfig {
             restart_epochs: 20,
             restart_by: RestartScore::Loss,
             horizon: 1,
+            augment: None,
         }
     }
 }
@@ -294,6 +313,7 @@ impl<'a> Problem<'a> {
         net: &'a Net,
         x: &'a Array2<f64>,
         v: &'a Array2<f64>,
+        rows_per_epoch: usize,
         windows: Option<&'a Windows>,
         demos: &'a [RolloutDemo],
         cfg: &'a TrainConfig,
@@ -301,7 +321,7 @@ impl<'a> Problem<'a> {
         // With windows, a minibatch of `batch / L` windows costs what a
         // one-step minibatch of `batch` rows costs.
         let steps = windows.map_or(1, |w| w.targets.len());
-        let per_epoch = x.nrows().div_ceil(steps);
+        let per_epoch = rows_per_epoch.min(x.nrows()).div_ceil(steps);
         let batch = (cfg.batch / steps).min(per_epoch).max(2);
         Self {
             net,
@@ -398,6 +418,9 @@ struct Setup {
     net: Net,
     x: Array2<f64>,
     v: Array2<f64>,
+    /// Rows an epoch draws: the demonstration samples (augmented copies
+    /// are drawn from, not added to, an epoch).
+    rows_per_epoch: usize,
     windows: Option<Windows>,
     demos: Vec<RolloutDemo>,
 }
@@ -408,6 +431,7 @@ impl Setup {
             &self.net,
             &self.x,
             &self.v,
+            self.rows_per_epoch,
             self.windows.as_ref(),
             &self.demos,
             cfg,
@@ -422,6 +446,11 @@ fn setup(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Setup {
     let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
     let scale = header.scale as f64;
     let (x, v) = training_pairs(ds, scale, &shift, cfg.loss);
+    let rows_per_epoch = x.nrows();
+    let (x, v) = match cfg.augment {
+        Some(a) if a.copies > 0 => augmented(&x, &v, a, scale, cfg.seed),
+        _ => (x, v),
+    };
     let windows = (cfg.horizon > 1).then(|| training_windows(ds, scale, &shift, cfg.horizon));
     let demos = ds
         .demos
@@ -439,9 +468,34 @@ fn setup(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Setup {
         net: Net::new(header),
         x,
         v,
+        rows_per_epoch,
         windows,
         demos,
     }
+}
+
+/// The pairs `(x, v)` followed by `a.copies` noisy copies (model units:
+/// the offset's deviation is `a.sigma / scale`), drawn from a generator of
+/// their own seeded by `seed`.
+fn augmented(
+    x: &Array2<f64>,
+    v: &Array2<f64>,
+    a: Augment,
+    scale: f64,
+    seed: u64,
+) -> (Array2<f64>, Array2<f64>) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973_6520_6175);
+    let half_width = a.sigma / scale * 3f64.sqrt();
+    let mut xs = x.clone();
+    let mut vs = v.clone();
+    for _ in 0..a.copies {
+        let delta = Array2::from_shape_fn(x.dim(), |_| rng.gen_range(-half_width..=half_width));
+        xs.append(ndarray::Axis(0), (x + &delta).view())
+            .expect("shape");
+        vs.append(ndarray::Axis(0), (v - &(&delta * a.gain)).view())
+            .expect("shape");
+    }
+    (xs, vs)
 }
 
 impl Run {
@@ -760,6 +814,130 @@ mod restart_tests {
         }
         let score = pb.rank(&run);
         (score, run.into_kept(&pb).1)
+    }
+
+    #[test]
+    fn noisy_copies_move_each_pair_and_correct_its_velocity_at_the_gain() {
+        let plain_cfg = TrainConfig {
+            progress: false,
+            ..Default::default()
+        };
+        let a = Augment {
+            copies: 2,
+            sigma: 0.5,
+            gain: 3.0,
+        };
+        let cfg = TrainConfig {
+            augment: Some(a),
+            ..plain_cfg.clone()
+        };
+        let plain = setup(&small_spec(), &spirals(), &plain_cfg);
+        let su = setup(&small_spec(), &spirals(), &cfg);
+        let n = plain.x.nrows();
+        assert_eq!(su.x.nrows(), 3 * n);
+        // An epoch draws as many rows as before: the same cost.
+        assert_eq!(
+            su.problem(&cfg).per_epoch,
+            plain.problem(&plain_cfg).per_epoch
+        );
+        let rows =
+            |m: &Array2<f64>, c: usize| m.slice(ndarray::s![c * n..(c + 1) * n, ..]).to_owned();
+        assert_eq!(rows(&su.x, 0), plain.x);
+        assert_eq!(rows(&su.v, 0), plain.v);
+        let scale = su.net.header.scale as f64;
+        let (half_width, sd) = (a.sigma / scale * 3f64.sqrt(), a.sigma / scale);
+        let mut sq = 0.0;
+        for c in 1..=2 {
+            let delta = rows(&su.x, c) - &plain.x;
+            let dv = rows(&su.v, c) - &plain.v;
+            for (d, w) in delta.iter().zip(dv.iter()) {
+                assert!(d.abs() <= half_width && d.abs() > 0.0, "offset {d}");
+                assert!(
+                    (w + a.gain * d).abs() < 1e-12,
+                    "velocity change {w} for offset {d}"
+                );
+                sq += d * d;
+            }
+        }
+        assert_ne!(
+            rows(&su.x, 1),
+            rows(&su.x, 2),
+            "copies draw their own offsets"
+        );
+        let got_sd = (sq / (4 * n) as f64).sqrt();
+        assert!(
+            (got_sd / sd - 1.0).abs() < 0.15,
+            "deviation {got_sd} vs {sd}"
+        );
+        // Seeded: the same copies again, other ones for another seed.
+        assert_eq!(setup(&small_spec(), &spirals(), &cfg).x, su.x);
+        let other = TrainConfig {
+            seed: 1,
+            ..cfg.clone()
+        };
+        assert_ne!(setup(&small_spec(), &spirals(), &other).x, su.x);
+    }
+
+    #[test]
+    fn corrective_noise_teaches_the_field_to_return_to_the_demos() {
+        let plain_cfg = TrainConfig {
+            epochs: 400,
+            batch: 16,
+            progress: false,
+            ..Default::default()
+        };
+        let gain = 4.0;
+        let mut spec = small_spec();
+        spec.hidden = 32;
+        spec.flow_hidden = 32;
+        // One spiral: the offsets of a second, nearby demo would blur the
+        // corrections where the two come within a few σ of each other.
+        let mut one = spirals();
+        one.demos.truncate(1);
+        let cfg = TrainConfig {
+            augment: Some(Augment {
+                copies: 4,
+                sigma: 1.0,
+                gain,
+            }),
+            ..plain_cfg.clone()
+        };
+        // The mean rate (f(x + r n) − f(x − r n)) · n / 2r along the demo's
+        // normal n (r = 0.3 mm), over its interior samples: negative when
+        // the field pulls a state that left the demo sideways back to it.
+        let return_rate = |cfg: &TrainConfig| {
+            let got = train(&spec, &one, cfg);
+            let h = &got.net.header;
+            let scale = h.scale as f64;
+            let shift: Vec<f64> = h.shift.iter().map(|&v| v as f64).collect();
+            let r = 0.3 / scale;
+            let (mut total, mut count) = (0.0, 0);
+            for demo in &one.demos {
+                for w in demo.x.windows(3) {
+                    let (a, b) = (
+                        model_coords(&w[0], scale, &shift),
+                        model_coords(&w[2], scale, &shift),
+                    );
+                    let t = [b[0] - a[0], b[1] - a[1]];
+                    let len = (t[0] * t[0] + t[1] * t[1]).sqrt();
+                    let n = [-t[1] / len, t[0] / len];
+                    let x = model_coords(&w[1], scale, &shift);
+                    let at = |sign: f64| {
+                        let p = ndarray::arr2(&[[x[0] + sign * r * n[0], x[1] + sign * r * n[1]]]);
+                        got.net.velocity(&got.params, p.view())
+                    };
+                    let df = at(1.0) - at(-1.0);
+                    total += (df[[0, 0]] * n[0] + df[[0, 1]] * n[1]) / (2.0 * r);
+                    count += 1;
+                }
+            }
+            total / count as f64
+        };
+        let (plain, corrected) = (return_rate(&plain_cfg), return_rate(&cfg));
+        assert!(
+            corrected < -0.5 * gain && corrected < plain - 1.0,
+            "return rate {plain:.2} 1/s without, {corrected:.2} 1/s with corrective noise (gain {gain})"
+        );
     }
 
     #[test]

@@ -267,3 +267,56 @@ fn rollout_windows_and_ranked_restarts_train_deterministically_and_bad_horizons_
         assert!(err.contains("--horizon"), "{err}");
     }
 }
+
+#[test]
+fn corrective_noise_trains_deterministically_and_bad_settings_are_errors() {
+    let csv = tmp("demos-aug.csv");
+    write(&csv, &demo_csv());
+    let train = |out: &Path, extra: &[&str]| {
+        run_ok(
+            train_csv(&csv, out)
+                .args(["--epochs", "3", "--hidden", "16", "--quiet"])
+                .args(["--flow-layers", "2", "--flow-hidden", "8"])
+                .args(extra),
+        )
+    };
+    let noisy = [
+        "--augment-copies",
+        "2",
+        "--augment-sigma",
+        "0.5",
+        "--augment-gain",
+        "3",
+    ];
+    let (a, b, plain) = (tmp("aug-a.ncds"), tmp("aug-b.ncds"), tmp("aug-0.ncds"));
+    train(&a, &noisy);
+    train(&b, &noisy);
+    train(&plain, &[]);
+    let bytes = |p: &Path| std::fs::read(p).unwrap();
+    assert!(bytes(&a) == bytes(&b), "same seed, different blob");
+    assert!(
+        bytes(&a) != bytes(&plain),
+        "the noisy copies changed nothing"
+    );
+    for (bad, names) in [
+        (
+            &["--augment-copies", "1", "--horizon", "2"][..],
+            "--augment-copies",
+        ),
+        (
+            &["--augment-copies", "1", "--augment-sigma", "0"],
+            "--augment-sigma",
+        ),
+        (
+            &["--augment-copies", "1", "--augment-gain=-1"],
+            "--augment-gain",
+        ),
+        (
+            &["--augment-copies", "1", "--augment-sigma", "nan"],
+            "--augment-sigma",
+        ),
+    ] {
+        let err = run_err(train_csv(&csv, &tmp("aug-bad.ncds")).args(bad));
+        assert!(err.contains(names), "{bad:?}: {err}");
+    }
+}
