@@ -145,15 +145,17 @@ enum Cmd {
         horizon: usize,
         /// Corrective noise: this many noisy copies of every training pair,
         /// each moved by a uniform offset of deviation --augment-sigma
-        /// (data units, mm for LASA) with a velocity that returns at
-        /// --augment-gain (1/s). 0 = the demonstrations alone.
-        #[arg(long, default_value_t = 0)]
-        augment_copies: usize,
-        /// Deviation of the corrective-noise offset, data units.
-        #[arg(long, default_value_t = 1.0)]
-        augment_sigma: f64,
+        /// with a velocity that returns at --augment-gain (1/s).
+        /// 0 = the demonstrations alone [default: 1 for metric, 0 for ncds
+        /// and anchored].
+        #[arg(long)]
+        augment_copies: Option<usize>,
+        /// Deviation of the corrective-noise offset in data units (mm for
+        /// LASA) [default: 6 % of the data's normalization scale].
+        #[arg(long)]
+        augment_sigma: Option<f64>,
         /// Return rate of the corrective noise, 1/s.
-        #[arg(long, default_value_t = 2.0)]
+        #[arg(long, default_value_t = train::DEFAULT_AUGMENT.gain)]
         augment_gain: f64,
         /// No progress bar.
         #[arg(long)]
@@ -330,15 +332,14 @@ fn run(cli: Cli) -> Result<()> {
             if horizon == 0 || (horizon > 1 && data.loss != train::Loss::Step) {
                 bail!("--horizon must be at least 1, and above 1 only with --loss step");
             }
-            if augment_copies > 0 && horizon > 1 {
+            if augment_copies.is_some_and(|c| c > 0) && horizon > 1 {
                 bail!("--augment-copies needs --horizon 1 (windows follow the demonstrations)");
             }
-            if !(augment_sigma.is_finite()
-                && augment_sigma > 0.0
-                && augment_gain.is_finite()
-                && augment_gain >= 0.0)
-            {
-                bail!("--augment-sigma must be positive and --augment-gain non-negative");
+            if augment_sigma.is_some_and(|s| !(s.is_finite() && s > 0.0)) {
+                bail!("--augment-sigma must be positive");
+            }
+            if !(augment_gain.is_finite() && augment_gain >= 0.0) {
+                bail!("--augment-gain must be non-negative");
             }
             let raw = data.raw()?;
             let ds = data::preprocess(&raw, data.downsample);
@@ -347,6 +348,11 @@ fn run(cli: Cli) -> Result<()> {
                 KindArg::Ncds => ModelKind::Ncds,
                 KindArg::Anchored => ModelKind::Anchored,
             };
+            // Windows follow the demonstrations: no default noise with them.
+            let augment_copies = augment_copies.unwrap_or(match train::default_augment(kind) {
+                Some(a) if horizon == 1 => a.copies,
+                _ => 0,
+            });
             let field = match field {
                 FieldArg::Network => FieldKind::Network,
                 FieldArg::Linear => FieldKind::Linear,

@@ -55,24 +55,32 @@ pub struct TrainConfig {
     /// loss): see [`Net::window_loss_and_grad`](crate::net::Net::window_loss_and_grad).
     pub horizon: usize,
     /// Noisy copies of the training pairs with a corrective velocity (see
-    /// [`Augment`]); `None` trains on the demonstrations alone.
+    /// [`Augment`]); `None` trains on the demonstrations alone. Not used
+    /// with rollout windows (`horizon` above 1).
     pub augment: Option<Augment>,
 }
 
 /// Corrective noise: `copies` extra copies of every training pair `(x, v)`,
 /// each `(x + δ, v − gain · δ)` with `δ` uniform of standard deviation
-/// `sigma` (physical units) per coordinate. The field learns to return to
+/// `sigma` (physical units; by default [`DEFAULT_AUGMENT_SIGMA_OF_SCALE`] of
+/// the data's normalization scale) per coordinate. The field learns to return to
 /// the demonstrations at rate `gain` (1/s) from up to ≈ `√3 · sigma` away.
 /// An epoch still draws as many rows as there are demonstration samples.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Augment {
     /// Noisy copies per pair.
     pub copies: usize,
-    /// Standard deviation of the offset, physical units.
-    pub sigma: f64,
+    /// Standard deviation of the offset, physical units (`None`: the
+    /// default share of the data's scale).
+    pub sigma: Option<f64>,
     /// Return rate toward the demonstration, 1/s.
     pub gain: f64,
 }
+
+/// The default deviation of the corrective-noise offset, as a share of the
+/// data's normalization scale (the largest coordinate distance of a sample
+/// from the target): 1.7–3 mm on the LASA shapes.
+pub const DEFAULT_AUGMENT_SIGMA_OF_SCALE: f64 = 0.06;
 
 /// What ranks the candidates of a restart search.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
@@ -99,12 +107,32 @@ pub enum Loss {
 }
 
 impl TrainConfig {
-    /// The defaults for `kind` (only the epoch count depends on it).
+    /// The defaults for `kind` (the epoch count and the corrective noise
+    /// depend on it).
     pub fn for_kind(kind: ncds_embedded::blob::ModelKind) -> Self {
         Self {
             epochs: default_epochs(kind),
+            augment: default_augment(kind),
             ..Self::default()
         }
+    }
+}
+
+/// The default corrective noise of the default kind: one noisy copy of
+/// every pair, deviation [`DEFAULT_AUGMENT_SIGMA_OF_SCALE`] of the scale,
+/// return rate 2 1/s.
+pub const DEFAULT_AUGMENT: Augment = Augment {
+    copies: 1,
+    sigma: None,
+    gain: 2.0,
+};
+
+/// The default corrective noise for `kind`: [`DEFAULT_AUGMENT`] for
+/// `metric`; none for `ncds` (kept as the paper trains it) and `anchored`.
+pub fn default_augment(kind: ncds_embedded::blob::ModelKind) -> Option<Augment> {
+    match kind {
+        ncds_embedded::blob::ModelKind::Metric => Some(DEFAULT_AUGMENT),
+        _ => None,
     }
 }
 
@@ -124,7 +152,7 @@ impl Default for TrainConfig {
             restart_epochs: 20,
             restart_by: RestartScore::Loss,
             horizon: 1,
-            augment: None,
+            augment: Some(DEFAULT_AUGMENT),
         }
     }
 }
@@ -447,8 +475,9 @@ fn setup(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Setup {
     let scale = header.scale as f64;
     let (x, v) = training_pairs(ds, scale, &shift, cfg.loss);
     let rows_per_epoch = x.nrows();
+    // Windows follow the demonstrations: the noise is for the one-step pairs.
     let (x, v) = match cfg.augment {
-        Some(a) if a.copies > 0 => augmented(&x, &v, a, scale, cfg.seed),
+        Some(a) if a.copies > 0 && cfg.horizon <= 1 => augmented(&x, &v, a, scale, cfg.seed),
         _ => (x, v),
     };
     let windows = (cfg.horizon > 1).then(|| training_windows(ds, scale, &shift, cfg.horizon));
@@ -475,7 +504,8 @@ fn setup(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Setup {
 }
 
 /// The pairs `(x, v)` followed by `a.copies` noisy copies (model units:
-/// the offset's deviation is `a.sigma / scale`), drawn from a generator of
+/// the offset's deviation is `a.sigma / scale`, or the default share of
+/// the scale), drawn from a generator of
 /// their own seeded by `seed`.
 fn augmented(
     x: &Array2<f64>,
@@ -485,7 +515,10 @@ fn augmented(
     seed: u64,
 ) -> (Array2<f64>, Array2<f64>) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973_6520_6175);
-    let half_width = a.sigma / scale * 3f64.sqrt();
+    let sd = a
+        .sigma
+        .map_or(DEFAULT_AUGMENT_SIGMA_OF_SCALE, |s| s / scale);
+    let half_width = sd * 3f64.sqrt();
     let mut xs = x.clone();
     let mut vs = v.clone();
     for _ in 0..a.copies {
@@ -820,11 +853,12 @@ mod restart_tests {
     fn noisy_copies_move_each_pair_and_correct_its_velocity_at_the_gain() {
         let plain_cfg = TrainConfig {
             progress: false,
+            augment: None,
             ..Default::default()
         };
         let a = Augment {
             copies: 2,
-            sigma: 0.5,
+            sigma: Some(0.5),
             gain: 3.0,
         };
         let cfg = TrainConfig {
@@ -845,7 +879,8 @@ mod restart_tests {
         assert_eq!(rows(&su.x, 0), plain.x);
         assert_eq!(rows(&su.v, 0), plain.v);
         let scale = su.net.header.scale as f64;
-        let (half_width, sd) = (a.sigma / scale * 3f64.sqrt(), a.sigma / scale);
+        let sd = a.sigma.unwrap() / scale;
+        let half_width = sd * 3f64.sqrt();
         let mut sq = 0.0;
         for c in 1..=2 {
             let delta = rows(&su.x, c) - &plain.x;
@@ -884,6 +919,7 @@ mod restart_tests {
             epochs: 400,
             batch: 16,
             progress: false,
+            augment: None,
             ..Default::default()
         };
         let gain = 4.0;
@@ -897,7 +933,7 @@ mod restart_tests {
         let cfg = TrainConfig {
             augment: Some(Augment {
                 copies: 4,
-                sigma: 1.0,
+                sigma: Some(1.0),
                 gain,
             }),
             ..plain_cfg.clone()
