@@ -41,6 +41,17 @@ fn train_csv(csv: &Path, out: &Path) -> Command {
     c
 }
 
+/// A 3-epoch train on `csv` of a small model (H = 16, two couplings of 8),
+/// with `extra` flags; its stdout.
+fn train_tiny(csv: &Path, out: &Path, extra: &[&str]) -> String {
+    run_ok(
+        train_csv(csv, out)
+            .args(["--epochs", "3", "--hidden", "16", "--quiet"])
+            .args(["--flow-layers", "2", "--flow-hidden", "8"])
+            .args(extra),
+    )
+}
+
 fn run_ok(c: &mut Command) -> String {
     let o = c.output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -242,14 +253,7 @@ fn lasa_of_another_dimension_is_an_error_for_every_command() {
 fn rollout_windows_and_ranked_restarts_train_deterministically_and_bad_horizons_are_errors() {
     let csv = tmp("demos-h.csv");
     write(&csv, &demo_csv());
-    let train = |out: &Path, extra: &[&str]| {
-        run_ok(
-            train_csv(&csv, out)
-                .args(["--epochs", "3", "--hidden", "16", "--quiet"])
-                .args(["--flow-layers", "2", "--flow-hidden", "8"])
-                .args(extra),
-        )
-    };
+    let train = |out: &Path, extra: &[&str]| train_tiny(&csv, out, extra);
     let flags = ["--horizon", "3", "--restarts", "2", "--restart-epochs", "1"];
     let ranked = [&flags[..], &["--restart-by", "rollout"]].concat();
     let (a, b, one) = (tmp("h-a.ncds"), tmp("h-b.ncds"), tmp("h-1.ncds"));
@@ -272,14 +276,7 @@ fn rollout_windows_and_ranked_restarts_train_deterministically_and_bad_horizons_
 fn corrective_noise_trains_deterministically_and_bad_settings_are_errors() {
     let csv = tmp("demos-aug.csv");
     write(&csv, &demo_csv());
-    let train = |out: &Path, extra: &[&str]| {
-        run_ok(
-            train_csv(&csv, out)
-                .args(["--epochs", "3", "--hidden", "16", "--quiet"])
-                .args(["--flow-layers", "2", "--flow-hidden", "8"])
-                .args(extra),
-        )
-    };
+    let train = |out: &Path, extra: &[&str]| train_tiny(&csv, out, extra);
     let noisy = [
         "--augment-copies",
         "2",
