@@ -348,11 +348,10 @@ fn run(cli: Cli) -> Result<()> {
                 KindArg::Ncds => ModelKind::Ncds,
                 KindArg::Anchored => ModelKind::Anchored,
             };
-            // Windows follow the demonstrations: no default noise with them.
-            let augment_copies = augment_copies.unwrap_or(match train::default_augment(kind) {
-                Some(a) if horizon == 1 => a.copies,
-                _ => 0,
-            });
+            // With --horizon above 1 the trainer uses no noise (windows
+            // follow the demonstrations), so the kind's default is harmless.
+            let augment_copies = augment_copies
+                .unwrap_or_else(|| train::default_augment(kind).map_or(0, |a| a.copies));
             let field = match field {
                 FieldArg::Network => FieldKind::Network,
                 FieldArg::Linear => FieldKind::Linear,

@@ -505,8 +505,7 @@ fn setup(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Setup {
 
 /// The pairs `(x, v)` followed by `a.copies` noisy copies (model units:
 /// the offset's deviation is `a.sigma / scale`, or the default share of
-/// the scale), drawn from a generator of
-/// their own seeded by `seed`.
+/// the scale), drawn from a generator of their own seeded by `seed`.
 fn augmented(
     x: &Array2<f64>,
     v: &Array2<f64>,

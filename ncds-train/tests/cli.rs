@@ -288,13 +288,22 @@ fn corrective_noise_trains_deterministically_and_bad_settings_are_errors() {
     let (a, b, plain) = (tmp("aug-a.ncds"), tmp("aug-b.ncds"), tmp("aug-0.ncds"));
     train(&a, &noisy);
     train(&b, &noisy);
-    train(&plain, &[]);
+    train(&plain, &["--augment-copies", "0"]);
     let bytes = |p: &Path| std::fs::read(p).unwrap();
     assert!(bytes(&a) == bytes(&b), "same seed, different blob");
     assert!(
         bytes(&a) != bytes(&plain),
         "the noisy copies changed nothing"
     );
+    // The default kind's default is one copy at the default deviation.
+    let (default, one) = (tmp("aug-d.ncds"), tmp("aug-1.ncds"));
+    train(&default, &[]);
+    train(&one, &["--augment-copies", "1"]);
+    assert!(
+        bytes(&default) == bytes(&one),
+        "the default is not one noisy copy"
+    );
+    assert!(bytes(&default) != bytes(&plain), "no noise by default");
     for (bad, names) in [
         (
             &["--augment-copies", "1", "--horizon", "2"][..],
