@@ -80,10 +80,11 @@ impl<'a> MlpView<'a> {
     }
 
     /// Value and directional derivative: `(MLP(x), J_MLP(x)·dx)`, for `tanh`
-    /// networks (the flow's conditioners, at most [`MAX_JVP_IO`] inputs and
-    /// outputs, checked when the blob is loaded). Value and tangent travel as
-    /// two lanes through each layer, so every weight is loaded once for both.
-    /// Stack: `4 · HMAX` scalars.
+    /// networks (the flow's conditioners). Value and tangent are kept
+    /// in separate arrays and accumulated in the same pass over each layer's
+    /// weights ([`accumulate_pair`]), so every weight is loaded once for both
+    /// and the sums are contiguous vectors. The value is bit-identical to
+    /// [`Self::eval`] (tested). Stack: `4 · HMAX` scalars.
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
     pub fn eval_jvp<T: Real, const HMAX: usize>(
@@ -93,49 +94,95 @@ impl<'a> MlpView<'a> {
         out: &mut [T],
         dout: &mut [T],
     ) {
-        let mut input = [[T::zero(); 2]; MAX_JVP_IO];
-        for ((lane, &v), &d) in input.iter_mut().zip(x).zip(dx) {
-            *lane = [v, d];
-        }
-        let mut h1 = [[T::zero(); 2]; HMAX];
-        let mut h2 = [[T::zero(); 2]; HMAX];
-        let mut o = [[T::zero(); 2]; MAX_JVP_IO];
+        let mut h1 = [T::zero(); HMAX];
+        let mut d1 = [T::zero(); HMAX];
+        let mut h2 = [T::zero(); HMAX];
+        let mut d2 = [T::zero(); HMAX];
         let h = self.hidden;
-        jvp_layer(self.w1, self.b1, &input[..x.len()], &mut h1[..h]);
-        tanh_jvp(&mut h1[..h]);
-        jvp_layer(self.w2, self.b2, &h1[..h], &mut h2[..h]);
-        tanh_jvp(&mut h2[..h]);
-        let n = out.len();
-        jvp_layer(self.w3, self.b3, &h2[..h], &mut o[..n]);
-        for ((v, d), lane) in out.iter_mut().zip(dout.iter_mut()).zip(&o[..n]) {
-            *v = lane[0];
-            *d = lane[1];
-        }
+        jvp_layer(self.w1, self.b1, (x, dx), (&mut h1[..h], &mut d1[..h]));
+        tanh_jvp(&mut h1[..h], &mut d1[..h]);
+        jvp_layer(
+            self.w2,
+            self.b2,
+            (&h1[..h], &d1[..h]),
+            (&mut h2[..h], &mut d2[..h]),
+        );
+        tanh_jvp(&mut h2[..h], &mut d2[..h]);
+        jvp_layer(self.w3, self.b3, (&h2[..h], &d2[..h]), (out, dout));
     }
 }
 
-/// The widest input and output of a network evaluated by
-/// [`MlpView::eval_jvp`]: a coupling conditioner's, `2 · MAX_DIM`.
-pub const MAX_JVP_IO: usize = 2 * crate::field::MAX_DIM;
-
-/// `[value, tangent] ↦ [W value + b, W tangent]` over all units.
+/// `(value, tangent) ↦ (W value + b, W tangent)` over all units.
 #[inline(always)]
-fn jvp_layer<T: Real>(w: &[f32], b: &[f32], x: &[[T; 2]], y: &mut [[T; 2]]) {
-    for (yi, &bi) in y.iter_mut().zip(b) {
-        *yi = [T::from_f32(bi), T::zero()];
+fn jvp_layer<T: Real>(w: &[f32], b: &[f32], x: (&[T], &[T]), y: (&mut [T], &mut [T])) {
+    for ((v, d), &bi) in y.0.iter_mut().zip(y.1.iter_mut()).zip(b) {
+        *v = T::from_f32(bi);
+        *d = T::zero();
     }
-    accumulate_lanes(w, x, y);
+    accumulate_pair(w, x, y);
 }
 
-/// `[a, da] ↦ [tanh a, (1 − tanh² a) da]` for every unit.
+/// `(a, da) ↦ (tanh a, (1 − tanh² a) da)` for every unit.
 #[inline(always)]
-fn tanh_jvp<T: Real>(h: &mut [[T; 2]]) {
+fn tanh_jvp<T: Real>(h: &mut [T], d: &mut [T]) {
     let one = T::from_f32(1.0);
-    for u in h.iter_mut() {
-        let t = u[0].tanh();
-        u[1] = u[1] * (one - t * t);
-        u[0] = t;
+    for (v, dv) in h.iter_mut().zip(d.iter_mut()) {
+        let t = v.tanh();
+        *dv = *dv * (one - t * t);
+        *v = t;
     }
+}
+
+/// `(yv, yd) += (W xv, W xd)`, `W` input-major: [`accumulate_lanes`] for
+/// two vectors that share the weights, blocked the same way (a block's
+/// `2 · B` sums in registers across all inputs, within [`ACC_SCALARS`]:
+/// measured on x86-64, 64 sums ran ≈ 15 % slower than 32), so each sum's
+/// order is input by input whatever the blocking.
+#[cfg_attr(target_arch = "x86_64", inline(always))]
+#[cfg_attr(not(target_arch = "x86_64"), inline)]
+fn accumulate_pair<T: Real>(w: &[f32], x: (&[T], &[T]), y: (&mut [T], &mut [T])) {
+    let w = &w[..x.0.len() * y.0.len()];
+    let mut start = 0;
+    start = accumulate_pair_blocks::<T, 32>(w, x, (&mut *y.0, &mut *y.1), start);
+    start = accumulate_pair_blocks::<T, 16>(w, x, (&mut *y.0, &mut *y.1), start);
+    start = accumulate_pair_blocks::<T, 8>(w, x, (&mut *y.0, &mut *y.1), start);
+    start = accumulate_pair_blocks::<T, 4>(w, x, (&mut *y.0, &mut *y.1), start);
+    start = accumulate_pair_blocks::<T, 2>(w, x, (&mut *y.0, &mut *y.1), start);
+    accumulate_pair_blocks::<T, 1>(w, x, y, start);
+}
+
+/// Whole `B`-output blocks of [`accumulate_pair`] from output `start`
+/// (none if the `2 · B` sums exceed [`ACC_SCALARS`] and `B > 1`); returns
+/// the first output left.
+#[inline(always)]
+fn accumulate_pair_blocks<T: Real, const B: usize>(
+    w: &[f32],
+    x: (&[T], &[T]),
+    y: (&mut [T], &mut [T]),
+    mut start: usize,
+) -> usize {
+    let words = core::mem::size_of::<T>() / core::mem::size_of::<f32>();
+    if B > 1 && 2 * B * words > ACC_SCALARS {
+        return start;
+    }
+    let n = y.0.len();
+    while start + B <= n {
+        let mut acc_v = [T::zero(); B];
+        let mut acc_d = [T::zero(); B];
+        acc_v.copy_from_slice(&y.0[start..start + B]);
+        acc_d.copy_from_slice(&y.1[start..start + B]);
+        for ((col, &xv), &xd) in w.chunks_exact(n).zip(x.0).zip(x.1) {
+            let c = &col[start..start + B];
+            for k in 0..B {
+                acc_v[k] += xv.scale(c[k]);
+                acc_d[k] += xd.scale(c[k]);
+            }
+        }
+        y.0[start..start + B].copy_from_slice(&acc_v);
+        y.1[start..start + B].copy_from_slice(&acc_d);
+        start += B;
+    }
+    start
 }
 
 impl MlpView<'_> {
@@ -289,6 +336,49 @@ mod tests {
                 }
                 let bits = |v: &[f32]| v.iter().map(|c| c.to_bits()).collect::<std::vec::Vec<_>>();
                 assert_eq!(bits(&fast), bits(&plain), "inputs {inputs}, outputs {n}");
+            }
+        }
+    }
+    #[test]
+    fn jvp_value_is_eval_bit_for_bit_and_its_tangent_the_derivative() {
+        let mut rng = crate::TestRng::new(11);
+        let mut next = || 2.0 * rng.next_f32();
+        // Widths that exercise every block size of the pair accumulation.
+        for (inputs, hidden, outputs) in [(1usize, 64usize, 2usize), (2, 37, 4), (4, 100, 8)] {
+            let params: std::vec::Vec<f32> = (0..mlp_param_count(inputs, hidden, outputs))
+                .map(|_| 0.3 * next())
+                .collect();
+            let net =
+                MlpView::from_slice(&params, inputs, hidden, outputs, Activation::Tanh).unwrap();
+            let x: std::vec::Vec<f32> = (0..inputs).map(|_| next()).collect();
+            let dx: std::vec::Vec<f32> = (0..inputs).map(|_| next()).collect();
+            let (mut v, mut dv) = ([0.0f32; 8], [0.0f32; 8]);
+            net.eval_jvp::<f32, 128>(&x, &dx, &mut v[..outputs], &mut dv[..outputs]);
+            let mut plain = [0.0f32; 8];
+            net.eval::<f32, 128>(&x, &mut plain[..outputs]);
+            // The tangent against forward mode in f64 along dx.
+            let xd: std::vec::Vec<crate::Dual<f64, 1>> = x
+                .iter()
+                .zip(&dx)
+                .map(|(&a, &d)| crate::Dual {
+                    v: a as f64,
+                    d: [d as f64],
+                })
+                .collect();
+            let mut exact = [crate::Dual::<f64, 1>::constant(0.0); 8];
+            net.eval::<crate::Dual<f64, 1>, 128>(&xd, &mut exact[..outputs]);
+            for o in 0..outputs {
+                assert_eq!(
+                    v[o].to_bits(),
+                    plain[o].to_bits(),
+                    "{inputs}-{hidden}-{outputs} value {o}"
+                );
+                let want = exact[o].d[0];
+                assert!(
+                    (dv[o] as f64 - want).abs() <= 1e-4 * (1.0 + want.abs()),
+                    "{inputs}-{hidden}-{outputs} tangent {o}: {} vs {want}",
+                    dv[o]
+                );
             }
         }
     }
