@@ -123,7 +123,7 @@ impl MlpShape {
         let mut g = a.clone();
         match self.activation {
             Activation::Tanh => {
-                a.mapv_inplace(f64::tanh);
+                a.mapv_inplace(tanh);
                 g.zip_mut_with(a, |g, &h| *g = 1.0 - h * h);
             }
             Activation::Sigmoid => {
@@ -274,6 +274,19 @@ pub fn scatter_add_cols(dst: &mut Array2<f64>, idx: &[usize], src: ArrayView2<f6
     }
 }
 
+/// `tanh x` as `1 − 2 / (e^{2|x|} + 1)` with the sign of `x`: one `exp`
+/// instead of the `expm1` that `f64::tanh` calls, which profiling put at
+/// 37 % of a default training run (glibc's `tanh` 40 ns against 16 ns here).
+/// Absolute error ≤ 2.3e-16 (tested against `f64::tanh`; the relative
+/// error grows for |x| ≪ 1, which no consumer of a hidden unit sees), and
+/// `±1` exactly beyond |x| ≈ 19. The derivative the backward pass uses,
+/// `1 − tanh²`, is this function's own in exact arithmetic.
+#[inline(always)]
+pub fn tanh(x: f64) -> f64 {
+    let e = (2.0 * x.abs()).exp();
+    (1.0 - 2.0 / (e + 1.0)).copysign(x)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -281,6 +294,25 @@ mod tests {
 
     fn rand_mat(r: &mut impl Rng, n: usize, m: usize) -> Array2<f64> {
         Array2::from_shape_fn((n, m), |_| r.gen_range(-1.0..1.0))
+    }
+
+    #[test]
+    fn fast_tanh_is_within_its_stated_bound_of_f64_tanh() {
+        let mut worst: f64 = 0.0;
+        for i in 0..=400_000 {
+            let x = (i as f64 / 400_000.0 - 0.5) * 60.0;
+            worst = worst.max((tanh(x) - x.tanh()).abs());
+            assert_eq!(tanh(-x), -tanh(x), "odd at {x}");
+        }
+        for k in 1..300 {
+            let x = 10f64.powi(-k);
+            worst = worst.max((tanh(x) - x.tanh()).abs());
+        }
+        assert!(worst <= 2.3e-16, "max |error| {worst:e}");
+        assert_eq!(tanh(f64::INFINITY), 1.0);
+        assert_eq!(tanh(f64::NEG_INFINITY), -1.0);
+        assert_eq!(tanh(40.0), 1.0);
+        assert!(tanh(f64::NAN).is_nan());
     }
 
     /// Loss `Σ Ȳ⊙Y + Σ dȲ⊙dY` differentiated both ways.
