@@ -282,7 +282,7 @@ pub fn scatter_add_cols(dst: &mut Array2<f64>, idx: &[usize], src: ArrayView2<f6
 /// `±1` exactly beyond |x| ≈ 19. The derivative the backward pass uses,
 /// `1 − tanh²`, is this function's own in exact arithmetic.
 #[inline(always)]
-pub fn tanh(x: f64) -> f64 {
+fn tanh(x: f64) -> f64 {
     let e = (2.0 * x.abs()).exp();
     (1.0 - 2.0 / (e + 1.0)).copysign(x)
 }
