@@ -9,6 +9,11 @@
 use ncds_embedded::blob::ModelKind;
 use ncds_train::{data, deployed, eval, spec::ModelSpec, train};
 
+/// The binary's allocator (src/main.rs says why): this test trains in
+/// process, and glibc's allocator costs it the same page faults.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Shape and the per-point DTWD (mm) it must reach: about 1.5× what the
 /// defaults measured here (printed by this test), to absorb floating-point
 /// differences between machines, not to hide regressions.

@@ -132,16 +132,21 @@ def test_silent_host_holds_with_zero_velocity_then_resumes(model, dbc, bus, firm
     client = Client(bus, str(dbc))
     timeout_ms = 200
     with firmware(model, client, timeout_ms=timeout_ms):
+        # The firmware times out from when it took the state in, which is
+        # after this send on the same CLOCK_MONOTONIC (one VM kernel): timed
+        # from here, an early hold is a firmware fault, whatever the latency
+        # of the first answer under the emulated CPU (it was 22 ms in CI,
+        # which made a bound timed from that answer fail).
+        sent = time.monotonic()
         client.send_state(10, X)
         v = client.velocity(10)
         assert any(c != 0 for c in v)
-        sent = time.monotonic()
         zero = client.velocity(10, timeout=10)  # the hold answer names the last state
         waited = time.monotonic() - sent
         assert zero == [0.0] * client.dim
         st = client.wait_state("holding")
         assert st.detail == 2  # HOLD_STALE
-        assert waited >= timeout_ms / 1000 * 0.9, f"held after {waited:.3f} s"
+        assert waited >= timeout_ms / 1000, f"held {waited:.3f} s after the state was sent"
         client.send_state(11, X)
         assert client.velocity(11) == v
         st = client.wait_state("running")
