@@ -4,6 +4,7 @@
 use crate::data::{dist, Dataset};
 use crate::deployed::{rollout, Deployed};
 use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// `(Σ_j min_i d(a_j, b_i) + Σ_i min_j d(b_i, a_j), same with each sum divided by its count)`.
@@ -77,7 +78,7 @@ pub fn sample_box(lo: &[f64], hi: &[f64], n: usize, seed: u64) -> Vec<Vec<f64>> 
 pub fn contraction(m: &dyn Deployed, pts: &[Vec<f64>]) -> Contraction {
     let d = m.dim();
     let eigs: Vec<f64> = pts
-        .iter()
+        .par_iter()
         .map(|x| {
             let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
             max_sym_eig(&m.jacobian(&xf), d)
@@ -151,15 +152,26 @@ pub fn nearby_rollouts(m: &dyn Deployed, ds: &Dataset, delta: f64) -> (Vec<(f64,
     let steps = (3.0 * t_long / dt).ceil() as usize;
     let mut mean = vec![0.0; steps + 1];
     let pairs = 20;
+    let mut starts = Vec::with_capacity(pairs);
     for _ in 0..pairs {
         let a: Vec<f64> = (0..d).map(|k| r.gen_range(lo[k]..=hi[k])).collect();
         let dir: Vec<f64> = (0..d).map(|_| r.gen_range(-1.0..1.0)).collect();
         let n = dir.iter().map(|c| c * c).sum::<f64>().sqrt().max(1e-12);
         let b: Vec<f64> = a.iter().zip(&dir).map(|(x, u)| x + delta * u / n).collect();
-        let ta = rollout(m, &a, dt, steps);
-        let tb = rollout(m, &b, dt, steps);
-        for (k, (p, q)) in ta.iter().zip(&tb).enumerate() {
-            mean[k] += dist(p, q) / pairs as f64;
+        starts.push((a, b));
+    }
+    // Rollouts in parallel, summed in the draw order (the same bits as a
+    // sequential loop).
+    let gaps: Vec<Vec<f64>> = starts
+        .par_iter()
+        .map(|(a, b)| {
+            let (ta, tb) = (rollout(m, a, dt, steps), rollout(m, b, dt, steps));
+            ta.iter().zip(&tb).map(|(p, q)| dist(p, q)).collect()
+        })
+        .collect();
+    for g in &gaps {
+        for (k, d) in g.iter().enumerate() {
+            mean[k] += d / pairs as f64;
         }
     }
     let monotone = mean.windows(2).all(|w| w[1] <= w[0]);
@@ -201,18 +213,20 @@ pub fn random_starts(ds: &Dataset, seed: u64) -> Vec<Vec<f64>> {
 /// Evaluates a deployed model against (preprocessed) demonstrations.
 pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
     let target = ds.target();
-    let mut sums = Vec::new();
-    let mut means = Vec::new();
-    let mut finals = Vec::new();
-    for demo in &ds.demos {
-        let n = demo.x.len();
-        let dt = demo.mean_step();
-        let traj = rollout(m, &demo.x[0], dt, n - 1);
-        let (s, p) = dtwd(&traj, &demo.x);
-        sums.push(s);
-        means.push(p);
-        finals.push(dist(traj.last().expect("non-empty"), &target));
-    }
+    // Every rollout below is independent of the others: they run in
+    // parallel and are combined in their sequential order.
+    let per_demo: Vec<(f64, f64, f64)> = ds
+        .demos
+        .par_iter()
+        .map(|demo| {
+            let traj = rollout(m, &demo.x[0], demo.mean_step(), demo.x.len() - 1);
+            let (s, p) = dtwd(&traj, &demo.x);
+            (s, p, dist(traj.last().expect("non-empty"), &target))
+        })
+        .collect();
+    let sums: Vec<f64> = per_demo.iter().map(|r| r.0).collect();
+    let means: Vec<f64> = per_demo.iter().map(|r| r.1).collect();
+    let finals: Vec<f64> = per_demo.iter().map(|r| r.2).collect();
     let horizon = 3.0 * ds.longest_duration();
     let dt = 0.02;
     let mut starts: Vec<Vec<f64>> = ds.demos.iter().map(|d| d.x[0].clone()).collect();
@@ -220,8 +234,10 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
     let worst_at = |dt: f64| {
         let steps = (horizon / dt).ceil() as usize;
         starts
-            .iter()
+            .par_iter()
             .map(|s| dist(rollout(m, s, dt, steps).last().expect("non-empty"), &target))
+            .collect::<Vec<f64>>()
+            .into_iter()
             .fold(
                 0.0f64,
                 |a, b| if b.is_nan() { f64::INFINITY } else { a.max(b) },
@@ -289,17 +305,20 @@ pub fn lyapunov(m: &dyn Deployed, x: &[f64]) -> f64 {
 /// rounding of `ψ` dominates). The theorem is for continuous time; a fine
 /// step shows it, a coarse one may not.
 pub fn lyapunov_max_increase(m: &dyn Deployed, starts: &[Vec<f64>], dt: f64, steps: usize) -> f64 {
-    let mut worst = f64::NEG_INFINITY;
-    for s in starts {
-        let traj = rollout(m, s, dt, steps);
-        let vs: Vec<f64> = traj.iter().map(|x| lyapunov(m, x)).collect();
-        for w in vs.windows(2) {
-            if w[0] > 1e-8 {
-                worst = worst.max(w[1] - w[0]);
-            }
-        }
-    }
-    worst
+    // `max` ignores NaN and does not depend on the order: per start in
+    // parallel, then across starts.
+    starts
+        .par_iter()
+        .map(|s| {
+            let traj = rollout(m, s, dt, steps);
+            let vs: Vec<f64> = traj.iter().map(|x| lyapunov(m, x)).collect();
+            vs.windows(2)
+                .filter(|w| w[0] > 1e-8)
+                .fold(f64::NEG_INFINITY, |a, w| a.max(w[1] - w[0]))
+        })
+        .collect::<Vec<f64>>()
+        .into_iter()
+        .fold(f64::NEG_INFINITY, f64::max)
 }
 
 /// Largest `V̇/V` over `pts` (where `V > 1e-6`), with `V̇ = 2 (ψ(x) − ψ(x*))ᵀ
@@ -308,8 +327,7 @@ pub fn lyapunov_max_increase(m: &dyn Deployed, starts: &[Vec<f64>], dt: f64, ste
 /// theorem (docs/method.md) gives `V̇ ≤ −2ε V`.
 pub fn lyapunov_rate_max(m: &dyn Deployed, pts: &[Vec<f64>]) -> f64 {
     let target = m.latent_target();
-    let mut worst = f64::NEG_INFINITY;
-    for x in pts {
+    let rate = |x: &Vec<f64>| -> Option<f64> {
         let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
         let f = m.velocity(&xf);
         let (y, ydot) = m.latent_jvp(&xf, &f);
@@ -320,10 +338,14 @@ pub fn lyapunov_rate_max(m: &dyn Deployed, pts: &[Vec<f64>]) -> f64 {
             .collect();
         let v = e.iter().map(|c| c * c).sum::<f64>();
         if v <= 1e-6 {
-            continue;
+            return None;
         }
         let vdot = 2.0 * e.iter().zip(&ydot).map(|(a, b)| a * *b as f64).sum::<f64>();
-        worst = worst.max(vdot / v);
-    }
-    worst
+        Some(vdot / v)
+    };
+    pts.par_iter()
+        .filter_map(rate)
+        .collect::<Vec<f64>>()
+        .into_iter()
+        .fold(f64::NEG_INFINITY, f64::max)
 }
