@@ -236,12 +236,8 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
         starts
             .par_iter()
             .map(|s| dist(rollout(m, s, dt, steps).last().expect("non-empty"), &target))
-            .collect::<Vec<f64>>()
-            .into_iter()
-            .fold(
-                0.0f64,
-                |a, b| if b.is_nan() { f64::INFINITY } else { a.max(b) },
-            )
+            .map(|d| if d.is_nan() { f64::INFINITY } else { d })
+            .reduce(|| 0.0, f64::max)
     };
     let worst = worst_at(dt);
     let worst_1ms = worst_at(0.001);
@@ -305,8 +301,8 @@ pub fn lyapunov(m: &dyn Deployed, x: &[f64]) -> f64 {
 /// rounding of `ψ` dominates). The theorem is for continuous time; a fine
 /// step shows it, a coarse one may not.
 pub fn lyapunov_max_increase(m: &dyn Deployed, starts: &[Vec<f64>], dt: f64, steps: usize) -> f64 {
-    // `max` ignores NaN and does not depend on the order: per start in
-    // parallel, then across starts.
+    // `max` ignores NaN and does not depend on the order, so a parallel
+    // reduction gives the sequential loop's value.
     starts
         .par_iter()
         .map(|s| {
@@ -316,9 +312,7 @@ pub fn lyapunov_max_increase(m: &dyn Deployed, starts: &[Vec<f64>], dt: f64, ste
                 .filter(|w| w[0] > 1e-8)
                 .fold(f64::NEG_INFINITY, |a, w| a.max(w[1] - w[0]))
         })
-        .collect::<Vec<f64>>()
-        .into_iter()
-        .fold(f64::NEG_INFINITY, f64::max)
+        .reduce(|| f64::NEG_INFINITY, f64::max)
 }
 
 /// Largest `V̇/V` over `pts` (where `V > 1e-6`), with `V̇ = 2 (ψ(x) − ψ(x*))ᵀ
@@ -345,7 +339,5 @@ pub fn lyapunov_rate_max(m: &dyn Deployed, pts: &[Vec<f64>]) -> f64 {
     };
     pts.par_iter()
         .filter_map(rate)
-        .collect::<Vec<f64>>()
-        .into_iter()
-        .fold(f64::NEG_INFINITY, f64::max)
+        .reduce(|| f64::NEG_INFINITY, f64::max)
 }
