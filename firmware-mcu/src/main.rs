@@ -14,6 +14,10 @@
 //!   ticks-to-instructions factor calibrated at boot on a loop of known length;
 //! - the stack high-water mark (the stack is painted at boot).
 //!
+//! One image serves every blob: the dimension and widths are read from the
+//! header, and the model's working memory is a static buffer of
+//! [`SCRATCH_LEN`] scalars.
+//!
 //! Exit status (semihosting): 0 ran with a valid model, 3 ran in `fault`
 //! (bad image), 2 bad arguments or I/O, 101 panic or HardFault.
 #![no_std]
@@ -26,9 +30,9 @@ use cortex_m_rt::{entry, exception, ExceptionFrame};
 use firmware_sim::controller::Request;
 use firmware_sim::replay::Replay;
 use firmware_sim::trace::TraceFrame;
-use firmware_sim::{Config, Controller, Policy};
+use firmware_sim::{Config, Controller, ModelPolicy, Policy};
 use ncds_embedded::can::Bus;
-use ncds_embedded::{BlobError, Model};
+use ncds_embedded::BlobError;
 use semihosting::{eprintln, println, process};
 
 use crate::measure::{Stack, Ticks};
@@ -38,26 +42,28 @@ use crate::semi_io::{LineReader, LineWriter};
 pub const MODEL_ADDR: usize = 0x0010_0000;
 /// Size of the region reserved for it (to the end of SSRAM1).
 pub const MODEL_REGION: usize = 0x0030_0000;
-/// Hidden-width capacity of the scratch buffers (H ≤ 128).
-pub const HMAX: usize = 128;
+/// Scratch capacity in `f32`s (96 KiB of the 192 KiB RAM): the largest
+/// model this image serves is the one whose evaluation fits it node by node
+/// (`Model::scratch_len_lanes(1)`); with room for 4 or 8 lanes it batches
+/// quadrature nodes (same bits, fewer instructions). A blob that does not
+/// fit is refused at boot (`TooLarge { field: "scratch" }`), never run.
+pub const SCRATCH_LEN: usize = 24 * 1024;
 /// Interface name in output lines (as `firmware-sim --replay`).
 pub const IFACE: &str = "can0";
 
-#[cfg(feature = "d8")]
-const DIM: usize = 8;
-#[cfg(all(feature = "d7", not(feature = "d8")))]
-const DIM: usize = 7;
-#[cfg(all(feature = "d4", not(any(feature = "d7", feature = "d8"))))]
-const DIM: usize = 4;
-#[cfg(all(
-    feature = "d3",
-    not(any(feature = "d4", feature = "d7", feature = "d8"))
-))]
-const DIM: usize = 3;
-#[cfg(not(any(feature = "d3", feature = "d4", feature = "d7", feature = "d8")))]
-const DIM: usize = 2;
+/// The policy this image runs: the flashed model on the static scratch.
+type Served = ModelPolicy<'static, &'static mut [f32]>;
 
-type Served = Model<'static, DIM, HMAX>;
+/// The model's working memory: in `.bss`, not on the stack.
+static mut SCRATCH: [f32; SCRATCH_LEN] = [0.0; SCRATCH_LEN];
+
+/// The scratch buffer, taken once at boot.
+fn scratch() -> &'static mut [f32] {
+    // SAFETY: called once, from `main` before anything else could refer to
+    // SCRATCH; the single reference lives for the rest of the program
+    // (interrupt handlers never touch it).
+    unsafe { &mut *core::ptr::addr_of_mut!(SCRATCH) }
+}
 
 /// The flash region holding the blob.
 fn model_region() -> &'static [u8] {
@@ -131,18 +137,22 @@ fn main() -> ! {
     let mut ticks = Ticks::start();
     let insn_per_tick = ticks.calibrate();
     let cfg = Config::new(args.base, if args.fd { Bus::Fd } else { Bus::Classic });
-    let image: Result<Served, BlobError> = Served::from_blob(model_region());
+    let image: Result<Served, BlobError> = Served::load(model_region(), scratch());
     let code = match image {
-        Ok(model) => {
+        Ok(policy) => {
             println!(
-                "firmware: flash image at {MODEL_ADDR:#010x}: valid, model id {:#010x}, kind {}, dim {DIM}",
-                model.model_id(),
-                model.header().kind.name()
+                "firmware: flash image at {MODEL_ADDR:#010x}: valid, model id {:#010x}, kind {}, dim {}, scratch {} of {SCRATCH_LEN} f32 for {} lanes",
+                policy.model_id(),
+                policy.model().header().kind.name(),
+                policy.dim(),
+                policy.model().scratch_len::<f32>().min(SCRATCH_LEN),
+                policy.model().lanes_for::<f32>(SCRATCH_LEN).unwrap_or(0),
             );
-            let m2 = model.clone();
-            run_trace(cfg, Ok(model), &args);
+            let policy = run_trace(cfg, Ok(policy), &args);
             report_stack(&stack);
-            measure::control_step(&m2, cfg, &mut ticks, insn_per_tick, &stack);
+            if let Some(policy) = policy {
+                measure::control_step(policy, cfg, &mut ticks, insn_per_tick, &stack);
+            }
             0
         }
         Err(e) => {
@@ -159,7 +169,7 @@ fn main() -> ! {
 fn report_stack(stack: &Stack) {
     println!(
         "firmware: stack high-water mark {} bytes of {} (painted; boot, validation and trace replay); \
-         Controller {} B, Model {} B",
+         Controller {} B, model {} B",
         stack.high_water(),
         stack.size(),
         core::mem::size_of::<Controller<Served>>(),
@@ -167,7 +177,8 @@ fn report_stack(stack: &Stack) {
     );
 }
 
-fn run_trace<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) {
+/// Runs the trace through the controller; gives the policy back.
+fn run_trace<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) -> Option<P> {
     let Some(mut reader) = LineReader::open(&args.trace) else {
         eprintln!("firmware: cannot open trace {}", args.trace.as_str());
         process::exit(2);
@@ -203,6 +214,7 @@ fn run_trace<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) {
         replay.ctl.stats().count,
         replay.ctl.report().counters
     );
+    replay.ctl.into_policy()
 }
 
 #[exception]

@@ -8,7 +8,7 @@ use firmware_sim::controller::RxFrame;
 use firmware_sim::{Config, Controller, Policy};
 use ncds_embedded::can::vector::MAX_FRAME_LEN;
 use ncds_embedded::can::{Layout, Message};
-use ncds_embedded::VelocityField;
+use ncds_embedded::field::MAX_DIM;
 use semihosting::println;
 
 const PAINT: u32 = 0xA5A5_A5A5;
@@ -136,39 +136,42 @@ fn report(what: &str, samples: &mut [u32], ipt: f32) {
 
 /// Measures `f(x)` and a whole control step (frames in → answer frames
 /// queued) at states spread over the model's bounds.
-pub fn control_step<const D: usize, const H: usize>(
-    model: &ncds_embedded::Model<'static, D, H>,
+pub fn control_step<P: Policy>(
+    mut policy: P,
     cfg: Config,
     ticks: &mut Ticks,
     ipt: f32,
     stack: &Stack,
 ) {
     const N: usize = 32;
-    let (lo, hi) = Policy::bounds(model);
+    let d = policy.dim();
+    let (lo, hi) = policy.bounds();
     let mut seed = 12345u32;
-    let mut states = [[0.0f32; D]; N];
+    let mut states = [[0.0f32; MAX_DIM]; N];
     for s in states.iter_mut() {
-        for k in 0..D {
+        for k in 0..d {
             let u = 0.25 + 0.5 * lcg(&mut seed);
             s[k] = lo[k] + u * (hi[k] - lo[k]);
         }
     }
     let mut f_ticks = [0u32; N];
+    let mut v = [0.0f32; MAX_DIM];
     for (i, x) in states.iter().enumerate() {
         let t0 = ticks.now();
-        let v = VelocityField::velocity(model, x);
+        policy.velocity(&x[..d], &mut v[..d]);
         f_ticks[i] = ticks.since(t0);
-        core::hint::black_box(v);
+        core::hint::black_box(&v);
     }
     report("f(x)", &mut f_ticks, ipt);
     let (_, f_stack) = stack_used_by(stack, || {
-        core::hint::black_box(VelocityField::velocity(model, &states[0]))
+        policy.velocity(&states[0][..d], &mut v[..d]);
+        core::hint::black_box(&v);
     });
     println!("firmware: f(x) stack: {f_stack} bytes");
 
-    let mut ctl = Controller::new(cfg, Ok(model.clone()), None);
+    let mut ctl = Controller::new(cfg, Ok(policy), None);
     while ctl.pop_out().is_some() {}
-    let Some(layout) = Layout::new(D, cfg.bus) else {
+    let Some(layout) = Layout::new(d, cfg.bus) else {
         return;
     };
     let mut clock = ManualClock::default();
@@ -179,8 +182,8 @@ pub fn control_step<const D: usize, const H: usize>(
         let parts = layout.parts().min(16);
         for (p, frame) in frames.iter_mut().enumerate().take(parts) {
             let mut buf = [0u8; MAX_FRAME_LEN];
-            if let Some(d) = layout.encode(i as u8, p, x, &mut buf) {
-                frame[..d.len()].copy_from_slice(d);
+            if let Some(data) = layout.encode(i as u8, p, &x[..d], &mut buf) {
+                frame[..data.len()].copy_from_slice(data);
             }
         }
         let t0 = ticks.now();

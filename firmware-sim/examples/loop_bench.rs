@@ -8,9 +8,10 @@ use std::time::Instant;
 use embedded_can::{Frame, StandardId};
 use firmware_sim::clock::ManualClock;
 use firmware_sim::loopback::{LoopFrame, Loopback};
-use firmware_sim::{run, with_model, Config, Controller, Policy};
+use firmware_sim::{run, Config, Controller, ModelPolicy, Policy};
 use ncds_embedded::blob::AlignedBytes;
 use ncds_embedded::can::{Bus, Layout, Message};
+use ncds_embedded::Model;
 
 fn bench<P: Policy>(policy: P, bus: Bus) -> Vec<f64> {
     let cfg = Config::new(0x100, bus);
@@ -54,9 +55,9 @@ fn main() {
     let raw = std::fs::read(&path).expect("read model");
     let bytes = AlignedBytes::new(&raw);
     for bus in [Bus::Classic, Bus::Fd] {
-        let t = with_model!(bytes.as_bytes(), |m| bench(m, bus))
-            .expect("valid")
-            .expect("dim");
+        let model = Model::from_blob(bytes.as_bytes()).expect("valid blob");
+        let scratch = vec![0.0f32; model.scratch_len::<f32>()];
+        let t = bench(ModelPolicy::new(model, scratch).expect("scratch"), bus);
         let q = |f: f64| t[((t.len() - 1) as f64 * f) as usize];
         println!(
             "{bus:?}: control step (frames in, f(x), frames out, one loop period) median {:.1} us, p99 {:.1} us, max {:.1} us",

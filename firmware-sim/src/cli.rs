@@ -119,12 +119,11 @@ fn dbc(a: &DbcArgs) -> Result<i32> {
     let raw =
         std::fs::read(&a.image).with_context(|| format!("{}: cannot read", a.image.display()))?;
     let bytes = AlignedBytes::new(&raw);
-    let header = Blob::parse_header(bytes.as_bytes())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", a.image.display()))?;
-    let dim = header.dim as usize;
     // Full validation of the payload, like the firmware does at boot.
-    Blob::parse(bytes.as_bytes(), dim, usize::MAX)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", a.image.display()))?;
+    let header = Blob::parse(bytes.as_bytes())
+        .with_context(|| a.image.display().to_string())?
+        .header;
+    let dim = header.dim as usize;
     let bus = if a.fd { Bus::Fd } else { Bus::Classic };
     let Some(layout) = Layout::new(dim, bus) else {
         bail!(

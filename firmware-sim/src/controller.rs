@@ -230,6 +230,10 @@ impl<P: Policy> Controller<P> {
     pub fn policy(&self) -> Option<&P> {
         self.policy.as_ref().map(|(p, _)| p)
     }
+    /// Ends the controller and gives its policy back (if the image was valid).
+    pub fn into_policy(self) -> Option<P> {
+        self.policy.map(|(p, _)| p)
+    }
     /// The next frame to send.
     pub fn pop_out(&mut self) -> Option<OutFrame> {
         self.outbox.pop_front()
@@ -359,7 +363,7 @@ impl<P: Policy> Controller<P> {
         let mut x = [0.0f32; MAX_VECTOR_DIM];
         let dim = layout.dim();
         x[..dim].copy_from_slice(self.assembler.values(layout));
-        let Some((policy, _)) = self.policy.as_ref() else {
+        let Some((policy, _)) = self.policy.as_mut() else {
             return;
         };
         match policy.check(&x[..dim]) {

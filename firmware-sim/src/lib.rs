@@ -22,5 +22,5 @@ pub mod trace;
 
 pub use clock::Clock;
 pub use controller::{Config, Controller};
-pub use policy::{Check, Policy};
+pub use policy::{Check, ModelPolicy, Policy};
 pub use runner::{announce_boot, run, Exit};

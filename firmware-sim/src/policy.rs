@@ -1,7 +1,7 @@
 //! The model behind the loop: anything that maps a state slice to a
 //! velocity slice, checks a state against its bounds and names itself.
 
-use ncds_embedded::{Model, VelocityField};
+use ncds_embedded::{BlobError, Model};
 
 /// What the bounds check says of a state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -20,8 +20,8 @@ pub trait Policy {
     fn dim(&self) -> usize;
     /// Checks a state of `dim` components.
     fn check(&self, x: &[f32]) -> Check;
-    /// Writes `f(x)` into `v` (both `dim` long).
-    fn velocity(&self, x: &[f32], v: &mut [f32]);
+    /// Writes `f(x)` into `v` (both `dim` long; otherwise `v` is left as it is).
+    fn velocity(&mut self, x: &[f32], v: &mut [f32]);
     /// The model id (blob payload CRC-32).
     fn model_id(&self) -> u32;
     /// Lower and upper state bounds.
@@ -30,62 +30,65 @@ pub trait Policy {
     fn unit(&self) -> &str;
 }
 
-impl<const D: usize, const H: usize> Policy for Model<'_, D, H> {
+/// A model read from the flash image together with the scratch it is
+/// evaluated in: a `Vec` on the host, a static buffer on an MCU, whose
+/// length is that build's capacity. One build serves every blob that fits.
+#[derive(Debug)]
+pub struct ModelPolicy<'m, S> {
+    model: Model<'m>,
+    scratch: S,
+}
+
+impl<'m, S: AsMut<[f32]>> ModelPolicy<'m, S> {
+    /// Validates the blob and checks that `scratch` can evaluate it
+    /// (`BlobError::TooLarge { field: "scratch", .. }` if not).
+    pub fn load(bytes: &'m [u8], scratch: S) -> Result<Self, BlobError> {
+        Self::new(Model::from_blob(bytes)?, scratch)
+    }
+
+    /// Pairs a loaded model with `scratch`, checking that it is large enough.
+    pub fn new(model: Model<'m>, mut scratch: S) -> Result<Self, BlobError> {
+        model.check_capacity(scratch.as_mut().len())?;
+        Ok(Self { model, scratch })
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Model<'m> {
+        &self.model
+    }
+}
+
+impl<S: AsMut<[f32]>> Policy for ModelPolicy<'_, S> {
     fn dim(&self) -> usize {
-        D
+        self.model.dim()
     }
 
     fn check(&self, x: &[f32]) -> Check {
-        let Ok(a) = <[f32; D]>::try_from(x) else {
-            return Check::OutOfBounds;
-        };
-        if a.iter().any(|c| !c.is_finite()) {
+        if x.len() != self.dim() {
+            Check::OutOfBounds
+        } else if x.iter().any(|c| !c.is_finite()) {
             Check::NonFinite
-        } else if self.accepts(&a) {
+        } else if self.model.accepts(x) {
             Check::Accepted
         } else {
             Check::OutOfBounds
         }
     }
 
-    fn velocity(&self, x: &[f32], v: &mut [f32]) {
-        if let Ok(a) = <[f32; D]>::try_from(x) {
-            v[..D].copy_from_slice(&VelocityField::velocity(self, &a));
-        }
+    fn velocity(&mut self, x: &[f32], v: &mut [f32]) {
+        // Sizes were checked at load and by `check`: an error leaves `v`.
+        let _ = self.model.velocity(x, v, self.scratch.as_mut());
     }
 
     fn model_id(&self) -> u32 {
-        self.header().payload_crc
+        self.model.header().payload_crc
     }
 
     fn bounds(&self) -> (&[f32], &[f32]) {
-        let h = self.header();
-        (&h.bounds_lo, &h.bounds_hi)
+        self.model.bounds()
     }
 
     fn unit(&self) -> &str {
-        &self.header().unit
+        &self.model.header().unit
     }
-}
-
-/// Calls `$body` with `$model` bound to a [`Model`] of the blob's dimension
-/// (one of the dimensions this firmware is built for); evaluates to
-/// `Err(BlobError)` if the blob is invalid or `Ok(None)` for an unsupported
-/// dimension.
-#[macro_export]
-macro_rules! with_model {
-    ($bytes:expr, |$model:ident| $body:expr) => {{
-        match ncds_embedded::blob::Blob::parse_header($bytes) {
-            Err(e) => Err(e),
-            Ok(h) => match h.dim {
-                2 => ncds_embedded::Model::<2>::from_blob($bytes).map(|$model| Some($body)),
-                3 => ncds_embedded::Model::<3>::from_blob($bytes).map(|$model| Some($body)),
-                4 => ncds_embedded::Model::<4>::from_blob($bytes).map(|$model| Some($body)),
-                6 => ncds_embedded::Model::<6>::from_blob($bytes).map(|$model| Some($body)),
-                7 => ncds_embedded::Model::<7>::from_blob($bytes).map(|$model| Some($body)),
-                8 => ncds_embedded::Model::<8>::from_blob($bytes).map(|$model| Some($body)),
-                _ => Ok(None),
-            },
-        }
-    }};
 }

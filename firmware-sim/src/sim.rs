@@ -11,7 +11,7 @@ use firmware_sim::controller::{ComputeStats, Request, HISTOGRAM_BINS};
 use firmware_sim::replay::Replay;
 use firmware_sim::trace::TraceFrame;
 use firmware_sim::{
-    announce_boot, run as run_loop, with_model, Clock, Config, Controller, Exit, Policy,
+    announce_boot, run as run_loop, Clock, Config, Controller, Exit, ModelPolicy, Policy,
 };
 use ncds_embedded::blob::AlignedBytes;
 use ncds_embedded::can::status::FaultCode;
@@ -89,16 +89,21 @@ fn block_filters(base: u16) -> Vec<CanFilter> {
         .collect()
 }
 
-/// What runs once the flash image is judged: the controller with the model
-/// (`Ok`) or in `fault` with the defect's code (`Err`).
-trait Session {
+/// The policy the host binary runs: the blob's model on a scratch buffer
+/// sized from it (the host's capacity is the format's maxima).
+type HostPolicy<'m> = ModelPolicy<'m, Vec<f32>>;
+
+/// What the firmware does once the flash image is judged: run the
+/// controller with the model (`Ok`) or in `fault` with the defect's code
+/// (`Err`).
+trait Booted {
     type Out;
-    fn run<P: Policy>(&mut self, image: Result<P, u8>) -> Self::Out;
+    fn start(&mut self, image: Result<HostPolicy<'_>, u8>) -> Self::Out;
 }
 
 /// Reads and validates the flash image like firmware at boot, says on
-/// stderr what it found, and runs `session` with the model or the fault.
-fn boot<S: Session>(image: &Path, session: &mut S) -> S::Out {
+/// stderr what it found, and starts `next` with the model or the fault.
+fn boot<B: Booted>(image: &Path, next: &mut B) -> B::Out {
     let shown = image.display();
     let raw = match std::fs::read(image) {
         Ok(raw) => raw,
@@ -106,31 +111,30 @@ fn boot<S: Session>(image: &Path, session: &mut S) -> S::Out {
             eprintln!(
                 "firmware-sim: flash image {shown}: cannot read: {e}; refusing to run, state fault"
             );
-            return session.run::<Model<2>>(Err(FaultCode::IMAGE_UNREADABLE));
+            return next.start(Err(FaultCode::IMAGE_UNREADABLE));
         }
     };
     let bytes = AlignedBytes::new(&raw);
-    let served = with_model!(bytes.as_bytes(), |model| {
-        eprintln!(
-            "firmware-sim: flash image {shown}: valid, model id {:#010x}, kind {}, dim {}",
-            model.model_id(),
-            model.header().kind.name(),
-            model.dim()
-        );
-        session.run(Ok(model))
+    let loaded = Model::from_blob(bytes.as_bytes()).and_then(|model| {
+        let scratch = vec![0.0f32; model.scratch_len::<f32>()];
+        ModelPolicy::new(model, scratch)
     });
-    match served {
-        Ok(Some(out)) => out,
-        Ok(None) => {
-            eprintln!("firmware-sim: flash image {shown}: dimension not supported by this build; state fault");
-            session.run::<Model<2>>(Err(FaultCode::IMAGE_UNSUPPORTED_DIM))
+    match loaded {
+        Ok(policy) => {
+            eprintln!(
+                "firmware-sim: flash image {shown}: valid, model id {:#010x}, kind {}, dim {}",
+                policy.model_id(),
+                policy.model().header().kind.name(),
+                policy.dim()
+            );
+            next.start(Ok(policy))
         }
         Err(e) => {
             eprintln!(
                 "firmware-sim: flash image {shown}: {e}; refusing it, state fault (detail {})",
                 e.code()
             );
-            session.run::<Model<2>>(Err(e.code()))
+            next.start(Err(e.code()))
         }
     }
 }
@@ -145,9 +149,9 @@ struct Serve<'a, C> {
     stop: &'a AtomicBool,
 }
 
-impl<C: embedded_can::nb::Can> Session for Serve<'_, C> {
+impl<C: embedded_can::nb::Can> Booted for Serve<'_, C> {
     type Out = Exit;
-    fn run<P: Policy>(&mut self, image: Result<P, u8>) -> Exit {
+    fn start(&mut self, image: Result<HostPolicy<'_>, u8>) -> Exit {
         let mut ctl = Controller::new(self.cfg, image, self.previous.as_ref());
         let stop = self.stop;
         let exit = run_loop(self.can, &mut self.clock, &mut ctl, || {
@@ -261,9 +265,9 @@ struct ReplaySession<'a> {
     output: String,
 }
 
-impl Session for ReplaySession<'_> {
+impl Booted for ReplaySession<'_> {
     type Out = Result<i32>;
-    fn run<P: Policy>(&mut self, image: Result<P, u8>) -> Result<i32> {
+    fn start(&mut self, image: Result<HostPolicy<'_>, u8>) -> Result<i32> {
         let code = if image.is_ok() { 0 } else { 3 };
         replay_frames(self.cfg, image, self.frames, &mut self.output)?;
         Ok(code)

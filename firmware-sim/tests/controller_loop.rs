@@ -41,7 +41,7 @@ impl Policy for Linear {
             Check::Accepted
         }
     }
-    fn velocity(&self, x: &[f32], v: &mut [f32]) {
+    fn velocity(&mut self, x: &[f32], v: &mut [f32]) {
         for i in 0..self.dim {
             v[i] = -1.5 * x[i] + 0.25 * x[(i + 1) % self.dim];
         }
@@ -58,7 +58,7 @@ impl Policy for Linear {
 }
 
 fn expected_velocity(x: &[f32]) -> Vec<f32> {
-    let p = Linear::new(x.len());
+    let mut p = Linear::new(x.len());
     let mut v = vec![0.0; x.len()];
     p.velocity(x, &mut v);
     v

@@ -16,6 +16,8 @@ pub const FORMAT_VERSION: u16 = 1;
 pub const PREFIX_LEN: usize = 16;
 /// The payload offset is a multiple of this.
 pub const PAYLOAD_ALIGN: usize = 16;
+/// The widest hidden layer (field or flow) a blob may have.
+pub const MAX_HIDDEN: usize = 512;
 /// The CRC-32 used for header and payload (IEEE 802.3, as zlib's `crc32`).
 pub const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
@@ -127,8 +129,7 @@ impl Header {
         }
     }
 
-    /// The widest hidden layer of any network in the model (field or flow):
-    /// the scratch capacity `HMAX` a [`crate::Model`] needs for it.
+    /// The widest hidden layer of any network in the model (field or flow).
     pub fn max_hidden(&self) -> usize {
         let flow = self.flow.map_or(0, |f| f.hidden as usize);
         (self.hidden as usize).max(flow)
@@ -166,15 +167,11 @@ impl Header {
     }
 
     /// Checks every field for values no model can have, and against the
-    /// capacities of this build (`D` compiled in, `hmax` scratch).
-    pub fn validate(&self, expected_dim: usize, hmax: usize) -> Result<(), BlobError> {
+    /// format's maxima ([`MAX_DIM`], [`MAX_HIDDEN`], [`MAX_LAYERS`],
+    /// [`MAX_NODES`]).
+    pub fn validate(&self) -> Result<(), BlobError> {
         let d = self.dim as usize;
-        if d != expected_dim {
-            return Err(BlobError::DimMismatch {
-                expected: expected_dim,
-                found: d,
-            });
-        }
+        let hmax = MAX_HIDDEN;
         let bad = |field| Err(BlobError::InvalidField { field });
         if d < 2 {
             return bad("dim");
@@ -301,12 +298,12 @@ fn read_prefix(bytes: &[u8]) -> Result<(usize, u32, usize), BlobError> {
 }
 
 impl<'a> Blob<'a> {
-    /// Validates a blob for a model of dimension `dim` with scratch for
-    /// widths up to `hmax`, without copying the weights. Every defect is its
-    /// own [`BlobError`]; nothing here panics.
-    pub fn parse(bytes: &'a [u8], dim: usize, hmax: usize) -> Result<Self, BlobError> {
+    /// Validates a blob of any dimension and widths up to the format's
+    /// maxima, without copying the weights. Every defect is its own
+    /// [`BlobError`]; nothing here panics.
+    pub fn parse(bytes: &'a [u8]) -> Result<Self, BlobError> {
         let (header, header_end, payload_offset) = read_header(bytes)?;
-        header.validate(dim, hmax)?;
+        header.validate()?;
         if payload_offset < header_end || payload_offset % PAYLOAD_ALIGN != 0 {
             return Err(BlobError::Misaligned {
                 offset: payload_offset,

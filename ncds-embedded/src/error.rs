@@ -28,14 +28,7 @@ pub enum BlobError {
     },
     /// The header bytes are not a valid postcard `Header`.
     HeaderDecode,
-    /// The model's dimension is not the one this firmware was built for.
-    DimMismatch {
-        /// Dimension compiled in.
-        expected: usize,
-        /// Dimension in the header.
-        found: usize,
-    },
-    /// A width exceeds this build's scratch capacity.
+    /// A size exceeds the format's maximum or this build's scratch capacity.
     TooLarge {
         /// The header field.
         field: &'static str,
@@ -77,7 +70,8 @@ pub enum BlobError {
 
 impl BlobError {
     /// A stable one-byte code for the defect, reported in the CAN status
-    /// frame (`detail` while in `fault`); see `docs/can-protocol.md`.
+    /// frame (`detail` while in `fault`); see `docs/can-protocol.md`. Code 6
+    /// is reserved (unused).
     pub fn code(&self) -> u8 {
         match self {
             BlobError::Truncated { .. } => 1,
@@ -85,7 +79,6 @@ impl BlobError {
             BlobError::UnsupportedVersion(_) => 3,
             BlobError::HeaderCrc { .. } => 4,
             BlobError::HeaderDecode => 5,
-            BlobError::DimMismatch { .. } => 6,
             BlobError::TooLarge { .. } => 7,
             BlobError::InvalidField { .. } => 8,
             BlobError::PayloadLength { .. } => 9,
@@ -126,12 +119,6 @@ impl fmt::Display for BlobError {
                 )
             }
             BlobError::HeaderDecode => write!(f, "header is not a valid postcard-encoded header"),
-            BlobError::DimMismatch { expected, found } => {
-                write!(
-                    f,
-                    "model dimension {found} does not match the {expected} this build expects"
-                )
-            }
             BlobError::TooLarge { field, value, max } => {
                 write!(
                     f,
@@ -159,3 +146,46 @@ impl fmt::Display for BlobError {
         }
     }
 }
+
+impl core::error::Error for BlobError {}
+
+/// Why an evaluation was refused: the caller's slices do not fit the model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum EvalError {
+    /// A state, velocity or Jacobian slice has the wrong length.
+    Dimension {
+        /// The length the model needs.
+        expected: usize,
+        /// The length passed.
+        found: usize,
+    },
+    /// The scratch slice is shorter than the model needs.
+    Scratch {
+        /// Scalars the model needs (node by node).
+        needed: usize,
+        /// Scalars passed.
+        found: usize,
+    },
+}
+
+impl fmt::Display for EvalError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            EvalError::Dimension { expected, found } => {
+                write!(
+                    f,
+                    "slice of length {found} where the model needs {expected}"
+                )
+            }
+            EvalError::Scratch { needed, found } => {
+                write!(
+                    f,
+                    "scratch of {found} scalars where the model needs {needed}"
+                )
+            }
+        }
+    }
+}
+
+impl core::error::Error for EvalError {}

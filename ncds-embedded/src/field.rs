@@ -4,14 +4,16 @@
 //! upper triangle of `S` are the Jacobian network's outputs (or constant
 //! parameters for the linear field). The symmetric part of every `Ĵ`, and of
 //! the positive-weight quadrature sum, is `≼ −εI` whatever the parameters.
+//!
+//! `D` is the length of the slices passed in: nothing here is compiled per
+//! dimension. Working memory comes from the caller ([`ContractiveField::scratch_len`]).
 
 use crate::quadrature::MAX_NODES;
+use crate::scratch::take;
 use crate::{MlpView, Real};
 
-/// The largest model dimension `D`.
-pub const MAX_DIM: usize = 16;
-/// Size of the network-output scratch buffer: `D² + D(D−1)/2` at `MAX_DIM`.
-pub const MAX_NET_OUT: usize = MAX_DIM * MAX_DIM + MAX_DIM * (MAX_DIM - 1) / 2;
+/// The largest model dimension `D` any blob may have.
+pub const MAX_DIM: usize = 64;
 
 /// How the raw `D × D` output becomes `Ĵ`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -34,38 +36,45 @@ impl JacobianForm {
         }
     }
 
-    /// `Ĵ v` for raw outputs `raw` (length [`Self::outputs`]).
+    /// `out = Ĵ v` for raw outputs `raw` (length [`Self::outputs`]);
+    /// `tmp` holds `J v` (both `v.len()` long).
     #[inline(always)]
-    pub fn apply<T: Real, const D: usize>(&self, raw: &[T], v: &[T; D]) -> [T; D] {
-        let mut jv = [T::zero(); D];
-        for (r, out) in jv.iter_mut().enumerate() {
-            for c in 0..D {
-                *out += raw[r * D + c] * v[c];
+    pub fn apply<T: Real>(&self, raw: &[T], v: &[T], out: &mut [T], tmp: &mut [T]) {
+        let d = v.len();
+        let jv = if self.unconstrained {
+            &mut *out
+        } else {
+            &mut *tmp
+        };
+        for (r, o) in jv.iter_mut().enumerate() {
+            let mut acc = T::zero();
+            for c in 0..d {
+                acc += raw[r * d + c] * v[c];
             }
+            *o = acc;
         }
         if self.unconstrained {
-            return jv;
+            return;
         }
-        let mut res = [T::zero(); D];
-        for (c, out) in res.iter_mut().enumerate() {
+        let jv = &*tmp;
+        for (c, o) in out.iter_mut().enumerate() {
             let mut acc = v[c].scale(-self.eps);
-            for r in 0..D {
-                acc = acc - raw[r * D + c] * jv[r];
+            for r in 0..d {
+                acc = acc - raw[r * d + c] * jv[r];
             }
-            *out = acc;
+            *o = acc;
         }
         if self.skew {
-            let mut k = D * D;
-            for i in 0..D {
-                for j in (i + 1)..D {
+            let mut k = d * d;
+            for i in 0..d {
+                for j in (i + 1)..d {
                     let s = raw[k];
-                    res[i] += s * v[j];
-                    res[j] = res[j] - s * v[i];
+                    out[i] += s * v[j];
+                    out[j] = out[j] - s * v[i];
                     k += 1;
                 }
             }
         }
-        res
     }
 }
 
@@ -94,86 +103,101 @@ pub struct ContractiveField<'a> {
 }
 
 impl ContractiveField<'_> {
-    /// `Σ_i w_i Ĵ(c + t_i (y − c)) (y − c)`; fixed work: `Q` network calls.
+    /// Scratch scalars [`Self::eval`] needs at dimension `d` with up to
+    /// `lanes` quadrature nodes per network evaluation.
+    pub const fn scratch_len(&self, d: usize, lanes: usize) -> usize {
+        let n_out = self.form.outputs(d);
+        // v, then a group's points, raw outputs, one node's outputs, Ĵ v and J v.
+        let group = d * lanes + n_out * lanes + n_out + 2 * d;
+        match self.source {
+            JacobianSource::Constant(_) => d + n_out + d,
+            JacobianSource::Network(net) => d + group + net.scratch_len(lanes),
+        }
+    }
+
+    /// `g = Σ_i w_i Ĵ(c + t_i (y − c)) (y − c)`; fixed work: `Q` network
+    /// calls, evaluated `lanes` nodes at a time (8, 4 or 1; the result does
+    /// not depend on it). `c`, `y`, `g` are `D` long; `scratch` is at least
+    /// [`Self::scratch_len`]`(D, lanes)`.
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
-    pub fn eval<T: Real, const D: usize, const HMAX: usize>(
-        &self,
-        c: &[T; D],
-        y: &[T; D],
-    ) -> [T; D] {
-        let mut v = [T::zero(); D];
-        for k in 0..D {
+    pub fn eval<T: Real>(&self, c: &[T], y: &[T], g: &mut [T], lanes: usize, scratch: &mut [T]) {
+        let d = c.len();
+        let mut rest = scratch;
+        let v = take(&mut rest, d);
+        for k in 0..d {
             v[k] = y[k] - c[k];
         }
-        let mut g = [T::zero(); D];
         match self.source {
             JacobianSource::Constant(k) => {
-                let n_out = self.form.outputs(D);
-                let mut raw = [[[T::zero(); D]; D]; 2];
-                let raw = raw.as_flattened_mut().as_flattened_mut();
-                for (r, &w) in raw[..n_out].iter_mut().zip(k) {
+                let n_out = self.form.outputs(d);
+                let raw = take(&mut rest, n_out);
+                for (r, &w) in raw.iter_mut().zip(k) {
                     *r = T::from_f32(w);
                 }
-                g = self.form.apply(&raw[..n_out], &v);
+                let tmp = take(&mut rest, d);
+                self.form.apply(raw, v, g, tmp);
             }
             JacobianSource::Network(net) => {
+                g.fill(T::zero());
                 // Nodes in groups of 8, then 4, then singly; a group is one
                 // batched network evaluation (see `MlpView::eval_lanes`),
                 // bit-identical to node-by-node evaluation.
                 let q = self.nodes_len;
                 let mut i = 0;
-                if T::BATCH_NODES {
+                if lanes >= 8 {
                     while i + 8 <= q {
-                        self.add_nodes::<T, D, HMAX, 8>(&net, i, c, &v, &mut g);
+                        self.add_nodes::<T, 8>(&net, i, c, v, g, rest);
                         i += 8;
                     }
+                }
+                if lanes >= 4 {
                     while i + 4 <= q {
-                        self.add_nodes::<T, D, HMAX, 4>(&net, i, c, &v, &mut g);
+                        self.add_nodes::<T, 4>(&net, i, c, v, g, rest);
                         i += 4;
                     }
                 }
                 while i < q {
-                    self.add_nodes::<T, D, HMAX, 1>(&net, i, c, &v, &mut g);
+                    self.add_nodes::<T, 1>(&net, i, c, v, g, rest);
                     i += 1;
                 }
             }
         }
-        g
     }
 
     /// Adds `Σ_{i ∈ first..first+NB} w_i Ĵ(c + t_i v) v` to `g`, in node order.
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
-    fn add_nodes<T: Real, const D: usize, const HMAX: usize, const NB: usize>(
+    fn add_nodes<T: Real, const NB: usize>(
         &self,
         net: &MlpView<'_>,
         first: usize,
-        c: &[T; D],
-        v: &[T; D],
-        g: &mut [T; D],
+        c: &[T],
+        v: &[T],
+        g: &mut [T],
+        scratch: &mut [T],
     ) {
-        let n_out = self.form.outputs(D);
-        let mut p = [[T::zero(); NB]; D];
-        for k in 0..D {
+        let d = c.len();
+        let n_out = self.form.outputs(d);
+        let mut rest = scratch;
+        let p = take(&mut rest, d * NB).as_chunks_mut::<NB>().0;
+        for k in 0..d {
             for l in 0..NB {
                 p[k][l] = c[k] + v[k].scale(self.nodes[first + l]);
             }
         }
-        // Output scratch sized by `D` (`2 D² ≥ D² + D(D−1)/2`), not `MAX_DIM`:
-        // it is zero-filled on every call.
-        let mut raw = [[[[T::zero(); NB]; D]; D]; 2];
-        let raw = raw.as_flattened_mut().as_flattened_mut();
-        net.eval_lanes::<T, HMAX, NB>(&p, &mut raw[..n_out]);
+        let raw = take(&mut rest, n_out * NB).as_chunks_mut::<NB>().0;
+        let node = take(&mut rest, n_out);
+        let jv = take(&mut rest, d);
+        let tmp = take(&mut rest, d);
+        net.eval_lanes::<T, NB>(p, raw, rest);
         for l in 0..NB {
-            let mut node = [[[T::zero(); D]; D]; 2];
-            let node = node.as_flattened_mut().as_flattened_mut();
-            for (o, r) in node[..n_out].iter_mut().zip(&raw[..n_out]) {
+            for (o, r) in node.iter_mut().zip(raw.iter()) {
                 *o = r[l];
             }
-            let jv = self.form.apply(&node[..n_out], v);
+            self.form.apply(node, v, jv, tmp);
             let w = self.weights[first + l];
-            for k in 0..D {
+            for k in 0..d {
                 g[k] += jv[k].scale(w);
             }
         }
@@ -197,7 +221,8 @@ mod tests {
         for _ in 0..200 {
             let raw: [f64; 12] = core::array::from_fn(|_| 3.0 * rnd());
             let v: [f64; 3] = core::array::from_fn(|_| rnd());
-            let jv = form.apply::<f64, 3>(&raw, &v);
+            let (mut jv, mut tmp) = ([0.0f64; 3], [0.0f64; 3]);
+            form.apply(&raw, &v, &mut jv, &mut tmp);
             let q: f64 = (0..3).map(|k| v[k] * jv[k]).sum();
             let n2: f64 = v.iter().map(|x| x * x).sum();
             assert!(q <= -0.3 * n2 * (1.0 - 1e-6) + 1e-12, "{q} vs {n2}");
@@ -236,14 +261,33 @@ mod tests {
                 }
                 let c = [0.1f32, -0.2, 0.3];
                 let y = [next(), next(), next()];
-                let got = field.eval::<f32, 3, 32>(&c, &y);
+                let mut scratch = std::vec![0.0f32; field.scratch_len(3, 8)];
+                let mut got = [0.0f32; 3];
+                field.eval(&c, &y, &mut got, 8, &mut scratch);
+                // Four lanes and one lane give the same bits.
+                for lanes in [4, 1] {
+                    let mut other = [0.0f32; 3];
+                    field.eval(
+                        &c,
+                        &y,
+                        &mut other,
+                        lanes,
+                        &mut scratch[..field.scratch_len(3, lanes)],
+                    );
+                    assert_eq!(
+                        other.map(f32::to_bits),
+                        got.map(f32::to_bits),
+                        "lanes {lanes}"
+                    );
+                }
                 let v: [f32; 3] = core::array::from_fn(|k| y[k] - c[k]);
                 let mut want = [0.0f32; 3];
                 for i in 0..q {
                     let p: [f32; 3] = core::array::from_fn(|k| c[k] + v[k] * field.nodes[i]);
-                    let mut raw = [0.0f32; MAX_NET_OUT];
-                    net.eval::<f32, 32>(&p, &mut raw[..n_out]);
-                    let jv = form.apply(&raw[..n_out], &v);
+                    let mut raw = [0.0f32; 12];
+                    net.eval(&p, &mut raw[..n_out], &mut scratch);
+                    let (mut jv, mut tmp) = ([0.0f32; 3], [0.0f32; 3]);
+                    form.apply(&raw[..n_out], &v, &mut jv, &mut tmp);
                     for k in 0..3 {
                         want[k] += jv[k] * field.weights[i];
                     }

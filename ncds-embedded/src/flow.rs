@@ -6,8 +6,11 @@
 //! `R^D` with a smooth inverse, and so is the stack. The log-scales are
 //! bounded by `s_max`, which bounds the condition number of `J_ψ` by
 //! `e^{2 K s_max}` up to the shear terms.
+//!
+//! `D` is the length of the slices passed in; working memory comes from the
+//! caller (the `*_scratch_len` functions say how much).
 
-use crate::field::MAX_DIM;
+use crate::scratch::take;
 use crate::{MlpView, Real};
 
 /// The largest number of coupling layers.
@@ -16,6 +19,7 @@ pub const MAX_LAYERS: usize = 16;
 /// Whether coordinate `i` of a `d`-dimensional state conditions layer `k`
 /// (is in `A_k`). Alternates even/odd indices; for `d ≥ 4` also alternates
 /// first/second half, so that every pair of coordinates interacts.
+#[inline(always)]
 pub fn in_conditioning_set(k: usize, i: usize, d: usize) -> bool {
     let pattern = if d >= 4 { k % 4 } else { k % 2 };
     match pattern {
@@ -42,129 +46,185 @@ pub struct CouplingFlow<'a> {
 }
 
 /// What [`CouplingFlow::forward_traced`] keeps of each layer for
-/// [`CouplingFlow::pullback`]: its input and, per transformed coordinate,
-/// the scale `e^s`, the slope `1 − (s / s_max)²` of the log-scale bound, and
-/// for a layer conditioned on a single coordinate `a` the derivatives
-/// `∂s/∂a`, `∂t/∂a` (so the pullback needs no network call there).
-#[derive(Clone, Copy, Debug)]
-pub struct FlowTrace<T, const D: usize> {
-    inputs: [[T; D]; MAX_LAYERS],
-    scale: [[T; D]; MAX_LAYERS],
-    bound_slope: [[T; D]; MAX_LAYERS],
-    ds_da: [[T; D]; MAX_LAYERS],
-    dt_da: [[T; D]; MAX_LAYERS],
+/// [`CouplingFlow::pullback`], in caller memory: its input and, per
+/// transformed coordinate, the scale `e^s`, the slope `1 − (s / s_max)²` of
+/// the log-scale bound, and for a layer conditioned on a single coordinate
+/// `a` the derivatives `∂s/∂a`, `∂t/∂a` (so the pullback needs no network
+/// call there). Each array is `layers × D`, row `k` for layer `k`.
+#[derive(Debug)]
+pub struct FlowTrace<'s, T> {
+    inputs: &'s mut [T],
+    scale: &'s mut [T],
+    bound_slope: &'s mut [T],
+    ds_da: &'s mut [T],
+    dt_da: &'s mut [T],
 }
 
-impl<T: Real, const D: usize> FlowTrace<T, D> {
-    /// An empty trace (stack: `5 · MAX_LAYERS · D` scalars).
-    pub fn new() -> Self {
-        let z = [[T::zero(); D]; MAX_LAYERS];
+impl<'s, T> FlowTrace<'s, T> {
+    /// Scalars a trace of `layers` layers at dimension `d` takes.
+    pub const fn len(layers: usize, d: usize) -> usize {
+        5 * layers * d
+    }
+
+    /// A trace in the first [`Self::len`] scalars cut off `rest`.
+    pub fn new(rest: &mut &'s mut [T], layers: usize, d: usize) -> Self {
+        let n = layers * d;
         Self {
-            inputs: z,
-            scale: z,
-            bound_slope: z,
-            ds_da: z,
-            dt_da: z,
+            inputs: take(rest, n),
+            scale: take(rest, n),
+            bound_slope: take(rest, n),
+            ds_da: take(rest, n),
+            dt_da: take(rest, n),
         }
     }
 }
 
-impl<T: Real, const D: usize> Default for FlowTrace<T, D> {
-    fn default() -> Self {
-        Self::new()
+/// Gathers `z[A_k]` into `a`; returns `|A_k|`.
+#[inline(always)]
+fn gather<T: Real>(z: &[T], k: usize, a: &mut [T]) -> usize {
+    let d = z.len();
+    let mut na = 0;
+    for (i, &zi) in z.iter().enumerate() {
+        if in_conditioning_set(k, i, d) {
+            a[na] = zi;
+            na += 1;
+        }
     }
+    na
+}
+
+/// The indices of `B_k`, in order.
+#[inline(always)]
+fn transformed(k: usize, d: usize) -> impl Iterator<Item = usize> {
+    (0..d).filter(move |&i| !in_conditioning_set(k, i, d))
 }
 
 impl CouplingFlow<'_> {
-    /// `y = ψ(x)`.
+    /// The widest conditioner.
+    fn hidden(&self) -> usize {
+        self.layers.iter().map(|n| n.hidden).max().unwrap_or(0)
+    }
+
+    /// Scratch scalars [`Self::forward`] needs at dimension `d`.
+    pub fn forward_scratch_len(&self, d: usize) -> usize {
+        3 * d + 2 * self.hidden()
+    }
+
+    /// Scratch scalars [`Self::forward_traced`] and [`Self::pullback`] each
+    /// need at dimension `d` (the trace itself not included).
+    pub fn traced_scratch_len(&self, d: usize) -> usize {
+        6 * d + 4 * self.hidden()
+    }
+
+    /// `z = ψ(x)` (both `D` long).
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
-    pub fn forward<T: Real, const D: usize, const HMAX: usize>(&self, x: &[T; D]) -> [T; D] {
-        let mut z = *x;
+    pub fn forward<T: Real>(&self, x: &[T], z: &mut [T], scratch: &mut [T]) {
+        let d = x.len();
+        z.copy_from_slice(x);
+        let mut rest = scratch;
+        let a = take(&mut rest, d);
+        let o = take(&mut rest, 2 * d);
         for (k, net) in self.layers.iter().enumerate() {
-            let (a, na, b_idx, nb) = split(&z, k);
-            let mut o = [T::zero(); 2 * MAX_DIM];
-            net.eval::<T, HMAX>(&a[..na], &mut o[..2 * nb]);
-            for j in 0..nb {
+            let na = gather(z, k, a);
+            let nb = d - na;
+            net.eval(&a[..na], &mut o[..2 * nb], rest);
+            for (j, i) in transformed(k, d).enumerate() {
                 let s = self.log_scale(o[j]);
-                let i = b_idx[j];
                 z[i] = z[i] * s.exp() + o[nb + j];
             }
         }
-        z
     }
 
-    /// `y = ψ(x)`, keeping in `trace` what [`Self::pullback`] needs at `x`.
-    /// Same `y` as [`Self::forward`], bit for bit.
+    /// `z = ψ(x)`, keeping in `trace` what [`Self::pullback`] needs at `x`.
+    /// Same `z` as [`Self::forward`], bit for bit.
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
-    pub fn forward_traced<T: Real, const D: usize, const HMAX: usize>(
+    pub fn forward_traced<T: Real>(
         &self,
-        x: &[T; D],
-        trace: &mut FlowTrace<T, D>,
-    ) -> [T; D] {
-        let mut z = *x;
+        x: &[T],
+        z: &mut [T],
+        trace: &mut FlowTrace<'_, T>,
+        scratch: &mut [T],
+    ) {
+        let d = x.len();
+        z.copy_from_slice(x);
         let one = T::from_f32(1.0);
+        let mut rest = scratch;
+        let a = take(&mut rest, d);
+        let o = take(&mut rest, 2 * d);
+        let d_o = take(&mut rest, 2 * d);
         for (k, net) in self.layers.iter().enumerate() {
-            trace.inputs[k] = z;
-            let (a, na, b_idx, nb) = split(&z, k);
-            let mut o = [T::zero(); 2 * MAX_DIM];
-            let mut d_o = [T::zero(); 2 * MAX_DIM];
+            let row = k * d..(k + 1) * d;
+            trace.inputs[row.clone()].copy_from_slice(z);
+            let na = gather(z, k, a);
+            let nb = d - na;
             if na == 1 {
                 // One conditioning coordinate: its tangent costs one more
                 // lane now and spares the pullback a network evaluation.
-                net.eval_jvp::<T, HMAX>(&a[..1], &[one], &mut o[..2 * nb], &mut d_o[..2 * nb]);
+                net.eval_jvp(&a[..1], &[one], &mut o[..2 * nb], &mut d_o[..2 * nb], rest);
             } else {
-                net.eval::<T, HMAX>(&a[..na], &mut o[..2 * nb]);
+                net.eval(&a[..na], &mut o[..2 * nb], rest);
+                d_o[..2 * nb].fill(T::zero());
             }
-            for j in 0..nb {
+            let scale = &mut trace.scale[row.clone()];
+            let bound_slope = &mut trace.bound_slope[row.clone()];
+            let ds_da = &mut trace.ds_da[row.clone()];
+            let dt_da = &mut trace.dt_da[row];
+            for (j, i) in transformed(k, d).enumerate() {
                 let (s, slope) = self.log_scale_and_slope(o[j]);
                 let es = s.exp();
-                let i = b_idx[j];
-                trace.scale[k][j] = es;
-                trace.bound_slope[k][j] = slope;
-                trace.ds_da[k][j] = d_o[j] * slope;
-                trace.dt_da[k][j] = d_o[nb + j];
+                scale[j] = es;
+                bound_slope[j] = slope;
+                ds_da[j] = d_o[j] * slope;
+                dt_da[j] = d_o[nb + j];
                 z[i] = z[i] * es + o[nb + j];
             }
         }
-        z
     }
 
-    /// `J_ψ(x)⁻¹ w`, where `trace` is from [`Self::forward_traced`] at `x`:
+    /// `w ← J_ψ(x)⁻¹ w`, where `trace` is from [`Self::forward_traced`] at `x`:
     /// maps a velocity in `y` back to `x` without forming or inverting `J_ψ`.
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
-    pub fn pullback<T: Real, const D: usize, const HMAX: usize>(
-        &self,
-        trace: &FlowTrace<T, D>,
-        w: &[T; D],
-    ) -> [T; D] {
-        let mut w = *w;
+    pub fn pullback<T: Real>(&self, trace: &FlowTrace<'_, T>, w: &mut [T], scratch: &mut [T]) {
+        let d = w.len();
+        let mut rest = scratch;
+        let a = take(&mut rest, d);
+        let da = take(&mut rest, d);
+        let o = take(&mut rest, 2 * d);
+        let d_o = take(&mut rest, 2 * d);
         for (k, net) in self.layers.iter().enumerate().rev() {
-            let z = &trace.inputs[k];
-            let (a, na, b_idx, nb) = split(z, k);
-            let (da, _, _, _) = split(&w, k);
-            let mut d_o = [T::zero(); 2 * MAX_DIM];
+            let row = k * d..(k + 1) * d;
+            let z = &trace.inputs[row.clone()];
+            let na = gather(z, k, a);
+            gather(w, k, da);
+            let nb = d - na;
+            let scale = &trace.scale[row.clone()];
             if na == 1 {
+                let (ds_da, dt_da) = (&trace.ds_da[row.clone()], &trace.dt_da[row]);
                 for j in 0..nb {
-                    d_o[j] = trace.ds_da[k][j] * da[0];
-                    d_o[nb + j] = trace.dt_da[k][j] * da[0];
+                    d_o[j] = ds_da[j] * da[0];
+                    d_o[nb + j] = dt_da[j] * da[0];
                 }
             } else {
-                let mut o = [T::zero(); 2 * MAX_DIM];
-                net.eval_jvp::<T, HMAX>(&a[..na], &da[..na], &mut o[..2 * nb], &mut d_o[..2 * nb]);
+                let bound_slope = &trace.bound_slope[row];
+                net.eval_jvp(
+                    &a[..na],
+                    &da[..na],
+                    &mut o[..2 * nb],
+                    &mut d_o[..2 * nb],
+                    rest,
+                );
                 for j in 0..nb {
-                    d_o[j] = d_o[j] * trace.bound_slope[k][j];
+                    d_o[j] = d_o[j] * bound_slope[j];
                 }
             }
-            for j in 0..nb {
-                let i = b_idx[j];
-                let es = trace.scale[k][j];
+            for (j, i) in transformed(k, d).enumerate() {
+                let es = scale[j];
                 w[i] = (w[i] - z[i] * es * d_o[j] - d_o[nb + j]) / es;
             }
         }
-        w
     }
 
     /// The bounded log-scale `s = s_max · tanh(raw / s_max)`.
@@ -183,27 +243,6 @@ impl CouplingFlow<'_> {
         let slope = (T::from_f32(1.0) - t * t).scale(1.0 / m).scale(m);
         (t.scale(m), slope)
     }
-}
-
-/// `(z[A_k], |A_k|, indices of B_k, |B_k|)`.
-#[inline(always)]
-fn split<T: Real, const D: usize>(
-    z: &[T; D],
-    k: usize,
-) -> ([T; MAX_DIM], usize, [usize; MAX_DIM], usize) {
-    let mut a = [T::zero(); MAX_DIM];
-    let mut b_idx = [0usize; MAX_DIM];
-    let (mut na, mut nb) = (0, 0);
-    for (i, &zi) in z.iter().enumerate() {
-        if in_conditioning_set(k, i, D) {
-            a[na] = zi;
-            na += 1;
-        } else {
-            b_idx[nb] = i;
-            nb += 1;
-        }
-    }
-    (a, na, b_idx, nb)
 }
 
 #[cfg(test)]
@@ -244,19 +283,30 @@ mod tests {
         let f = flow(&p);
         assert_eq!(split_sizes(0, 3).0, 2);
         assert_eq!(split_sizes(1, 3).0, 1);
+        let mut s32 = std::vec![0.0f32; 200];
+        let mut s64 = std::vec![0.0f64; 200];
+        let mut sd = std::vec![Dual::<f64, 3>::constant(0.0); 200];
         for x in [[0.3f64, -0.7, 1.1], [-1.5, 0.2, 0.05], [2.0, 2.0, -2.0]] {
             let xf = x.map(|v| v as f32);
-            let mut trace = FlowTrace::new();
-            let y1 = f.forward_traced::<f32, 3, 16>(&xf, &mut trace);
-            let y0 = f.forward::<f32, 3, 16>(&xf);
+            let (mut y0, mut y1) = ([0.0f32; 3], [0.0f32; 3]);
+            {
+                let mut rest = &mut s32[..];
+                let mut trace = FlowTrace::new(&mut rest, 4, 3);
+                f.forward_traced(&xf, &mut y1, &mut trace, rest);
+            }
+            f.forward(&xf, &mut y0, &mut s32);
             assert_eq!(y0.map(f32::to_bits), y1.map(f32::to_bits));
             // J_ψ by forward mode in f64; then J_ψ · pullback(w) must give w back.
             let xd: [Dual<f64, 3>; 3] = core::array::from_fn(|k| Dual::variable(x[k], k));
-            let yd = f.forward::<Dual<f64, 3>, 3, 16>(&xd);
-            let w = [0.4f64, -1.3, 0.9];
-            let mut tr = FlowTrace::new();
-            f.forward_traced::<f64, 3, 16>(&x, &mut tr);
-            let u = f.pullback::<f64, 3, 16>(&tr, &w);
+            let mut yd = [Dual::<f64, 3>::constant(0.0); 3];
+            f.forward(&xd, &mut yd, &mut sd);
+            let mut u = [0.4f64, -1.3, 0.9];
+            let w = u;
+            let mut rest = &mut s64[..];
+            let mut tr = FlowTrace::new(&mut rest, 4, 3);
+            let mut y = [0.0f64; 3];
+            f.forward_traced(&x, &mut y, &mut tr, rest);
+            f.pullback(&tr, &mut u, rest);
             for i in 0..3 {
                 let back: f64 = (0..3).map(|k| yd[i].d[k] * u[k]).sum();
                 assert!((back - w[i]).abs() < 1e-12, "row {i}: {back} vs {}", w[i]);

@@ -1,10 +1,12 @@
 //! `no_std`, heap-free inference for Neural Contractive Dynamical Systems.
 //!
 //! A model is read in place from a weight blob ([`blob`], specified in
-//! `docs/blob-format.md`); [`Model::velocity`](VelocityField::velocity) evaluates
-//! `ẋ = f(x)` with fixed work, [`VelocityField::jacobian`] its exact Jacobian.
-//! The same generic code runs on `f32` (target), `f64` (reference) and
-//! [`Dual`] numbers (Jacobian).
+//! `docs/blob-format.md`); [`Model::velocity`] evaluates `ẋ = f(x)` with
+//! fixed work, [`Model::jacobian`] its exact Jacobian. The same generic code
+//! runs on `f32` (target), `f64` (reference) and [`Dual`] numbers
+//! (Jacobian). Dimensions and widths are runtime data of the blob: one build
+//! serves every blob up to the format's maxima, with working memory the
+//! caller owns ([`scratch`]).
 //!
 //! Inlining: on x86-64 the whole `f(x)` is inlined into its caller, so that
 //! the host tools' runtime dispatch (`ncds-train`, `multiversion`) compiles
@@ -34,13 +36,14 @@ pub mod mlp;
 pub mod model;
 pub mod quadrature;
 pub mod real;
+pub mod scratch;
 
 pub use activation::Activation;
 pub use dual::Dual;
-pub use error::BlobError;
+pub use error::{BlobError, EvalError};
 pub use field::{ContractiveField, JacobianForm, JacobianSource};
 pub use mlp::MlpView;
-pub use model::{Model, VelocityField};
+pub use model::Model;
 pub use real::Real;
 
 /// A small deterministic generator for the unit tests (a 32-bit LCG).

@@ -69,14 +69,24 @@ impl<'a> MlpView<'a> {
         })
     }
 
-    /// `out = MLP(x)`. `x.len()` must be `inputs`, `out.len()` `outputs`, and
-    /// `hidden <= HMAX` (checked when the blob is loaded); the work is fixed
-    /// by the widths alone. One lane of [`Self::eval_lanes`]. Stack:
-    /// `2 · HMAX` scalars.
+    /// Scratch scalars [`Self::eval_lanes`] needs for `lanes` lanes.
+    pub const fn scratch_len(&self, lanes: usize) -> usize {
+        2 * self.hidden * lanes
+    }
+
+    /// Scratch scalars [`Self::eval_jvp`] needs.
+    pub const fn jvp_scratch_len(&self) -> usize {
+        4 * self.hidden
+    }
+
+    /// `out = MLP(x)`. `x.len()` must be `inputs`, `out.len()` `outputs`,
+    /// and `scratch` at least [`Self::scratch_len`]`(1)` long (the model
+    /// sizes it at load); the work is fixed by the widths alone. One lane of
+    /// [`Self::eval_lanes`].
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
-    pub fn eval<T: Real, const HMAX: usize>(&self, x: &[T], out: &mut [T]) {
-        self.eval_lanes::<T, HMAX, 1>(x.as_chunks::<1>().0, out.as_chunks_mut::<1>().0);
+    pub fn eval<T: Real>(&self, x: &[T], out: &mut [T], scratch: &mut [T]) {
+        self.eval_lanes::<T, 1>(x.as_chunks::<1>().0, out.as_chunks_mut::<1>().0, scratch);
     }
 
     /// Value and directional derivative: `(MLP(x), J_MLP(x)·dx)`, for `tanh`
@@ -84,31 +94,27 @@ impl<'a> MlpView<'a> {
     /// in separate arrays and accumulated in the same pass over each layer's
     /// weights ([`accumulate_pair`]), so every weight is loaded once for both
     /// and the sums are contiguous vectors. The value is bit-identical to
-    /// [`Self::eval`] (tested). Stack: `4 · HMAX` scalars.
+    /// [`Self::eval`] (tested). `scratch`: at least [`Self::jvp_scratch_len`].
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
-    pub fn eval_jvp<T: Real, const HMAX: usize>(
+    pub fn eval_jvp<T: Real>(
         &self,
         x: &[T],
         dx: &[T],
         out: &mut [T],
         dout: &mut [T],
+        scratch: &mut [T],
     ) {
-        let mut h1 = [T::zero(); HMAX];
-        let mut d1 = [T::zero(); HMAX];
-        let mut h2 = [T::zero(); HMAX];
-        let mut d2 = [T::zero(); HMAX];
         let h = self.hidden;
-        jvp_layer(self.w1, self.b1, (x, dx), (&mut h1[..h], &mut d1[..h]));
-        tanh_jvp(&mut h1[..h], &mut d1[..h]);
-        jvp_layer(
-            self.w2,
-            self.b2,
-            (&h1[..h], &d1[..h]),
-            (&mut h2[..h], &mut d2[..h]),
-        );
-        tanh_jvp(&mut h2[..h], &mut d2[..h]);
-        jvp_layer(self.w3, self.b3, (&h2[..h], &d2[..h]), (out, dout));
+        let (h1, rest) = scratch.split_at_mut(h);
+        let (d1, rest) = rest.split_at_mut(h);
+        let (h2, rest) = rest.split_at_mut(h);
+        let d2 = &mut rest[..h];
+        jvp_layer(self.w1, self.b1, (x, dx), (&mut *h1, &mut *d1));
+        tanh_jvp(h1, d1);
+        jvp_layer(self.w2, self.b2, (h1, d1), (&mut *h2, &mut *d2));
+        tanh_jvp(h2, d2);
+        jvp_layer(self.w3, self.b3, (h2, d2), (out, dout));
     }
 }
 
@@ -192,22 +198,24 @@ impl MlpView<'_> {
     /// Per lane the operations and their order do not depend on `NB` (only
     /// the output blocking does, which keeps each sum's order), so the
     /// results are bit-identical to `NB` one-lane calls (tested).
-    /// Stack: `2 · HMAX · NB` scalars.
+    /// `scratch`: at least [`Self::scratch_len`]`(NB)` scalars.
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
-    pub fn eval_lanes<T: Real, const HMAX: usize, const NB: usize>(
+    pub fn eval_lanes<T: Real, const NB: usize>(
         &self,
         x: &[[T; NB]],
         out: &mut [[T; NB]],
+        scratch: &mut [T],
     ) {
-        let mut h1 = [[T::zero(); NB]; HMAX];
-        let mut h2 = [[T::zero(); NB]; HMAX];
         let h = self.hidden;
-        affine_lanes(self.w1, self.b1, x, &mut h1[..h]);
-        activate_lanes(self.activation, &mut h1[..h]);
-        affine_lanes(self.w2, self.b2, &h1[..h], &mut h2[..h]);
-        activate_lanes(self.activation, &mut h2[..h]);
-        affine_lanes(self.w3, self.b3, &h2[..h], out);
+        let (h1, rest) = scratch.split_at_mut(h * NB);
+        let h1 = h1.as_chunks_mut::<NB>().0;
+        let h2 = rest[..h * NB].as_chunks_mut::<NB>().0;
+        affine_lanes(self.w1, self.b1, x, h1);
+        activate_lanes(self.activation, h1);
+        affine_lanes(self.w2, self.b2, h1, h2);
+        activate_lanes(self.activation, h2);
+        affine_lanes(self.w3, self.b3, h2, out);
     }
 }
 
@@ -353,9 +361,10 @@ mod tests {
             let x: std::vec::Vec<f32> = (0..inputs).map(|_| next()).collect();
             let dx: std::vec::Vec<f32> = (0..inputs).map(|_| next()).collect();
             let (mut v, mut dv) = ([0.0f32; 8], [0.0f32; 8]);
-            net.eval_jvp::<f32, 128>(&x, &dx, &mut v[..outputs], &mut dv[..outputs]);
+            let mut scratch = std::vec![0.0f32; net.jvp_scratch_len()];
+            net.eval_jvp(&x, &dx, &mut v[..outputs], &mut dv[..outputs], &mut scratch);
             let mut plain = [0.0f32; 8];
-            net.eval::<f32, 128>(&x, &mut plain[..outputs]);
+            net.eval(&x, &mut plain[..outputs], &mut scratch);
             // The tangent against forward mode in f64 along dx.
             let xd: std::vec::Vec<crate::Dual<f64, 1>> = x
                 .iter()
@@ -366,7 +375,9 @@ mod tests {
                 })
                 .collect();
             let mut exact = [crate::Dual::<f64, 1>::constant(0.0); 8];
-            net.eval::<crate::Dual<f64, 1>, 128>(&xd, &mut exact[..outputs]);
+            let mut dual_scratch =
+                std::vec![crate::Dual::<f64, 1>::constant(0.0); net.scratch_len(1)];
+            net.eval(&xd, &mut exact[..outputs], &mut dual_scratch);
             for o in 0..outputs {
                 assert_eq!(
                     v[o].to_bits(),
@@ -399,11 +410,16 @@ mod tests {
                     }
                 }
                 let mut lanes = [[0.0f32; 8]; 92];
-                net.eval_lanes::<f32, 64, 8>(&x[..inputs], &mut lanes[..outputs]);
+                let mut scratch = std::vec![0.0f32; net.scratch_len(8)];
+                net.eval_lanes::<f32, 8>(&x[..inputs], &mut lanes[..outputs], &mut scratch);
                 for l in 0..8 {
                     let xl: std::vec::Vec<f32> = (0..inputs).map(|i| x[i][l]).collect();
                     let mut single = [0.0f32; 92];
-                    net.eval::<f32, 64>(&xl, &mut single[..outputs]);
+                    net.eval(
+                        &xl,
+                        &mut single[..outputs],
+                        &mut scratch[..net.scratch_len(1)],
+                    );
                     for o in 0..outputs {
                         assert_eq!(
                             lanes[o][l].to_bits(),

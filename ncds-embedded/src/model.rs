@@ -1,64 +1,64 @@
 //! A loaded model: the velocity field `ẋ = f(x)` and its exact Jacobian.
+//!
+//! One build serves every blob: the dimension, widths, layers and
+//! quadrature are read from the header at load, and the working memory of
+//! an evaluation is a slice the caller owns ([`Model::scratch_len`]).
 
 use crate::blob::{Blob, FieldKind, Header, ModelKind};
-use crate::field::{ContractiveField, JacobianSource};
+use crate::field::{ContractiveField, JacobianSource, MAX_DIM};
 use crate::flow::{split_sizes, CouplingFlow, FlowTrace};
 use crate::mlp::{mlp_param_count, MlpView};
 use crate::quadrature::{GaussLegendre, MAX_NODES};
-use crate::{Activation, BlobError, Dual, Real};
+use crate::scratch::take;
+use crate::{Activation, BlobError, Dual, EvalError, Real};
 
-/// A velocity field over `R^D` in physical units: the small trait the
-/// firmware loop is written against, so later model kinds plug in.
-pub trait VelocityField<const D: usize> {
-    /// `ẋ = f(x)` in physical units (e.g. mm/s for mm).
-    fn velocity(&self, x: &[f32; D]) -> [f32; D];
-    /// `∂f/∂x` at `x`, row-major (`j[i][k] = ∂f_i/∂x_k`).
-    fn jacobian(&self, x: &[f32; D]) -> [[f32; D]; D];
-    /// Whether `x` is finite and inside the model's state bounds.
-    fn accepts(&self, x: &[f32; D]) -> bool;
-}
+/// The lane counts an `f32` evaluation can batch quadrature nodes in,
+/// widest first ([`Model::lanes_for`] picks the widest the scratch holds).
+pub const LANES: [usize; 3] = [8, 4, 1];
 
-/// A model read in place from a blob. `HMAX` is the scratch capacity for
-/// hidden widths (checked at load). Stack per `f(x)` call, in scalars `T`:
-/// about `16·HMAX + 18·D² + 5·MAX_LAYERS·D` (the 8-lane hidden scratch
-/// dominates; `f64` and dual numbers go node by node, `6·HMAX` there). Measured and
-/// tested bounds: `docs/performance.md` (host), `docs/mcu.md` (Cortex-M4F).
+/// Scratch for computing `ψ(x*)` at load: `3 D + 2 H` at the format's maxima.
+const LOAD_SCRATCH: usize = 3 * MAX_DIM + 2 * crate::blob::MAX_HIDDEN;
+
+/// A model read in place from a blob, for any dimension and widths up to the
+/// format's maxima ([`crate::blob`]). Holds no working memory: every
+/// evaluation takes a scratch slice from the caller, so the same model can
+/// be evaluated from several threads, each with its own scratch.
 #[derive(Clone, Debug)]
-pub struct Model<'a, const D: usize, const HMAX: usize = 512> {
+pub struct Model<'a> {
     header: Header,
     field: ContractiveField<'a>,
     flow: Option<CouplingFlow<'a>>,
-    anchor: [f32; D],
-    offset: [f32; D],
-    shift: [f32; D],
-    lo: [f32; D],
-    hi: [f32; D],
+    anchor: heapless::Vec<f32, MAX_DIM>,
+    offset: heapless::Vec<f32, MAX_DIM>,
+    /// Scratch scalars an evaluation needs with 8, 4 and 1 lanes ([`LANES`]).
+    need: [usize; 3],
 }
 
-fn take<'a>(w: &mut &'a [f32], n: usize) -> &'a [f32] {
+fn take_weights<'a>(w: &mut &'a [f32], n: usize) -> &'a [f32] {
     let (a, b) = w.split_at(n);
     *w = b;
     a
 }
 
-impl<'a, const D: usize, const HMAX: usize> Model<'a, D, HMAX> {
+impl<'a> Model<'a> {
     /// Validates `bytes` (see [`Blob::parse`]) and builds the model around the
     /// weights in place. Fails with the blob's defect, never panics.
     pub fn from_blob(bytes: &'a [u8]) -> Result<Self, BlobError> {
-        let blob = Blob::parse(bytes, D, HMAX)?;
+        let blob = Blob::parse(bytes)?;
         let h = &blob.header;
+        let d = h.dim as usize;
         let (n_field, n_extra, _) = h.section_lens();
         let mut w = blob.weights;
         let form = h.form();
-        let raw = take(&mut w, n_field);
+        let raw = take_weights(&mut w, n_field);
         let source = match h.field {
             FieldKind::Network => JacobianSource::Network(
-                MlpView::from_slice(raw, D, h.hidden as usize, form.outputs(D), h.activation)
+                MlpView::from_slice(raw, d, h.hidden as usize, form.outputs(d), h.activation)
                     .ok_or(BlobError::InvalidField { field: "hidden" })?,
             ),
             FieldKind::Linear => JacobianSource::Constant(raw),
         };
-        let extras = take(&mut w, n_extra);
+        let extras = take_weights(&mut w, n_extra);
         let rule = GaussLegendre::new(h.quadrature as usize).ok_or(BlobError::InvalidField {
             field: "quadrature",
         })?;
@@ -79,10 +79,10 @@ impl<'a, const D: usize, const HMAX: usize> Model<'a, D, HMAX> {
             Some(spec) => {
                 let mut layers = heapless::Vec::new();
                 for k in 0..spec.layers as usize {
-                    let (na, nb) = split_sizes(k, D);
+                    let (na, nb) = split_sizes(k, d);
                     let n = mlp_param_count(na, spec.hidden as usize, 2 * nb);
                     let view = MlpView::from_slice(
-                        take(&mut w, n),
+                        take_weights(&mut w, n),
                         na,
                         spec.hidden as usize,
                         2 * nb,
@@ -100,31 +100,31 @@ impl<'a, const D: usize, const HMAX: usize> Model<'a, D, HMAX> {
             }
             None => None,
         };
-        let mut anchor = [0.0f32; D];
-        let mut offset = [0.0f32; D];
+        let zeros = [0.0f32; MAX_DIM];
+        let mut anchor = heapless::Vec::new();
+        let mut offset = heapless::Vec::new();
+        // `d ≤ MAX_DIM` was validated, so these cannot fail.
+        let _ = anchor.extend_from_slice(&zeros[..d]);
+        let _ = offset.extend_from_slice(&zeros[..d]);
         if h.kind == ModelKind::Ncds {
-            anchor.copy_from_slice(&extras[..D]);
-            offset.copy_from_slice(&extras[D..2 * D]);
+            anchor.copy_from_slice(&extras[..d]);
+            offset.copy_from_slice(&extras[d..2 * d]);
         }
         if let Some(flow) = &flow {
             // Target in y: ψ(x*) with x* = 0 in model coordinates.
-            anchor = flow.forward::<f32, D, HMAX>(&[0.0; D]);
+            let mut scratch = [0.0f32; LOAD_SCRATCH];
+            flow.forward(&zeros[..d], &mut anchor, &mut scratch);
         }
-        let arr = |v: &heapless::Vec<f32, { crate::field::MAX_DIM }>| {
-            let mut a = [0.0f32; D];
-            a.copy_from_slice(v);
-            a
-        };
-        Ok(Self {
-            shift: arr(&h.shift),
-            lo: arr(&h.bounds_lo),
-            hi: arr(&h.bounds_hi),
+        let mut model = Self {
             header: blob.header,
             field,
             flow,
             anchor,
             offset,
-        })
+            need: [0; 3],
+        };
+        model.need = LANES.map(|lanes| model.scratch_len_lanes(lanes));
+        Ok(model)
     }
 
     /// The blob header.
@@ -132,95 +132,223 @@ impl<'a, const D: usize, const HMAX: usize> Model<'a, D, HMAX> {
         &self.header
     }
 
-    /// The target `x*` (physical units).
-    pub fn target(&self) -> [f32; D] {
-        self.shift
+    /// The state dimension `D`.
+    pub fn dim(&self) -> usize {
+        self.anchor.len()
     }
 
-    /// `f` in model coordinates, for any scalar (f32, f64, dual numbers).
+    /// The target `x*` (physical units).
+    pub fn target(&self) -> &[f32] {
+        &self.header.shift
+    }
+
+    /// The anchor `c` of the field in latent coordinates (`ψ(x*)` for metric models).
+    pub fn anchor(&self) -> &[f32] {
+        &self.anchor
+    }
+
+    /// Lower and upper state bounds (physical units).
+    pub fn bounds(&self) -> (&[f32], &[f32]) {
+        (&self.header.bounds_lo, &self.header.bounds_hi)
+    }
+
+    /// Whether `x` has `D` components, all finite and inside the state bounds.
+    pub fn accepts(&self, x: &[f32]) -> bool {
+        let (lo, hi) = self.bounds();
+        x.len() == self.dim()
+            && x.iter()
+                .zip(lo.iter().zip(hi))
+                .all(|(&v, (&l, &h))| v.is_finite() && v >= l && v <= h)
+    }
+
+    /// Scratch scalars of type `T` an evaluation needs: with `f32`, for the
+    /// widest node batch (8 lanes); `f64` and dual numbers go node by node.
+    pub fn scratch_len<T: Real>(&self) -> usize {
+        if T::BATCH_NODES {
+            self.need[0]
+        } else {
+            self.need[2]
+        }
+    }
+
+    /// Scratch scalars an evaluation needs when it batches `lanes`
+    /// quadrature nodes per network call (one of [`LANES`]).
+    pub fn scratch_len_lanes(&self, lanes: usize) -> usize {
+        let d = self.dim();
+        // z (normalized state) and c (anchor).
+        let common = 2 * d;
+        common
+            + match &self.flow {
+                None => self.field.scratch_len(d, lanes),
+                Some(flow) => {
+                    let trace = FlowTrace::<f32>::len(flow.layers.len(), d);
+                    trace
+                        + d
+                        + flow
+                            .traced_scratch_len(d)
+                            .max(self.field.scratch_len(d, lanes))
+                }
+            }
+    }
+
+    /// The node batch width an evaluation in `T` uses with `available`
+    /// scratch scalars: the widest of [`LANES`] that fits (`1` for scalars
+    /// that do not batch), or the error a too-small scratch is.
+    pub fn lanes_for<T: Real>(&self, available: usize) -> Result<usize, EvalError> {
+        let candidates: &[usize] = if T::BATCH_NODES { &[0, 1, 2] } else { &[2] };
+        for &i in candidates {
+            if available >= self.need[i] {
+                return Ok(LANES[i]);
+            }
+        }
+        Err(EvalError::Scratch {
+            needed: self.need[2],
+            found: available,
+        })
+    }
+
+    /// Checks that the scratch of a build's capacity (`available` scalars of
+    /// `f32`) can evaluate this model, as firmware does at boot.
+    pub fn check_capacity(&self, available: usize) -> Result<(), BlobError> {
+        self.lanes_for::<f32>(available)
+            .map(|_| ())
+            .map_err(|_| BlobError::TooLarge {
+                field: "scratch",
+                value: self.need[2],
+                max: available,
+            })
+    }
+
+    fn check_dims(&self, lens: &[usize]) -> Result<(), EvalError> {
+        let d = self.dim();
+        match lens.iter().find(|&&n| n != d) {
+            Some(&found) => Err(EvalError::Dimension { expected: d, found }),
+            None => Ok(()),
+        }
+    }
+
+    /// `v = f(x)` in physical units (e.g. mm/s for mm) for any scalar (`f32`
+    /// on the target, `f64` for reference, dual numbers for derivatives).
+    /// `x` and `v` are `D` long, `scratch` at least `scratch_len_lanes(1)`
+    /// (with more, `f32` batches nodes: same bits, less time). Inlined all
+    /// the way down on x86-64, so a caller compiled for wider SIMD (see
+    /// `ncds-train`'s dispatch) gets it.
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     #[cfg_attr(not(target_arch = "x86_64"), inline)]
-    pub fn velocity_model<T: Real>(&self, x: &[T; D]) -> [T; D] {
-        let mut c = [T::zero(); D];
-        for k in 0..D {
+    pub fn velocity<T: Real>(
+        &self,
+        x: &[T],
+        v: &mut [T],
+        scratch: &mut [T],
+    ) -> Result<(), EvalError> {
+        self.check_dims(&[x.len(), v.len()])?;
+        let lanes = self.lanes_for::<T>(scratch.len())?;
+        let mut rest = scratch;
+        let z = take(&mut rest, x.len());
+        self.normalize(x, z);
+        self.velocity_model(z, v, lanes, rest);
+        for vk in v.iter_mut() {
+            *vk = vk.scale(self.header.scale);
+        }
+        Ok(())
+    }
+
+    /// `f` in model coordinates; sizes checked by the caller.
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
+    fn velocity_model<T: Real>(&self, x: &[T], out: &mut [T], lanes: usize, scratch: &mut [T]) {
+        let d = x.len();
+        let mut rest = scratch;
+        let c = take(&mut rest, d);
+        for k in 0..d {
             c[k] = T::from_f32(self.anchor[k]);
         }
         match &self.flow {
             None => {
-                let mut v = self.field.eval::<T, D, HMAX>(&c, x);
-                for k in 0..D {
-                    v[k] += T::from_f32(self.offset[k]);
+                self.field.eval(c, x, out, lanes, rest);
+                for k in 0..d {
+                    out[k] += T::from_f32(self.offset[k]);
                 }
-                v
             }
             Some(flow) => {
-                let mut trace = FlowTrace::new();
-                let y = flow.forward_traced::<T, D, HMAX>(x, &mut trace);
-                let g = self.field.eval::<T, D, HMAX>(&c, &y);
-                flow.pullback::<T, D, HMAX>(&trace, &g)
+                let mut trace = FlowTrace::new(&mut rest, flow.layers.len(), d);
+                let y = take(&mut rest, d);
+                flow.forward_traced(x, y, &mut trace, rest);
+                self.field.eval(c, y, out, lanes, rest);
+                flow.pullback(&trace, out, rest);
             }
         }
     }
 
-    /// `ψ(x)` for a metric model (model coordinates), or `x` itself otherwise.
-    pub fn to_latent<T: Real>(&self, x: &[T; D]) -> [T; D] {
+    /// Dual-number scratch [`Self::jacobian`] needs.
+    pub fn jacobian_scratch_len(&self) -> usize {
+        2 * self.dim() + self.need[2]
+    }
+
+    /// `j = ∂f/∂x` at `x`, row-major (`j[i·D + k] = ∂f_i/∂x_k`), exact:
+    /// `D` forward-mode passes of the deployed `f32` code, one per column.
+    /// `scratch`: at least [`Self::jacobian_scratch_len`].
+    pub fn jacobian(
+        &self,
+        x: &[f32],
+        j: &mut [f32],
+        scratch: &mut [Dual<f32, 1>],
+    ) -> Result<(), EvalError> {
+        let d = self.dim();
+        self.check_dims(&[x.len()])?;
+        if j.len() != d * d {
+            return Err(EvalError::Dimension {
+                expected: d * d,
+                found: j.len(),
+            });
+        }
+        if scratch.len() < self.jacobian_scratch_len() {
+            return Err(EvalError::Scratch {
+                needed: self.jacobian_scratch_len(),
+                found: scratch.len(),
+            });
+        }
+        let mut rest = scratch;
+        let xd = take(&mut rest, d);
+        let vd = take(&mut rest, d);
+        for col in 0..d {
+            for (k, xk) in xd.iter_mut().enumerate() {
+                *xk = Dual {
+                    v: x[k],
+                    d: [if k == col { 1.0 } else { 0.0 }],
+                };
+            }
+            self.velocity(xd, vd, rest)?;
+            for i in 0..d {
+                j[i * d + col] = vd[i].d[0];
+            }
+        }
+        Ok(())
+    }
+
+    /// `y = ψ(x)` for a metric model, `y = x` otherwise (model coordinates,
+    /// both `D` long); `scratch` as for [`Self::velocity`].
+    pub fn to_latent<T: Real>(
+        &self,
+        x: &[T],
+        y: &mut [T],
+        scratch: &mut [T],
+    ) -> Result<(), EvalError> {
+        self.check_dims(&[x.len(), y.len()])?;
+        self.lanes_for::<T>(scratch.len())?;
         match &self.flow {
-            Some(flow) => flow.forward::<T, D, HMAX>(x),
-            None => *x,
+            Some(flow) => flow.forward(x, y, scratch),
+            None => y.copy_from_slice(x),
         }
+        Ok(())
     }
 
-    /// The anchor `c` of the field in latent coordinates (`ψ(x*)` for metric models).
-    pub fn anchor(&self) -> [f32; D] {
-        self.anchor
-    }
-
-    /// Physical → model coordinates.
+    /// Physical → model coordinates: `z = (x − x*) / scale`, both `D` long.
     #[inline(always)]
-    pub fn normalize<T: Real>(&self, x: &[T; D]) -> [T; D] {
+    pub fn normalize<T: Real>(&self, x: &[T], z: &mut [T]) {
         let inv = 1.0 / self.header.scale;
-        let mut z = [T::zero(); D];
-        for k in 0..D {
-            z[k] = (x[k] - T::from_f32(self.shift[k])).scale(inv);
+        for ((zk, &xk), &s) in z.iter_mut().zip(x).zip(self.header.shift.iter()) {
+            *zk = (xk - T::from_f32(s)).scale(inv);
         }
-        z
-    }
-
-    /// `f` in physical units for any scalar. Inlined all the way down, so a
-    /// caller compiled for wider SIMD (see `ncds-train`'s dispatch) gets it.
-    #[cfg_attr(target_arch = "x86_64", inline(always))]
-    #[cfg_attr(not(target_arch = "x86_64"), inline)]
-    pub fn velocity_generic<T: Real>(&self, x: &[T; D]) -> [T; D] {
-        let z = self.normalize(x);
-        let mut v = self.velocity_model(&z);
-        for vk in v.iter_mut() {
-            *vk = vk.scale(self.header.scale);
-        }
-        v
-    }
-}
-
-impl<const D: usize, const HMAX: usize> VelocityField<D> for Model<'_, D, HMAX> {
-    fn velocity(&self, x: &[f32; D]) -> [f32; D] {
-        self.velocity_generic(x)
-    }
-
-    #[cfg_attr(target_arch = "x86_64", inline(always))]
-    #[cfg_attr(not(target_arch = "x86_64"), inline)]
-    fn jacobian(&self, x: &[f32; D]) -> [[f32; D]; D] {
-        let mut xd = [Dual::<f32, D>::constant(0.0); D];
-        for k in 0..D {
-            xd[k] = Dual::variable(x[k], k);
-        }
-        let v = self.velocity_generic(&xd);
-        let mut j = [[0.0f32; D]; D];
-        for i in 0..D {
-            j[i] = v[i].d;
-        }
-        j
-    }
-
-    fn accepts(&self, x: &[f32; D]) -> bool {
-        (0..D).all(|k| x[k].is_finite() && x[k] >= self.lo[k] && x[k] <= self.hi[k])
     }
 }

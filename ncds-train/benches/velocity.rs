@@ -9,8 +9,8 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use ncds_embedded::blob::{AlignedBytes, ModelKind};
-use ncds_embedded::{Model, VelocityField};
-use ncds_train::deployed::{velocity_dispatched, LARGE_HMAX, SMALL_HMAX};
+use ncds_embedded::{Dual, Model};
+use ncds_train::deployed::velocity_dispatched;
 use ncds_train::net::Net;
 use ncds_train::spec::ModelSpec;
 use rand::SeedableRng;
@@ -37,26 +37,20 @@ fn velocity(c: &mut Criterion) {
         for (hidden, q) in [(100, 8), (100, 16), (500, 8), (500, 16)] {
             let x = [12.5f32, -30.0];
             let id = BenchmarkId::new(kind.name(), format!("H{hidden}-Q{q}"));
-            if hidden <= SMALL_HMAX {
-                let m: Model<2, SMALL_HMAX> =
-                    Model::from_blob(blob(kind, hidden, q)).expect("valid blob");
-                g.bench_with_input(id, &x, |b, x| {
-                    b.iter(|| velocity_dispatched(&m, black_box(x)))
-                });
-            } else {
-                let m: Model<2, LARGE_HMAX> =
-                    Model::from_blob(blob(kind, hidden, q)).expect("valid blob");
-                g.bench_with_input(id, &x, |b, x| {
-                    b.iter(|| velocity_dispatched(&m, black_box(x)))
-                });
-            }
+            let m = Model::from_blob(blob(kind, hidden, q)).expect("valid blob");
+            let mut v = [0.0f32; 2];
+            let mut scratch = vec![0.0f32; m.scratch_len::<f32>()];
+            g.bench_with_input(id, &x, |b, x| {
+                b.iter(|| velocity_dispatched(&m, black_box(x), &mut v, &mut scratch))
+            });
         }
     }
     g.finish();
-    let m: Model<2, SMALL_HMAX> =
-        Model::from_blob(blob(ModelKind::Metric, 100, 8)).expect("valid blob");
+    let m = Model::from_blob(blob(ModelKind::Metric, 100, 8)).expect("valid blob");
+    let mut j = [0.0f32; 4];
+    let mut scratch = vec![Dual::<f32, 1>::constant(0.0); m.jacobian_scratch_len()];
     c.bench_function("jacobian 2-D f32 metric H100-Q8", |b| {
-        b.iter(|| m.jacobian(black_box(&[12.5f32, -30.0])))
+        b.iter(|| m.jacobian(black_box(&[12.5f32, -30.0]), &mut j, &mut scratch))
     });
 }
 

@@ -1,90 +1,140 @@
-//! The deployed `no_std` f32 model behind a runtime-dimension interface.
+//! The deployed `no_std` f32 model behind the tools' interface.
 //!
 //! Query, rollout, evaluation and benchmarks all go through this, so the
-//! numbers they report are the firmware's own.
+//! numbers they report are the firmware's own. The core holds no working
+//! memory; each thread here keeps one scratch buffer per scalar type,
+//! grown to the largest model it has evaluated.
 
-use anyhow::{bail, Context, Result};
-use ncds_embedded::blob::{AlignedBytes, Blob, Header};
-use ncds_embedded::Dual;
-use ncds_embedded::{Model, VelocityField};
+use anyhow::{Context, Result};
+use ncds_embedded::blob::{AlignedBytes, Header};
+use ncds_embedded::{Dual, EvalError, Model, Real};
+use std::cell::RefCell;
+use std::thread::LocalKey;
 
-/// Dimensions the tools are built for.
-pub const SUPPORTED_DIMS: [usize; 6] = [2, 3, 4, 6, 7, 8];
-
-/// A deployed model of any supported dimension.
-pub trait Deployed: Send + Sync {
-    /// Dimension.
-    fn dim(&self) -> usize;
-    /// Header.
-    fn header(&self) -> &Header;
-    /// `f(x)`, physical units.
-    fn velocity(&self, x: &[f32]) -> Vec<f32>;
-    /// Jacobian, row-major.
-    fn jacobian(&self, x: &[f32]) -> Vec<f32>;
-    /// `ψ(x)` in model coordinates (metric kind) or the normalized state.
-    fn latent(&self, x: &[f32]) -> Vec<f32>;
-    /// Anchor of the field in latent coordinates.
-    fn latent_target(&self) -> Vec<f32>;
-    /// `(ψ(x), J_ψ(x)·v)`: latent point and the exact (forward-mode)
-    /// directional derivative of the latent map along `v` (physical units).
-    fn latent_jvp(&self, x: &[f32], v: &[f32]) -> (Vec<f32>, Vec<f32>);
-    /// Finite and within bounds.
-    fn accepts(&self, x: &[f32]) -> bool;
-    /// `f(x)` through the same generic code in `f64` (reference).
-    fn velocity_f64(&self, x: &[f64]) -> Vec<f64>;
+thread_local! {
+    static SCRATCH_F32: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    static SCRATCH_F64: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
+    static SCRATCH_DUAL: RefCell<Vec<Dual<f32, 1>>> = const { RefCell::new(Vec::new()) };
 }
 
-/// Scratch capacities the tools are built for: a model whose networks are
-/// all at most [`SMALL_HMAX`] wide gets the small one, because every
-/// `f(x)` zero-fills its scratch (about `2 · HMAX · 8` scalars per batch of
-/// quadrature nodes), and at H = 100 that fill of a 512-wide buffer was a
-/// measured tenth of the call.
-pub const SMALL_HMAX: usize = 128;
-/// The largest hidden width the tools accept.
-pub const LARGE_HMAX: usize = 512;
+/// Runs `f` on this thread's scratch of type `T`, exactly `n` long.
+fn with_scratch<T: Real, R>(
+    key: &'static LocalKey<RefCell<Vec<T>>>,
+    n: usize,
+    f: impl FnOnce(&mut [T]) -> R,
+) -> R {
+    key.with(|cell| {
+        let mut buf = cell.borrow_mut();
+        if buf.len() < n {
+            buf.resize(n, T::zero());
+        }
+        f(&mut buf[..n])
+    })
+}
 
-struct Wrap<const D: usize, const H: usize>(Model<'static, D, H>);
+/// A deployed model of any dimension the blob format allows.
+#[derive(Debug)]
+pub struct Deployed {
+    model: Model<'static>,
+}
 
-impl<const D: usize, const H: usize> Deployed for Wrap<D, H> {
-    fn dim(&self) -> usize {
-        D
+/// The slices here are sized from the model, so the core cannot refuse them.
+fn sized(r: Result<(), EvalError>) {
+    if let Err(e) = r {
+        unreachable!("scratch and slices are sized from the model: {e}");
     }
-    fn header(&self) -> &Header {
-        self.0.header()
+}
+
+impl Deployed {
+    /// The core model.
+    pub fn model(&self) -> &Model<'static> {
+        &self.model
     }
-    fn velocity(&self, x: &[f32]) -> Vec<f32> {
-        velocity_dispatched(&self.0, &arr(x)).to_vec()
+
+    /// Dimension.
+    pub fn dim(&self) -> usize {
+        self.model.dim()
     }
-    fn jacobian(&self, x: &[f32]) -> Vec<f32> {
+
+    /// Header.
+    pub fn header(&self) -> &Header {
+        self.model.header()
+    }
+
+    /// `f(x)`, physical units (`x` is `dim` long).
+    pub fn velocity(&self, x: &[f32]) -> Vec<f32> {
+        let mut v = vec![0.0f32; self.dim()];
+        let n = self.model.scratch_len::<f32>();
+        with_scratch(&SCRATCH_F32, n, |s| {
+            sized(velocity_dispatched(&self.model, x, &mut v, s))
+        });
+        v
+    }
+
+    /// Jacobian, row-major.
+    pub fn jacobian(&self, x: &[f32]) -> Vec<f32> {
         // Not dispatched: the dual-number path measured 2× slower built for
         // AVX2 (86 vs 33 µs at H = 100, Q = 8, default flow).
-        self.0.jacobian(&arr(x)).iter().flatten().copied().collect()
+        let d = self.dim();
+        let mut j = vec![0.0f32; d * d];
+        let n = self.model.jacobian_scratch_len();
+        with_scratch(&SCRATCH_DUAL, n, |s| {
+            sized(self.model.jacobian(x, &mut j, s))
+        });
+        j
     }
-    fn latent(&self, x: &[f32]) -> Vec<f32> {
-        let z = self.0.normalize(&arr(x));
-        self.0.to_latent(&z).to_vec()
+
+    /// `ψ(x)` in model coordinates (metric kind) or the normalized state.
+    pub fn latent(&self, x: &[f32]) -> Vec<f32> {
+        let mut z = vec![0.0f32; self.dim()];
+        self.model.normalize(x, &mut z);
+        let mut y = vec![0.0f32; self.dim()];
+        let n = self.model.scratch_len::<f32>();
+        with_scratch(&SCRATCH_F32, n, |s| {
+            sized(self.model.to_latent(&z, &mut y, s))
+        });
+        y
     }
-    fn latent_target(&self) -> Vec<f32> {
-        self.0.anchor().to_vec()
+
+    /// Anchor of the field in latent coordinates.
+    pub fn latent_target(&self) -> Vec<f32> {
+        self.model.anchor().to_vec()
     }
-    fn latent_jvp(&self, x: &[f32], v: &[f32]) -> (Vec<f32>, Vec<f32>) {
-        let mut xd = [Dual::<f32, 1>::constant(0.0); D];
-        for k in 0..D {
-            xd[k] = Dual { v: x[k], d: [v[k]] };
-        }
-        let y = self.0.to_latent(&self.0.normalize(&xd));
+
+    /// `(ψ(x), J_ψ(x)·v)`: latent point and the exact (forward-mode)
+    /// directional derivative of the latent map along `v` (physical units).
+    pub fn latent_jvp(&self, x: &[f32], v: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        let xd: Vec<Dual<f32, 1>> = x
+            .iter()
+            .zip(v)
+            .map(|(&a, &b)| Dual { v: a, d: [b] })
+            .collect();
+        let mut zd = vec![Dual::<f32, 1>::constant(0.0); self.dim()];
+        self.model.normalize(&xd, &mut zd);
+        let mut y = zd.clone();
+        let n = self.model.scratch_len::<Dual<f32, 1>>();
+        with_scratch(&SCRATCH_DUAL, n, |s| {
+            sized(self.model.to_latent(&zd, &mut y, s))
+        });
         (
             y.iter().map(|c| c.v).collect(),
             y.iter().map(|c| c.d[0]).collect(),
         )
     }
-    fn accepts(&self, x: &[f32]) -> bool {
-        self.0.accepts(&arr(x))
+
+    /// Finite and within bounds.
+    pub fn accepts(&self, x: &[f32]) -> bool {
+        self.model.accepts(x)
     }
-    fn velocity_f64(&self, x: &[f64]) -> Vec<f64> {
-        let mut a = [0.0f64; D];
-        a.copy_from_slice(x);
-        self.0.velocity_generic(&a).to_vec()
+
+    /// `f(x)` through the same generic code in `f64` (reference).
+    pub fn velocity_f64(&self, x: &[f64]) -> Vec<f64> {
+        let mut v = vec![0.0f64; self.dim()];
+        let n = self.model.scratch_len::<f64>();
+        with_scratch(&SCRATCH_F64, n, |s| {
+            sized(self.model.velocity(x, &mut v, s))
+        });
+        v
     }
 }
 
@@ -94,43 +144,25 @@ impl<const D: usize, const H: usize> Deployed for Wrap<D, H> {
 /// the portable build's (tested): no operation is fused or reordered, only
 /// executed on wider registers.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-pub fn velocity_dispatched<const D: usize, const H: usize>(
-    m: &Model<'_, D, H>,
-    x: &[f32; D],
-) -> [f32; D] {
-    m.velocity_generic(x)
-}
-
-fn arr<const D: usize>(x: &[f32]) -> [f32; D] {
-    let mut a = [0.0f32; D];
-    a.copy_from_slice(x);
-    a
+pub fn velocity_dispatched(
+    m: &Model<'_>,
+    x: &[f32],
+    v: &mut [f32],
+    scratch: &mut [f32],
+) -> Result<(), EvalError> {
+    m.velocity(x, v, scratch)
 }
 
 /// Loads a blob's bytes. The aligned copy lives for the rest of the process
 /// (a tool loads a handful of models), as flash would.
-pub fn load_bytes(bytes: &[u8], what: &str) -> Result<Box<dyn Deployed>> {
-    let header = Blob::parse_header(bytes).map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
-    let d = header.dim as usize;
+pub fn load_bytes(bytes: &[u8], what: &str) -> Result<Deployed> {
     let aligned: &'static AlignedBytes = Box::leak(Box::new(AlignedBytes::new(bytes)));
-    let b = aligned.as_bytes();
-    let small = header.max_hidden() <= SMALL_HMAX;
-    macro_rules! dims {
-        ($($n:literal),*) => {
-            match (d, small) {
-                $(
-                    ($n, true) => Box::new(Wrap::<$n, SMALL_HMAX>(Model::from_blob(b).map_err(|e| anyhow::anyhow!("{what}: {e}"))?)) as Box<dyn Deployed>,
-                    ($n, false) => Box::new(Wrap::<$n, LARGE_HMAX>(Model::from_blob(b).map_err(|e| anyhow::anyhow!("{what}: {e}"))?)) as Box<dyn Deployed>,
-                )*
-                _ => bail!("{what}: dimension {d} is not one this build supports ({SUPPORTED_DIMS:?})"),
-            }
-        };
-    }
-    Ok(dims!(2, 3, 4, 6, 7, 8))
+    let model = Model::from_blob(aligned.as_bytes()).with_context(|| what.to_string())?;
+    Ok(Deployed { model })
 }
 
 /// Loads a blob file.
-pub fn load(path: &std::path::Path) -> Result<Box<dyn Deployed>> {
+pub fn load(path: &std::path::Path) -> Result<Deployed> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
     load_bytes(&bytes, &path.display().to_string())
 }
@@ -138,7 +170,7 @@ pub fn load(path: &std::path::Path) -> Result<Box<dyn Deployed>> {
 /// Explicit Euler rollout, the integrator every tool and the robot rig use:
 /// `x_{k+1} = x_k + dt · f(x_k)`, state kept in `f64`, `f` evaluated on the
 /// `f32` state by the deployed model. Returns `steps + 1` states.
-pub fn rollout(m: &dyn Deployed, x0: &[f64], dt: f64, steps: usize) -> Vec<Vec<f64>> {
+pub fn rollout(m: &Deployed, x0: &[f64], dt: f64, steps: usize) -> Vec<Vec<f64>> {
     let mut x = x0.to_vec();
     let mut out = Vec::with_capacity(steps + 1);
     out.push(x.clone());

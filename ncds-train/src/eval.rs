@@ -75,7 +75,7 @@ pub fn sample_box(lo: &[f64], hi: &[f64], n: usize, seed: u64) -> Vec<Vec<f64>> 
 }
 
 /// Measures contraction of `m` at `pts`.
-pub fn contraction(m: &dyn Deployed, pts: &[Vec<f64>]) -> Contraction {
+pub fn contraction(m: &Deployed, pts: &[Vec<f64>]) -> Contraction {
     let d = m.dim();
     let eigs: Vec<f64> = pts
         .par_iter()
@@ -143,7 +143,7 @@ pub struct Report {
 /// 3 T): the mean partner distance at 0, T/4, T/2, T, 3T, and whether it
 /// fell at every step (contraction *seen*; a contracting field must show it,
 /// a converging one may not).
-pub fn nearby_rollouts(m: &dyn Deployed, ds: &Dataset, delta: f64) -> (Vec<(f64, f64)>, bool) {
+pub fn nearby_rollouts(m: &Deployed, ds: &Dataset, delta: f64) -> (Vec<(f64, f64)>, bool) {
     let (lo, hi) = ds.margin_box(0.5);
     let d = lo.len();
     let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(11);
@@ -211,7 +211,7 @@ pub fn random_starts(ds: &Dataset, seed: u64) -> Vec<Vec<f64>> {
 }
 
 /// Evaluates a deployed model against (preprocessed) demonstrations.
-pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
+pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
     let target = ds.target();
     // Every rollout below is independent of the others: they run in
     // parallel and are combined in their sequential order.
@@ -287,7 +287,7 @@ pub fn evaluate(m: &dyn Deployed, ds: &Dataset) -> Report {
 }
 
 /// `V(x) = ‖ψ(x) − ψ(x*)‖²` (model coordinates) of the deployed model.
-pub fn lyapunov(m: &dyn Deployed, x: &[f64]) -> f64 {
+pub fn lyapunov(m: &Deployed, x: &[f64]) -> f64 {
     let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
     let y = m.latent(&xf);
     y.iter()
@@ -300,7 +300,7 @@ pub fn lyapunov(m: &dyn Deployed, x: &[f64]) -> f64 {
 /// from `starts`, counting only steps where `V > 1e-8` (below that, f32
 /// rounding of `ψ` dominates). The theorem is for continuous time; a fine
 /// step shows it, a coarse one may not.
-pub fn lyapunov_max_increase(m: &dyn Deployed, starts: &[Vec<f64>], dt: f64, steps: usize) -> f64 {
+pub fn lyapunov_max_increase(m: &Deployed, starts: &[Vec<f64>], dt: f64, steps: usize) -> f64 {
     // `max` ignores NaN and does not depend on the order, so a parallel
     // reduction gives the sequential loop's value.
     starts
@@ -319,7 +319,7 @@ pub fn lyapunov_max_increase(m: &dyn Deployed, starts: &[Vec<f64>], dt: f64, ste
 /// J_ψ(x) f(x)` computed exactly: `J_ψ f` by forward-mode dual numbers
 /// through the deployed f32 latent map, not by finite differences. The
 /// theorem (docs/method.md) gives `V̇ ≤ −2ε V`.
-pub fn lyapunov_rate_max(m: &dyn Deployed, pts: &[Vec<f64>]) -> f64 {
+pub fn lyapunov_rate_max(m: &Deployed, pts: &[Vec<f64>]) -> f64 {
     let target = m.latent_target();
     let rate = |x: &Vec<f64>| -> Option<f64> {
         let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();

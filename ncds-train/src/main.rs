@@ -385,16 +385,7 @@ fn run(cli: Cli) -> Result<()> {
                 flow_hidden,
                 max_log_scale,
             };
-            if !deployed::SUPPORTED_DIMS.contains(&spec.dim) {
-                bail!(
-                    "dimension {} is not supported (supported: {:?})",
-                    spec.dim,
-                    deployed::SUPPORTED_DIMS
-                );
-            }
-            spec.header()
-                .validate(spec.dim, 512)
-                .map_err(|e| anyhow::anyhow!("invalid model settings: {e}"))?;
+            spec.header().validate().context("invalid model settings")?;
             let cfg = TrainConfig {
                 seed,
                 epochs: epochs.unwrap_or(train::default_epochs(kind)),
@@ -460,7 +451,7 @@ fn run(cli: Cli) -> Result<()> {
             header.extend((1..=d).map(|k| format!("x{k}")));
             let mut rows = Vec::new();
             for (i, s) in starts.iter().enumerate() {
-                for (k, x) in rollout(m.as_ref(), s, dt, steps).iter().enumerate() {
+                for (k, x) in rollout(&m, s, dt, steps).iter().enumerate() {
                     let mut r = vec![i.to_string(), fmt_f(k as f64 * dt)];
                     r.extend(x.iter().map(|&v| fmt_f(v)));
                     rows.push(r);
@@ -568,7 +559,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Eval { model, demos, json } => {
             let m = deployed::load(&model)?;
             let ds = demos.load(m.dim())?;
-            let r = eval::evaluate(m.as_ref(), &ds);
+            let r = eval::evaluate(&m, &ds);
             print!("{}", eval_table(&r));
             if let Some(p) = json {
                 write_atomic(&p, serde_json::to_string_pretty(&r)?.as_bytes())?;
@@ -592,7 +583,7 @@ fn run(cli: Cli) -> Result<()> {
                 trajectories: t,
                 label: &label,
             });
-            ncds_train::plot::plot(m.as_ref(), &ds, overlay, &output)?;
+            ncds_train::plot::plot(&m, &ds, overlay, &output)?;
             eprintln!("wrote {}", output.display());
             Ok(())
         }

@@ -49,7 +49,7 @@ const SEEDS: usize = 18;
 /// Points per streamline.
 const STREAM_STEPS: usize = 60;
 
-fn streamline(m: &dyn Deployed, seed: [f64; 2], step_len: f64) -> Vec<(f64, f64)> {
+fn streamline(m: &Deployed, seed: [f64; 2], step_len: f64) -> Vec<(f64, f64)> {
     let mut x = seed;
     let mut line = vec![(x[0], x[1])];
     for _ in 0..STREAM_STEPS {
@@ -68,7 +68,7 @@ fn streamline(m: &dyn Deployed, seed: [f64; 2], step_len: f64) -> Vec<(f64, f64)
 }
 
 /// Draws the figure into `out` (PNG, 900×900).
-pub fn plot(m: &dyn Deployed, ds: &Dataset, overlay: Option<Overlay>, out: &Path) -> Result<()> {
+pub fn plot(m: &Deployed, ds: &Dataset, overlay: Option<Overlay>, out: &Path) -> Result<()> {
     if m.dim() != 2 || ds.dim() != 2 {
         bail!(
             "plot draws 2-D models only (model D = {}, data D = {})",

@@ -32,10 +32,9 @@ pub struct Row {
     pub dtwd_point_mean: f64,
 }
 
-fn with_nodes(bytes: &[u8], q: u8) -> Result<Box<dyn Deployed>> {
+fn with_nodes(bytes: &[u8], q: u8) -> Result<Deployed> {
     let mut header = Blob::parse_header(bytes).map_err(|e| anyhow!("{e}"))?;
-    let dim = header.dim as usize;
-    let weights = Blob::parse(bytes, dim, usize::MAX)
+    let weights = Blob::parse(bytes)
         .map_err(|e| anyhow!("{e}"))?
         .weights
         .to_vec();
@@ -78,7 +77,7 @@ pub fn study(bytes: &[u8], ds: &Dataset) -> Result<Vec<Row>> {
         for demo in &ds.demos {
             let n = demo.x.len();
             let dt = demo.mean_step();
-            let traj = rollout(m.as_ref(), &demo.x[0], dt, n - 1);
+            let traj = rollout(&m, &demo.x[0], dt, n - 1);
             means.push(dtwd(&traj, &demo.x).1);
         }
         rows.push(Row {

@@ -3,7 +3,7 @@
 mod common;
 use common::*;
 use ncds_embedded::blob::{encode, AlignedBytes, Blob, ModelKind, CRC32, PREFIX_LEN};
-use ncds_embedded::{BlobError, Model, VelocityField};
+use ncds_embedded::{BlobError, EvalError, Model};
 
 fn fixture() -> (ncds_train::train::Trained, Vec<u8>) {
     let t = random_model(&spec(ModelKind::Metric, 2), 8);
@@ -11,8 +11,8 @@ fn fixture() -> (ncds_train::train::Trained, Vec<u8>) {
     (t, b)
 }
 
-fn parse2(bytes: &[u8]) -> Result<Model<'_, 2>, BlobError> {
-    Model::<2>::from_blob(bytes)
+fn parse2(bytes: &[u8]) -> Result<Model<'_>, BlobError> {
+    Model::from_blob(bytes)
 }
 
 fn payload_offset(b: &[u8]) -> usize {
@@ -23,7 +23,7 @@ fn payload_offset(b: &[u8]) -> usize {
 fn round_trip_preserves_header_and_weights() {
     let (t, b) = fixture();
     let a = AlignedBytes::new(&b);
-    let blob = Blob::parse(a.as_bytes(), 2, 512).unwrap();
+    let blob = Blob::parse(a.as_bytes()).unwrap();
     let mut want = t.net.header.clone();
     want.payload_len = blob.header.payload_len;
     want.payload_crc = blob.header.payload_crc;
@@ -142,22 +142,62 @@ fn every_defect_has_its_own_error() {
         |e| matches!(e, BlobError::InvalidField { field: "bounds_hi" }),
         "bounds",
     );
-    // Built for another dimension, or too small a scratch.
+    // Past the format's maxima.
+    let mut h = t.net.header.clone();
+    h.hidden = 513;
+    check(
+        encode(h, &w).unwrap(),
+        |e| {
+            matches!(
+                e,
+                BlobError::TooLarge {
+                    field: "hidden",
+                    value: 513,
+                    max: 512
+                }
+            )
+        },
+        "hidden",
+    );
+    // A build whose scratch is too small refuses the model; slices of the
+    // wrong length are refused at evaluation.
     let a = AlignedBytes::new(&b);
+    let m = Model::from_blob(a.as_bytes()).unwrap();
+    let need = m.scratch_len_lanes(1);
     assert!(matches!(
-        Model::<3>::from_blob(a.as_bytes()),
-        Err(BlobError::DimMismatch {
-            expected: 3,
-            found: 2
-        })
-    ));
-    assert!(matches!(
-        Model::<2, 8>::from_blob(a.as_bytes()),
+        m.check_capacity(need - 1),
         Err(BlobError::TooLarge {
-            field: "hidden",
+            field: "scratch",
             ..
         })
     ));
+    assert!(m.check_capacity(need).is_ok());
+    let mut v = [0.0f32; 2];
+    let mut scratch = vec![0.0f32; need - 1];
+    assert_eq!(
+        m.velocity(&[1.0, 2.0], &mut v, &mut scratch),
+        Err(EvalError::Scratch {
+            needed: need,
+            found: need - 1
+        })
+    );
+    let mut scratch = vec![0.0f32; need];
+    assert_eq!(
+        m.velocity(&[1.0, 2.0, 3.0], &mut v, &mut scratch),
+        Err(EvalError::Dimension {
+            expected: 2,
+            found: 3
+        })
+    );
+    // One lane, four and eight give the same bits.
+    let mut want = [0.0f32; 2];
+    let mut full = vec![0.0f32; m.scratch_len::<f32>()];
+    m.velocity(&[1.0, 2.0], &mut want, &mut full).unwrap();
+    for lanes in [1, 4] {
+        let mut s = vec![0.0f32; m.scratch_len_lanes(lanes)];
+        m.velocity(&[1.0, 2.0], &mut v, &mut s).unwrap();
+        assert_eq!(v.map(f32::to_bits), want.map(f32::to_bits), "lanes {lanes}");
+    }
 }
 
 #[test]

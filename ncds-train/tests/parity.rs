@@ -27,7 +27,7 @@ fn trainer_velocity(t: &ncds_train::train::Trained, x: &[f64]) -> Vec<f64> {
 
 fn all_specs() -> Vec<ncds_train::spec::ModelSpec> {
     let mut v = Vec::new();
-    for d in [2, 3, 4, 7, 8] {
+    for d in [2, 3, 4, 5, 7, 8] {
         for kind in [ModelKind::Ncds, ModelKind::Anchored, ModelKind::Metric] {
             v.push(spec(kind, d));
         }
@@ -133,23 +133,16 @@ fn anchored_and_metric_stop_exactly_on_target() {
 }
 
 /// `f(x)` through the core compiled here, without any dispatch (what the
-/// firmware runs), on the full-size scratch.
-fn portable_velocity(blob: &[u8], dim: usize, x: &[f32]) -> Vec<f32> {
+/// firmware runs), on scratch of exactly the size the model asks for.
+fn portable_velocity(blob: &[u8], x: &[f32]) -> Vec<f32> {
     use ncds_embedded::blob::AlignedBytes;
-    use ncds_embedded::{Model, VelocityField};
+    use ncds_embedded::Model;
     let aligned = AlignedBytes::new(blob);
-    macro_rules! dims {
-        ($($n:literal),*) => {
-            match dim {
-                $($n => {
-                    let m = Model::<$n, 512>::from_blob(aligned.as_bytes()).unwrap();
-                    m.velocity(&x.try_into().unwrap()).to_vec()
-                })*
-                _ => unreachable!("dimension {dim}"),
-            }
-        };
-    }
-    dims!(2, 3, 4, 7, 8)
+    let m = Model::from_blob(aligned.as_bytes()).unwrap();
+    let mut v = vec![0.0f32; x.len()];
+    let mut scratch = vec![0.0f32; m.scratch_len::<f32>()];
+    m.velocity(x, &mut v, &mut scratch).unwrap();
+    v
 }
 
 #[test]
@@ -168,7 +161,7 @@ fn dispatched_path_equals_the_portable_core_bit_for_bit() {
             for p in points(s.dim, 40, 4) {
                 let x: Vec<f32> = p.iter().map(|&v| v as f32).collect();
                 let fast: Vec<u32> = m.velocity(&x).iter().map(|v| v.to_bits()).collect();
-                let portable: Vec<u32> = portable_velocity(&blob, s.dim, &x)
+                let portable: Vec<u32> = portable_velocity(&blob, &x)
                     .iter()
                     .map(|v| v.to_bits())
                     .collect();

@@ -7,16 +7,15 @@
 mod common;
 use common::*;
 use ncds_embedded::blob::ModelKind;
-use ncds_train::deployed::{self, Deployed, SMALL_HMAX};
+use ncds_train::deployed::{self, Deployed};
 
-/// Stated bounds in bytes for optimized builds, by scratch class (all
-/// networks at most `SMALL_HMAX` wide, or wider up to 512).
-const F_SMALL: usize = 32 << 10;
-const F_LARGE: usize = 64 << 10;
-const JACOBIAN_SMALL: usize = 96 << 10;
-const JACOBIAN_LARGE: usize = 160 << 10;
+/// Stated bounds in bytes for optimized builds, whatever the model's size:
+/// the working memory is the caller's scratch (heap here), so the stack
+/// holds only the call frames.
+const F_STACK: usize = 16 << 10;
+const JACOBIAN_STACK: usize = 16 << 10;
 
-fn on_stack(bytes: usize, m: &'static dyn Deployed, jacobian: bool) {
+fn on_stack(bytes: usize, m: &'static Deployed, jacobian: bool) {
     // Unoptimized code keeps every temporary in its own slot: the bound is
     // for release builds (what `.ci/run` tests and what ships).
     let bytes = if cfg!(debug_assertions) {
@@ -42,7 +41,7 @@ fn on_stack(bytes: usize, m: &'static dyn Deployed, jacobian: bool) {
 
 #[test]
 fn f_and_jacobian_fit_the_stated_stack() {
-    for dim in [2, 8] {
+    for dim in [2, 8, 64] {
         for hidden in [100, 500] {
             for kind in [ModelKind::Metric, ModelKind::Ncds] {
                 let s = ncds_train::spec::ModelSpec {
@@ -53,19 +52,10 @@ fn f_and_jacobian_fit_the_stated_stack() {
                     ..spec(kind, dim)
                 };
                 let blob = random_model(&s, 1).to_blob();
-                let m: &'static dyn Deployed =
+                let m: &'static Deployed =
                     Box::leak(deployed::load_bytes(&blob, "fixture").unwrap());
-                let small = hidden <= SMALL_HMAX;
-                on_stack(if small { F_SMALL } else { F_LARGE }, m, false);
-                on_stack(
-                    if small {
-                        JACOBIAN_SMALL
-                    } else {
-                        JACOBIAN_LARGE
-                    },
-                    m,
-                    true,
-                );
+                on_stack(F_STACK, m, false);
+                on_stack(JACOBIAN_STACK, m, true);
             }
         }
     }

@@ -86,3 +86,5 @@ impl core::fmt::Display for FrameError {
         }
     }
 }
+
+impl core::error::Error for FrameError {}
