@@ -1,6 +1,7 @@
 //! The model behind the loop: anything that maps a state slice to a
 //! velocity slice, checks a state against its bounds and names itself.
 
+use ncds_embedded::scratch::align_start;
 use ncds_embedded::{BlobError, Model};
 
 /// What the bounds check says of a state.
@@ -46,9 +47,11 @@ impl<'m, S: AsMut<[f32]>> ModelPolicy<'m, S> {
         Self::new(Model::from_blob(bytes)?, scratch)
     }
 
-    /// Pairs a loaded model with `scratch`, checking that it is large enough.
+    /// Pairs a loaded model with `scratch`, checking that it is large
+    /// enough once its start is aligned ([`align_start`]: give it
+    /// [`PAD`](ncds_embedded::scratch::PAD) scalars more than the model needs).
     pub fn new(model: Model<'m>, mut scratch: S) -> Result<Self, BlobError> {
-        model.check_capacity(scratch.as_mut().len())?;
+        model.check_capacity(align_start(scratch.as_mut()).len())?;
         Ok(Self { model, scratch })
     }
 
@@ -77,7 +80,9 @@ impl<S: AsMut<[f32]>> Policy for ModelPolicy<'_, S> {
 
     fn velocity(&mut self, x: &[f32], v: &mut [f32]) {
         // Sizes were checked at load and by `check`: an error leaves `v`.
-        let _ = self.model.velocity(x, v, self.scratch.as_mut());
+        let _ = self
+            .model
+            .velocity(x, v, align_start(self.scratch.as_mut()));
     }
 
     fn model_id(&self) -> u32 {

@@ -9,7 +9,7 @@
 //! dimension. Working memory comes from the caller ([`ContractiveField::scratch_len`]).
 
 use crate::quadrature::MAX_NODES;
-use crate::scratch::take;
+use crate::scratch::{padded, take};
 use crate::{MlpView, Real};
 
 /// The largest model dimension `D` any blob may have.
@@ -108,10 +108,10 @@ impl ContractiveField<'_> {
     pub const fn scratch_len(&self, d: usize, lanes: usize) -> usize {
         let n_out = self.form.outputs(d);
         // v, then a group's points, raw outputs, one node's outputs, Ĵ v and J v.
-        let group = d * lanes + n_out * lanes + n_out + 2 * d;
+        let group = padded(d * lanes) + padded(n_out * lanes) + padded(n_out) + 2 * padded(d);
         match self.source {
-            JacobianSource::Constant(_) => d + n_out + d,
-            JacobianSource::Network(net) => d + group + net.scratch_len(lanes),
+            JacobianSource::Constant(_) => 2 * padded(d) + padded(n_out),
+            JacobianSource::Network(net) => padded(d) + group + net.scratch_len(lanes),
         }
     }
 

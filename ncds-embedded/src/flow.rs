@@ -10,7 +10,7 @@
 //! `D` is the length of the slices passed in; working memory comes from the
 //! caller (the `*_scratch_len` functions say how much).
 
-use crate::scratch::take;
+use crate::scratch::{padded, take};
 use crate::{MlpView, Real};
 
 /// The largest number of coupling layers.
@@ -63,7 +63,7 @@ pub struct FlowTrace<'s, T> {
 impl<'s, T> FlowTrace<'s, T> {
     /// Scalars a trace of `layers` layers at dimension `d` takes.
     pub const fn len(layers: usize, d: usize) -> usize {
-        5 * layers * d
+        5 * padded(layers * d)
     }
 
     /// A trace in the first [`Self::len`] scalars cut off `rest`.
@@ -107,13 +107,13 @@ impl CouplingFlow<'_> {
 
     /// Scratch scalars [`Self::forward`] needs at dimension `d`.
     pub fn forward_scratch_len(&self, d: usize) -> usize {
-        3 * d + 2 * self.hidden()
+        padded(d) + padded(2 * d) + 2 * padded(self.hidden())
     }
 
     /// Scratch scalars [`Self::forward_traced`] and [`Self::pullback`] each
     /// need at dimension `d` (the trace itself not included).
     pub fn traced_scratch_len(&self, d: usize) -> usize {
-        6 * d + 4 * self.hidden()
+        2 * padded(d) + 2 * padded(2 * d) + 4 * padded(self.hidden())
     }
 
     /// `z = ψ(x)` (both `D` long).

@@ -43,7 +43,7 @@ pub use dual::Dual;
 pub use error::{BlobError, EvalError};
 pub use field::{ContractiveField, JacobianForm, JacobianSource};
 pub use mlp::MlpView;
-pub use model::Model;
+pub use model::{JacobianDual, Model};
 pub use real::Real;
 
 /// A small deterministic generator for the unit tests (a 32-bit LCG).

@@ -71,12 +71,12 @@ impl<'a> MlpView<'a> {
 
     /// Scratch scalars [`Self::eval_lanes`] needs for `lanes` lanes.
     pub const fn scratch_len(&self, lanes: usize) -> usize {
-        2 * self.hidden * lanes
+        2 * crate::scratch::padded(self.hidden * lanes)
     }
 
     /// Scratch scalars [`Self::eval_jvp`] needs.
     pub const fn jvp_scratch_len(&self) -> usize {
-        4 * self.hidden
+        4 * crate::scratch::padded(self.hidden)
     }
 
     /// `out = MLP(x)`. `x.len()` must be `inputs`, `out.len()` `outputs`,
@@ -106,10 +106,11 @@ impl<'a> MlpView<'a> {
         scratch: &mut [T],
     ) {
         let h = self.hidden;
-        let (h1, rest) = scratch.split_at_mut(h);
-        let (d1, rest) = rest.split_at_mut(h);
-        let (h2, rest) = rest.split_at_mut(h);
-        let d2 = &mut rest[..h];
+        let mut rest = scratch;
+        let h1 = crate::scratch::take(&mut rest, h);
+        let d1 = crate::scratch::take(&mut rest, h);
+        let h2 = crate::scratch::take(&mut rest, h);
+        let d2 = crate::scratch::take(&mut rest, h);
         jvp_layer(self.w1, self.b1, (x, dx), (&mut *h1, &mut *d1));
         tanh_jvp(h1, d1);
         jvp_layer(self.w2, self.b2, (h1, d1), (&mut *h2, &mut *d2));
@@ -208,9 +209,13 @@ impl MlpView<'_> {
         scratch: &mut [T],
     ) {
         let h = self.hidden;
-        let (h1, rest) = scratch.split_at_mut(h * NB);
-        let h1 = h1.as_chunks_mut::<NB>().0;
-        let h2 = rest[..h * NB].as_chunks_mut::<NB>().0;
+        let mut rest = scratch;
+        let h1 = crate::scratch::take(&mut rest, h * NB)
+            .as_chunks_mut::<NB>()
+            .0;
+        let h2 = crate::scratch::take(&mut rest, h * NB)
+            .as_chunks_mut::<NB>()
+            .0;
         affine_lanes(self.w1, self.b1, x, h1);
         activate_lanes(self.activation, h1);
         affine_lanes(self.w2, self.b2, h1, h2);
@@ -307,10 +312,13 @@ fn accumulate_blocks<T: Real, const NB: usize, const B: usize>(
         let mut acc = [[T::zero(); NB]; B];
         acc.copy_from_slice(out);
         for (col, xj) in w.chunks_exact(n).zip(x) {
-            let c = &col[start..start + B];
-            for k in 0..B {
-                for l in 0..NB {
-                    acc[k][l] += xj[l].scale(c[k]);
+            let Some(c) = col[start..].first_chunk::<B>() else {
+                break;
+            };
+            let xv: [T; NB] = *xj;
+            for (a, &ck) in acc.iter_mut().zip(c) {
+                for (al, &xl) in a.iter_mut().zip(&xv) {
+                    *al += xl.scale(ck);
                 }
             }
         }

@@ -9,14 +9,21 @@ use crate::field::{ContractiveField, JacobianSource, MAX_DIM};
 use crate::flow::{split_sizes, CouplingFlow, FlowTrace};
 use crate::mlp::{mlp_param_count, MlpView};
 use crate::quadrature::{GaussLegendre, MAX_NODES};
-use crate::scratch::take;
+use crate::scratch::{padded, take};
 use crate::{Activation, BlobError, Dual, EvalError, Real};
 
 /// The lane counts an `f32` evaluation can batch quadrature nodes in,
 /// widest first ([`Model::lanes_for`] picks the widest the scratch holds).
 pub const LANES: [usize; 3] = [8, 4, 1];
 
-/// Scratch for computing `ψ(x*)` at load: `3 D + 2 H` at the format's maxima.
+/// Jacobian columns one forward-mode pass of [`Model::jacobian`] computes.
+pub const JACOBIAN_COLUMNS: usize = 2;
+
+/// The dual number [`Model::jacobian`] evaluates with.
+pub type JacobianDual = Dual<f32, JACOBIAN_COLUMNS>;
+
+/// Scratch for computing `ψ(x*)` at load: `3 D + 2 H` at the format's maxima
+/// (multiples of [`crate::scratch::PAD`] already).
 const LOAD_SCRATCH: usize = 3 * MAX_DIM + 2 * crate::blob::MAX_HIDDEN;
 
 /// A model read in place from a blob, for any dimension and widths up to the
@@ -176,19 +183,13 @@ impl<'a> Model<'a> {
     pub fn scratch_len_lanes(&self, lanes: usize) -> usize {
         let d = self.dim();
         // z (normalized state) and c (anchor).
-        let common = 2 * d;
+        let common = 2 * padded(d);
+        let layers = self.flow.as_ref().map_or(0, |f| f.layers.len());
+        let flow = self.flow.as_ref().map_or(0, |f| f.traced_scratch_len(d));
         common
-            + match &self.flow {
-                None => self.field.scratch_len(d, lanes),
-                Some(flow) => {
-                    let trace = FlowTrace::<f32>::len(flow.layers.len(), d);
-                    trace
-                        + d
-                        + flow
-                            .traced_scratch_len(d)
-                            .max(self.field.scratch_len(d, lanes))
-                }
-            }
+            + FlowTrace::<f32>::len(layers, d)
+            + padded(d)
+            + flow.max(self.field.scratch_len(d, lanes))
     }
 
     /// The node batch width an evaluation in `T` uses with `available`
@@ -263,36 +264,44 @@ impl<'a> Model<'a> {
         for k in 0..d {
             c[k] = T::from_f32(self.anchor[k]);
         }
+        // One copy of the field for every kind: the flow (or none) is
+        // decided before it and, through an opaque reference, again after
+        // it. Where LLVM could thread the second decision into the first it
+        // compiled the field twice, and gave the flow-free copy an inner
+        // loop measured 2× slower.
+        let layers = self.flow.as_ref().map_or(0, |f| f.layers.len());
+        let mut trace = FlowTrace::new(&mut rest, layers, d);
+        let y = take(&mut rest, d);
         match &self.flow {
+            Some(flow) => flow.forward_traced(x, y, &mut trace, rest),
+            None => y.copy_from_slice(x),
+        }
+        self.field.eval(c, y, out, lanes, rest);
+        match core::hint::black_box(&self.flow) {
+            Some(flow) => flow.pullback(&trace, out, rest),
             None => {
-                self.field.eval(c, x, out, lanes, rest);
                 for k in 0..d {
                     out[k] += T::from_f32(self.offset[k]);
                 }
-            }
-            Some(flow) => {
-                let mut trace = FlowTrace::new(&mut rest, flow.layers.len(), d);
-                let y = take(&mut rest, d);
-                flow.forward_traced(x, y, &mut trace, rest);
-                self.field.eval(c, y, out, lanes, rest);
-                flow.pullback(&trace, out, rest);
             }
         }
     }
 
     /// Dual-number scratch [`Self::jacobian`] needs.
     pub fn jacobian_scratch_len(&self) -> usize {
-        2 * self.dim() + self.need[2]
+        2 * padded(self.dim()) + self.need[2]
     }
 
     /// `j = ∂f/∂x` at `x`, row-major (`j[i·D + k] = ∂f_i/∂x_k`), exact:
-    /// `D` forward-mode passes of the deployed `f32` code, one per column.
-    /// `scratch`: at least [`Self::jacobian_scratch_len`].
+    /// forward-mode passes of the deployed `f32` code, [`JACOBIAN_COLUMNS`]
+    /// columns per pass (each derivative is computed independently of the
+    /// others, so the bits do not depend on the grouping). `scratch`: at
+    /// least [`Self::jacobian_scratch_len`].
     pub fn jacobian(
         &self,
         x: &[f32],
         j: &mut [f32],
-        scratch: &mut [Dual<f32, 1>],
+        scratch: &mut [JacobianDual],
     ) -> Result<(), EvalError> {
         let d = self.dim();
         self.check_dims(&[x.len()])?;
@@ -311,16 +320,20 @@ impl<'a> Model<'a> {
         let mut rest = scratch;
         let xd = take(&mut rest, d);
         let vd = take(&mut rest, d);
-        for col in 0..d {
+        for first in (0..d).step_by(JACOBIAN_COLUMNS) {
             for (k, xk) in xd.iter_mut().enumerate() {
-                *xk = Dual {
-                    v: x[k],
-                    d: [if k == col { 1.0 } else { 0.0 }],
-                };
+                *xk = Dual::constant(x[k]);
+                if let Some(slot) = k.checked_sub(first).and_then(|c| xk.d.get_mut(c)) {
+                    *slot = 1.0;
+                }
             }
             self.velocity(xd, vd, rest)?;
             for i in 0..d {
-                j[i * d + col] = vd[i].d[0];
+                for (c, &dv) in vd[i].d.iter().enumerate() {
+                    if first + c < d {
+                        j[i * d + first + c] = dv;
+                    }
+                }
             }
         }
         Ok(())

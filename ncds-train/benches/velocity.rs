@@ -9,7 +9,7 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use ncds_embedded::blob::{AlignedBytes, ModelKind};
-use ncds_embedded::{Dual, Model};
+use ncds_embedded::{JacobianDual, Model};
 use ncds_train::deployed::velocity_dispatched;
 use ncds_train::net::Net;
 use ncds_train::spec::ModelSpec;
@@ -48,7 +48,7 @@ fn velocity(c: &mut Criterion) {
     g.finish();
     let m = Model::from_blob(blob(ModelKind::Metric, 100, 8)).expect("valid blob");
     let mut j = [0.0f32; 4];
-    let mut scratch = vec![Dual::<f32, 1>::constant(0.0); m.jacobian_scratch_len()];
+    let mut scratch = vec![JacobianDual::constant(0.0); m.jacobian_scratch_len()];
     c.bench_function("jacobian 2-D f32 metric H100-Q8", |b| {
         b.iter(|| m.jacobian(black_box(&[12.5f32, -30.0]), &mut j, &mut scratch))
     });

@@ -7,7 +7,8 @@
 
 use anyhow::{Context, Result};
 use ncds_embedded::blob::{AlignedBytes, Header};
-use ncds_embedded::{Dual, EvalError, Model, Real};
+use ncds_embedded::scratch::{align_start, PAD};
+use ncds_embedded::{Dual, EvalError, JacobianDual, Model, Real};
 use std::cell::RefCell;
 use std::thread::LocalKey;
 
@@ -15,9 +16,11 @@ thread_local! {
     static SCRATCH_F32: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
     static SCRATCH_F64: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
     static SCRATCH_DUAL: RefCell<Vec<Dual<f32, 1>>> = const { RefCell::new(Vec::new()) };
+    static SCRATCH_JACOBIAN: RefCell<Vec<JacobianDual>> = const { RefCell::new(Vec::new()) };
 }
 
-/// Runs `f` on this thread's scratch of type `T`, exactly `n` long.
+/// Runs `f` on this thread's scratch of type `T`, exactly `n` long and
+/// starting on a 32-byte boundary (8-lane rows unaligned measured 2× slower).
 fn with_scratch<T: Real, R>(
     key: &'static LocalKey<RefCell<Vec<T>>>,
     n: usize,
@@ -25,10 +28,10 @@ fn with_scratch<T: Real, R>(
 ) -> R {
     key.with(|cell| {
         let mut buf = cell.borrow_mut();
-        if buf.len() < n {
-            buf.resize(n, T::zero());
+        if buf.len() < n + PAD {
+            buf.resize(n + PAD, T::zero());
         }
-        f(&mut buf[..n])
+        f(&mut align_start(&mut buf)[..n])
     })
 }
 
@@ -78,7 +81,7 @@ impl Deployed {
         let d = self.dim();
         let mut j = vec![0.0f32; d * d];
         let n = self.model.jacobian_scratch_len();
-        with_scratch(&SCRATCH_DUAL, n, |s| {
+        with_scratch(&SCRATCH_JACOBIAN, n, |s| {
             sized(self.model.jacobian(x, &mut j, s))
         });
         j

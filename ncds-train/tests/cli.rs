@@ -132,7 +132,7 @@ fn train_is_deterministic_and_tools_agree() {
     let rows: Vec<&str> = text.lines().collect();
     assert_eq!(rows[0], "start,t,x1,x2");
     assert_eq!(rows.len(), 1 + 2 * 51);
-    let want = ncds_train::deployed::rollout(m.as_ref(), &[-20.0, 25.0], 0.01, 50);
+    let want = ncds_train::deployed::rollout(&m, &[-20.0, 25.0], 0.01, 50);
     let last: Vec<f64> = rows[102].split(',').map(|s| s.parse().unwrap()).collect();
     assert_eq!(last[0], 1.0);
     assert_eq!(&last[2..], &want[50][..]);

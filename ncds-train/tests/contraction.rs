@@ -27,7 +27,7 @@ fn measured_eigenvalue_of_a_linear_field_is_exact() {
         let lmin = 0.5 * (tr - (tr * tr - 4.0 * det).sqrt());
         let want = -(lmin + s.eps as f64);
         let c = eval::contraction(
-            m.as_ref(),
+            &m,
             &eval::sample_box(&[-100.0, -100.0], &[100.0, 100.0], 7, 0),
         );
         assert!(
@@ -59,7 +59,7 @@ fn expanding_field_is_reported_as_not_contracting() {
     t.params[b3..].copy_from_slice(&[2.0, 0.0, 0.0, 2.0]);
     let m = deployed::load_bytes(&t.to_blob(), "fixture").unwrap();
     let c = eval::contraction(
-        m.as_ref(),
+        &m,
         &eval::sample_box(&[-100.0, -100.0], &[100.0, 100.0], 5, 0),
     );
     assert!((c.max_eig - 2.0).abs() < 1e-5, "{}", c.max_eig);

@@ -39,7 +39,7 @@ fn a_4d_stacked_model_trains_and_converges() {
     };
     let t = train::train(&spec, &ds, &cfg);
     let m = deployed::load_bytes(&t.to_blob(), "LASA-4D").unwrap();
-    let r = eval::evaluate(m.as_ref(), &data::preprocess(&raw, 1));
+    let r = eval::evaluate(&m, &data::preprocess(&raw, 1));
     eprintln!(
         "LASA-4D (Angle,Sine): trained {:.1} s, DTWD/pt {:.3} mm, after 3T {:.4} mm, max dV/dt/V {:?}",
         t.seconds, r.dtwd_point_mean, r.dist_after_3t_max, r.v_rate_max

@@ -44,7 +44,7 @@ fn exact_lyapunov_rate_obeys_the_theorem() {
     for seed in 0..4 {
         let spec = common::spec(ModelKind::Metric, 2);
         let m = load_bytes(&common::random_model(&spec, seed).to_blob(), "metric").unwrap();
-        let rate = lyapunov_rate_max(m.as_ref(), &common::points(2, 200, seed + 50));
+        let rate = lyapunov_rate_max(&m, &common::points(2, 200, seed + 50));
         let bound = -2.0 * spec.eps as f64;
         assert!(rate <= 0.99 * bound, "seed {seed}: {rate} vs {bound}");
     }

@@ -31,7 +31,7 @@ fn a_contracting_linear_field_shrinks_every_pair_monotonically() {
     let mut spec = common::spec(ModelKind::Anchored, 2);
     spec.field = FieldKind::Linear;
     let m = load_bytes(&common::random_model(&spec, 2).to_blob(), "linear").unwrap();
-    let (marks, monotone) = nearby_rollouts(m.as_ref(), &dataset(), 1.0);
+    let (marks, monotone) = nearby_rollouts(&m, &dataset(), 1.0);
     assert!(monotone, "{marks:?}");
     assert!(
         (marks[0].1 - 1.0).abs() < 1e-9 && marks[4].1 < 0.5,
@@ -47,7 +47,7 @@ fn an_unconstrained_field_is_not_reported_as_contracting() {
     // Several seeds: at least one random unconstrained field must expand somewhere.
     let seen = (0..6).any(|seed| {
         let m = load_bytes(&common::random_model(&spec, seed).to_blob(), "free").unwrap();
-        !nearby_rollouts(m.as_ref(), &dataset(), 1.0).1
+        !nearby_rollouts(&m, &dataset(), 1.0).1
     });
     assert!(seen);
 }
