@@ -38,7 +38,10 @@ fn round_trip_preserves_header_and_weights() {
     );
     assert_eq!(off % 16, 0);
     let m = parse2(a.as_bytes()).unwrap();
-    assert!(m.velocity(&[30.0, 5.0]).iter().all(|v| v.is_finite()));
+    let mut v = [0.0f32; 2];
+    let mut scratch = vec![0.0f32; m.scratch_len::<f32>()];
+    m.velocity(&[30.0f32, 5.0], &mut v, &mut scratch).unwrap();
+    assert!(v.iter().all(|v| v.is_finite()));
 }
 
 #[test]

@@ -53,7 +53,7 @@ fn f_and_jacobian_fit_the_stated_stack() {
                 };
                 let blob = random_model(&s, 1).to_blob();
                 let m: &'static Deployed =
-                    Box::leak(deployed::load_bytes(&blob, "fixture").unwrap());
+                    Box::leak(Box::new(deployed::load_bytes(&blob, "fixture").unwrap()));
                 on_stack(F_STACK, m, false);
                 on_stack(JACOBIAN_STACK, m, true);
             }

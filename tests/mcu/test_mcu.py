@@ -36,11 +36,13 @@ def out(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("mcu")
 
 
-def make_trace(model: Path, shape: str, out: Path, name: str, faults: bool, fd: bool = False, starts: int = 2):
+def make_trace(model: Path, shape: str, out: Path, name: str, faults: bool, fd: bool = False, starts: int = 2,
+               starts_csv: Path | None = None):
     dbc = out / f"{name}.dbc"
     run(BIN / "firmware-sim", "dbc", "--image", model, "--base-id", BASE, *(["--fd"] if fd else []), "-o", dbc)
     ref = out / f"{name}-rollout.csv"
-    run(BIN / "ncds-train", "rollout", model, "--lasa", shape, "--steps", "150", "-o", ref)
+    source = ["--starts", starts_csv] if starts_csv else ["--lasa", shape]
+    run(BIN / "ncds-train", "rollout", model, *source, "--steps", "150", "-o", ref)
     trace = out / f"{name}.log"
     run(sys.executable, REPO / "tests/mcu/make_trace.py", "--dbc", dbc, "--reference", ref,
         "--starts", starts, "--steps", 150, *(["--faults"] if faults else []), "-o", trace)
@@ -124,6 +126,21 @@ def test_8d_model_on_the_mcu(out):
     assert "dim 8" in r_mcu.stdout
     assert sim.read_bytes() == mcu.read_bytes()
     assert len(_velocities(mcu, 8, 8, fd=False)) == 150
+
+
+@pytest.mark.parametrize("fd", [False, True], ids=["classic", "fd"])
+def test_5d_model_on_the_same_image(out, fd):
+    # No build serves one dimension: the image that ran the 2-D and 8-D
+    # models reads D = 5 from this blob's header.
+    model = HIL / "fixture-5d.ncds"
+    name = f"five-{'fd' if fd else 'classic'}"
+    trace = make_trace(model, "", out, name, faults=False, fd=fd, starts=1,
+                       starts_csv=HIL / "starts-5d.csv")
+    r_sim, r_mcu, sim, mcu = both(model, trace, out, name, fd=fd)
+    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
+    assert "dim 5" in r_mcu.stdout
+    assert sim.read_bytes() == mcu.read_bytes()
+    assert len(_velocities(mcu, 5, 5 if not fd else 1, fd=fd)) == 150
 
 
 @pytest.mark.parametrize("defect", ["payload-crc", "missing"])
