@@ -490,7 +490,8 @@ fn run(cli: Cli) -> Result<()> {
             let h = Blob::parse_header(&bytes)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", model.display()))?;
             // Validate the whole blob (payload CRC, weights), not just the header.
-            deployed::load_bytes(&bytes, &model.display().to_string())?;
+            let loaded = deployed::load_bytes(&bytes, &model.display().to_string())?;
+            let m = loaded.model();
             let (a, b, c) = h.section_lens();
             let mut s = String::new();
             writeln!(
@@ -547,6 +548,12 @@ fn run(cli: Cli) -> Result<()> {
                 h.payload_len
             )?;
             writeln!(s, "payload crc32   {:#010x}", h.payload_crc)?;
+            writeln!(
+                s,
+                "scratch         {} f32 with 8 lanes, {} with 1 (f32 working memory of one f(x))",
+                m.scratch_len_lanes(8),
+                m.scratch_len_lanes(1)
+            )?;
             writeln!(
                 s,
                 "training        source {}, seed {}, epochs {}, loss {:.4e}",
