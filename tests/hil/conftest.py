@@ -28,20 +28,28 @@ def pytest_configure(config):
         raise pytest.UsageError("the HIL suite needs vcan0: run it through tests/hil/run")
 
 
+def env_file(var: str) -> Path:
+    """The existing file the environment variable `var` names (tests/hil/run sets them)."""
+    path = os.environ.get(var)
+    if not path or not Path(path).is_file():
+        raise pytest.UsageError(f"{var} must name an existing file (got {path!r})")
+    return Path(path).resolve()
+
+
 @pytest.fixture(scope="session")
 def model() -> Path:
-    path = os.environ.get("NCDS_HIL_MODEL")
-    if not path or not Path(path).is_file():
-        raise pytest.UsageError(f"NCDS_HIL_MODEL must name a trained model (got {path!r})")
-    return Path(path).resolve()
+    return env_file("NCDS_HIL_MODEL")
 
 
 @pytest.fixture(scope="session")
 def load_model() -> Path:
-    path = os.environ.get("NCDS_HIL_LOAD_MODEL")
-    if not path or not Path(path).is_file():
-        raise pytest.UsageError(f"NCDS_HIL_LOAD_MODEL must name a trained model (got {path!r})")
-    return Path(path).resolve()
+    return env_file("NCDS_HIL_LOAD_MODEL")
+
+
+@pytest.fixture(scope="session")
+def model_5d() -> Path:
+    """A 5-D model (tests/make_demos.py data): a dimension no LASA set has."""
+    return env_file("NCDS_HIL_MODEL_5D")
 
 
 @pytest.fixture(scope="session")

@@ -8,19 +8,10 @@ from __future__ import annotations
 import math
 import os
 import subprocess
-from pathlib import Path
 
 import pytest
 
 from ncds_can import Client, closed_loop, read_rollout
-
-
-@pytest.fixture(scope="session")
-def model_5d() -> Path:
-    path = os.environ.get("NCDS_HIL_MODEL_5D")
-    if not path or not Path(path).is_file():
-        raise pytest.UsageError(f"NCDS_HIL_MODEL_5D must name a trained 5-D model (got {path!r})")
-    return Path(path).resolve()
 
 
 @pytest.mark.parametrize("fd", [False, True], ids=["classic", "fd"])
