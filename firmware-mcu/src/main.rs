@@ -145,8 +145,8 @@ fn main() -> ! {
                 policy.model_id(),
                 policy.model().header().kind.name(),
                 policy.dim(),
-                policy.model().scratch_len::<f32>().min(SCRATCH_LEN),
-                policy.model().lanes_for::<f32>(SCRATCH_LEN).unwrap_or(0),
+                policy.scratch_used(),
+                policy.lanes(),
             );
             let policy = run_trace(cfg, Ok(policy), &args);
             report_stack(&stack);

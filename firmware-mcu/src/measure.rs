@@ -135,7 +135,10 @@ fn report(what: &str, samples: &mut [u32], ipt: f32) {
 }
 
 /// Measures `f(x)` and a whole control step (frames in → answer frames
-/// queued) at states spread over the model's bounds.
+/// queued) at states spread over the model's bounds. Never inlined: its
+/// frame (states sized for the largest dimension, a second controller) would
+/// otherwise join `main`'s and count against the whole run's stack.
+#[inline(never)]
 pub fn control_step<P: Policy>(
     mut policy: P,
     cfg: Config,

@@ -56,8 +56,7 @@ fn main() {
     let bytes = AlignedBytes::new(&raw);
     for bus in [Bus::Classic, Bus::Fd] {
         let model = Model::from_blob(bytes.as_bytes()).expect("valid blob");
-        let scratch = vec![0.0f32; model.scratch_len::<f32>() + ncds_embedded::scratch::PAD];
-        let t = bench(ModelPolicy::new(model, scratch).expect("scratch"), bus);
+        let t = bench(ModelPolicy::on_heap(model).expect("scratch"), bus);
         let q = |f: f64| t[((t.len() - 1) as f64 * f) as usize];
         println!(
             "{bus:?}: control step (frames in, f(x), frames out, one loop period) median {:.1} us, p99 {:.1} us, max {:.1} us",

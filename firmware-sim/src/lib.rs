@@ -5,7 +5,7 @@
 //!
 //! - [`controller`]: the protocol state machine (no I/O, no heap).
 //! - [`runner`]: the fixed-rate loop around it.
-//! - [`policy`]: the model behind a small trait, dispatched on dimension.
+//! - [`policy`]: the model behind a small trait, with the scratch it runs on.
 //! - [`loopback`]: an in-memory bus implementing the traits, for tests.
 //! - [`trace`], [`replay`]: candump logs and the lock-step replay on them.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]

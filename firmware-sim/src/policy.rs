@@ -38,6 +38,8 @@ pub trait Policy {
 pub struct ModelPolicy<'m, S> {
     model: Model<'m>,
     scratch: S,
+    /// Node batch width the scratch allows (8, 4 or 1).
+    lanes: usize,
 }
 
 impl<'m, S: AsMut<[f32]>> ModelPolicy<'m, S> {
@@ -51,13 +53,39 @@ impl<'m, S: AsMut<[f32]>> ModelPolicy<'m, S> {
     /// enough once its start is aligned ([`align_start`]: give it
     /// [`PAD`](ncds_embedded::scratch::PAD) scalars more than the model needs).
     pub fn new(model: Model<'m>, mut scratch: S) -> Result<Self, BlobError> {
-        model.check_capacity(align_start(scratch.as_mut()).len())?;
-        Ok(Self { model, scratch })
+        let available = align_start(scratch.as_mut()).len();
+        model.check_capacity(available)?;
+        let lanes = model.lanes_for::<f32>(available).unwrap_or(1);
+        Ok(Self {
+            model,
+            scratch,
+            lanes,
+        })
     }
 
     /// The model.
     pub fn model(&self) -> &Model<'m> {
         &self.model
+    }
+
+    /// Quadrature nodes per network evaluation with this scratch (8, 4 or 1).
+    pub fn lanes(&self) -> usize {
+        self.lanes
+    }
+
+    /// Scratch scalars one evaluation uses at [`Self::lanes`].
+    pub fn scratch_used(&self) -> usize {
+        self.model.scratch_len_lanes(self.lanes)
+    }
+}
+
+#[cfg(feature = "std")]
+impl<'m> ModelPolicy<'m, Vec<f32>> {
+    /// The model on a heap scratch sized for its widest node batch (plus
+    /// the [`PAD`](ncds_embedded::scratch::PAD) scalars alignment may skip).
+    pub fn on_heap(model: Model<'m>) -> Result<Self, BlobError> {
+        let scratch = vec![0.0f32; model.scratch_len::<f32>() + ncds_embedded::scratch::PAD];
+        Self::new(model, scratch)
     }
 }
 

@@ -115,10 +115,7 @@ fn boot<B: Booted>(image: &Path, next: &mut B) -> B::Out {
         }
     };
     let bytes = AlignedBytes::new(&raw);
-    let loaded = Model::from_blob(bytes.as_bytes()).and_then(|model| {
-        let scratch = vec![0.0f32; model.scratch_len::<f32>() + ncds_embedded::scratch::PAD];
-        ModelPolicy::new(model, scratch)
-    });
+    let loaded = Model::from_blob(bytes.as_bytes()).and_then(ModelPolicy::on_heap);
     match loaded {
         Ok(policy) => {
             eprintln!(

@@ -312,13 +312,10 @@ fn accumulate_blocks<T: Real, const NB: usize, const B: usize>(
         let mut acc = [[T::zero(); NB]; B];
         acc.copy_from_slice(out);
         for (col, xj) in w.chunks_exact(n).zip(x) {
-            let Some(c) = col[start..].first_chunk::<B>() else {
-                break;
-            };
-            let xv: [T; NB] = *xj;
-            for (a, &ck) in acc.iter_mut().zip(c) {
-                for (al, &xl) in a.iter_mut().zip(&xv) {
-                    *al += xl.scale(ck);
+            let c = &col[start..start + B];
+            for k in 0..B {
+                for l in 0..NB {
+                    acc[k][l] += xj[l].scale(c[k]);
                 }
             }
         }

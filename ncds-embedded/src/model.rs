@@ -196,16 +196,16 @@ impl<'a> Model<'a> {
     /// scratch scalars: the widest of [`LANES`] that fits (`1` for scalars
     /// that do not batch), or the error a too-small scratch is.
     pub fn lanes_for<T: Real>(&self, available: usize) -> Result<usize, EvalError> {
-        let candidates: &[usize] = if T::BATCH_NODES { &[0, 1, 2] } else { &[2] };
-        for &i in candidates {
-            if available >= self.need[i] {
-                return Ok(LANES[i]);
-            }
-        }
-        Err(EvalError::Scratch {
-            needed: self.need[2],
-            found: available,
-        })
+        LANES
+            .into_iter()
+            .zip(self.need)
+            .filter(|&(lanes, _)| T::BATCH_NODES || lanes == 1)
+            .find(|&(_, need)| available >= need)
+            .map(|(lanes, _)| lanes)
+            .ok_or(EvalError::Scratch {
+                needed: self.need[2],
+                found: available,
+            })
     }
 
     /// Checks that the scratch of a build's capacity (`available` scalars of

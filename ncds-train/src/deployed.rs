@@ -41,10 +41,12 @@ pub struct Deployed {
     model: Model<'static>,
 }
 
-/// The slices here are sized from the model, so the core cannot refuse them.
+/// The scratch and outputs here are sized from the model, so the core can
+/// refuse only a state of the wrong length: a caller's bug (the commands
+/// check their inputs' dimension first).
 fn sized(r: Result<(), EvalError>) {
     if let Err(e) = r {
-        unreachable!("scratch and slices are sized from the model: {e}");
+        panic!("deployed model called with a state of the wrong length: {e}");
     }
 }
 
