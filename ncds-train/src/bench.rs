@@ -72,7 +72,7 @@ pub fn run(model: &std::path::Path, json: Option<&std::path::Path>) -> Result<()
     );
     println!("f(x)      f64 path:   median {:.0} ns", f64_med);
     if let Some(p) = json {
-        crate::train::write_atomic(p, serde_json::to_string_pretty(&out)?.as_bytes())?;
+        ncds_output::write_atomic(p, serde_json::to_string_pretty(&out)?.as_bytes())?;
     }
     Ok(())
 }

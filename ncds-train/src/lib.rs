@@ -8,6 +8,7 @@
 #![allow(clippy::op_ref)]
 
 pub mod bench;
+pub mod cli;
 pub mod data;
 pub mod deployed;
 pub mod eval;

@@ -5,7 +5,7 @@
 //! the same weights; the convergence proofs hold for every Q (positive
 //! weights), so only accuracy changes.
 
-use anyhow::{anyhow, Result};
+use anyhow::Result;
 use ncds_embedded::blob::{encode, Blob};
 use serde::Serialize;
 
@@ -33,13 +33,10 @@ pub struct Row {
 }
 
 fn with_nodes(bytes: &[u8], q: u8) -> Result<Deployed> {
-    let mut header = Blob::parse_header(bytes).map_err(|e| anyhow!("{e}"))?;
-    let weights = Blob::parse(bytes)
-        .map_err(|e| anyhow!("{e}"))?
-        .weights
-        .to_vec();
+    let mut header = Blob::parse_header(bytes)?;
+    let weights = Blob::parse(bytes)?.weights.to_vec();
     header.quadrature = q;
-    let blob = encode(header, &weights).map_err(|e| anyhow!("{e:?}"))?;
+    let blob = encode(header, &weights)?;
     load_bytes(&blob, &format!("Q = {q}"))
 }
 

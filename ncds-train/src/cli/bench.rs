@@ -1,0 +1,17 @@
+//! `ncds-train bench`: batch-1 timings of the deployed model.
+
+use anyhow::Result;
+use std::path::PathBuf;
+
+/// The arguments of `bench`.
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    model: PathBuf,
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// Times `f(x)`, the Jacobian and the `f64` path; see [`crate::bench`].
+pub fn run(a: BenchArgs) -> Result<()> {
+    crate::bench::run(&a.model, a.json.as_deref())
+}

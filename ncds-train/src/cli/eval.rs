@@ -1,0 +1,104 @@
+//! `ncds-train eval`: the metrics of a model against LASA demonstrations.
+
+use super::demo_args::LasaSet;
+use crate::{deployed, eval};
+use anyhow::Result;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// The arguments of `eval`.
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    model: PathBuf,
+    #[command(flatten)]
+    demos: LasaSet,
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// Prints the metrics table (and writes the report as JSON).
+pub fn run(a: EvalArgs) -> Result<()> {
+    let m = deployed::load(&a.model)?;
+    let ds = a.demos.load(m.dim())?;
+    let r = eval::evaluate(&m, &ds);
+    print!("{}", eval_table(&r));
+    if let Some(p) = &a.json {
+        ncds_output::write_atomic(p, serde_json::to_string_pretty(&r)?.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// The metrics as the terminal shows them.
+fn eval_table(r: &eval::Report) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "model kind                     {}", r.kind);
+    let _ = writeln!(s, "data                           {}", r.source);
+    let _ = writeln!(
+        s,
+        "DTWD (paper, sum)              {:.1} ± {:.1} mm  ({} points per trajectory)",
+        r.dtwd_mean, r.dtwd_std, r.dtwd_points
+    );
+    let _ = writeln!(
+        s,
+        "DTWD (per-point mean)          {:.3} ± {:.3} mm",
+        r.dtwd_point_mean, r.dtwd_point_std
+    );
+    let _ = writeln!(
+        s,
+        "distance to target at demo end {:.3} mm (mean over demos)",
+        r.final_dist_mean
+    );
+    let _ = writeln!(
+        s,
+        "distance after 3x duration     {:.4} mm (max over demo, random and corner starts)",
+        r.dist_after_3t_max
+    );
+    let _ = writeln!(
+        s,
+        "  the same at 1 ms steps        {:.4} mm (the firmware's 1 kHz loop)",
+        r.dist_after_3t_max_1ms
+    );
+    let _ = writeln!(
+        s,
+        "|f(target)|                    {:.3e} mm/s",
+        r.f_at_target
+    );
+    let _ = writeln!(
+        s,
+        "contraction, margin box        max eig sym(J) {:+.3} 1/s, {:.1} % of {} points >= 0",
+        r.contraction_box.max_eig,
+        100.0 * r.contraction_box.frac_nonneg,
+        r.contraction_box.points
+    );
+    let _ = writeln!(
+        s,
+        "contraction, on demos          max eig sym(J) {:+.3} 1/s, {:.1} % of {} points >= 0",
+        r.contraction_demos.max_eig,
+        100.0 * r.contraction_demos.frac_nonneg,
+        r.contraction_demos.points
+    );
+    if let Some(v) = r.v_rate_max {
+        let _ = writeln!(
+            s,
+            "dV/dt / V                      max {v:+.3} 1/s on grid and demos (theorem: <= -2 eps)"
+        );
+    }
+    if let Some(v) = r.v_max_increase {
+        let _ = writeln!(
+            s,
+            "V = |psi(x)-psi(x*)|^2          largest step change {v:+.3e} (<= 0: decreasing)"
+        );
+    }
+    let marks: Vec<String> = r
+        .nearby_mean_dist
+        .iter()
+        .map(|(t, d)| format!("{d:.3} @ {t:.1} s"))
+        .collect();
+    let _ = writeln!(
+        s,
+        "nearby rollouts (1 mm apart)   mean distance {}; decreasing at every step: {}",
+        marks.join(", "),
+        if r.nearby_monotone { "yes" } else { "no" }
+    );
+    s
+}

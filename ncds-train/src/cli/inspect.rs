@@ -1,0 +1,112 @@
+//! `ncds-train inspect`: what a blob holds and what its kind guarantees.
+
+use crate::deployed;
+use anyhow::{Context, Result};
+use ncds_embedded::blob::{Blob, FieldKind, Header, ModelKind, FORMAT_VERSION};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// The arguments of `inspect`.
+#[derive(clap::Args)]
+pub struct InspectArgs {
+    model: PathBuf,
+}
+
+/// Validates the whole blob (payload CRC, weights) and prints its report.
+pub fn run(a: InspectArgs) -> Result<()> {
+    let name = a.model.display().to_string();
+    let bytes = std::fs::read(&a.model).with_context(|| format!("{name}: cannot read"))?;
+    let header = Blob::parse_header(&bytes).with_context(|| name.clone())?;
+    let loaded = deployed::load_bytes(&bytes, &name)?;
+    let m = loaded.model();
+    let scratch = (m.scratch_len_lanes(8), m.scratch_len_lanes(1));
+    print!("{}", report(&name, bytes.len(), &header, scratch)?);
+    Ok(())
+}
+
+/// The report of a blob of `len` bytes named `name`; `scratch` is its f32
+/// working memory with 8 and with 1 quadrature lanes.
+pub fn report(
+    name: &str,
+    len: usize,
+    h: &Header,
+    scratch: (usize, usize),
+) -> Result<String, std::fmt::Error> {
+    let mut s = String::new();
+    writeln!(s, "file            {name} ({len} bytes)")?;
+    writeln!(s, "format          NCDS v{FORMAT_VERSION}")?;
+    writeln!(s, "kind            {}", h.kind.name())?;
+    writeln!(s, "dim             {}", h.dim)?;
+    writeln!(
+        s,
+        "field           {:?}, hidden {}, activation {}",
+        h.field,
+        h.hidden,
+        h.activation.name()
+    )?;
+    writeln!(
+        s,
+        "jacobian form   eps {} 1/s, skew {}, unconstrained {}",
+        h.eps, h.skew, h.unconstrained
+    )?;
+    writeln!(s, "quadrature      Gauss-Legendre, {} nodes", h.quadrature)?;
+    match h.flow {
+        Some(f) => writeln!(
+            s,
+            "flow            {} affine couplings, hidden {}, |log-scale| <= {}",
+            f.layers, f.hidden, f.max_log_scale
+        )?,
+        None => writeln!(s, "flow            none")?,
+    }
+    writeln!(
+        s,
+        "normalization   x_model = (x - {:?}) / {}",
+        h.shift.as_slice(),
+        h.scale
+    )?;
+    writeln!(s, "target          {:?} {}", h.shift.as_slice(), h.unit)?;
+    writeln!(
+        s,
+        "bounds          {:?} .. {:?}",
+        h.bounds_lo.as_slice(),
+        h.bounds_hi.as_slice()
+    )?;
+    let (a, b, c) = h.section_lens();
+    writeln!(
+        s,
+        "weights         {} f32 (field {a}, extras {b}, flow {c}), {} bytes",
+        a + b + c,
+        h.payload_len
+    )?;
+    writeln!(s, "payload crc32   {:#010x}", h.payload_crc)?;
+    writeln!(
+        s,
+        "scratch         {} f32 with 8 lanes, {} with 1 (f32 working memory of one f(x))",
+        scratch.0, scratch.1
+    )?;
+    writeln!(
+        s,
+        "training        source {}, seed {}, epochs {}, loss {:.4e}",
+        h.meta.source, h.meta.seed, h.meta.epochs, h.meta.loss
+    )?;
+    writeln!(s, "guarantee       {}", guarantee(h))?;
+    Ok(s)
+}
+
+/// What the blob's kind guarantees, in one line.
+fn guarantee(h: &Header) -> &'static str {
+    match (h.kind, h.field, h.unconstrained) {
+        (_, _, true) => "none (unconstrained ablation)",
+        (ModelKind::Ncds, _, _) => "none (the paper's model: f(target) != 0 in general)",
+        (ModelKind::Anchored, FieldKind::Linear, _) => {
+            "contraction (identity metric) and convergence to the target"
+        }
+        (ModelKind::Anchored, _, _) => "global exponential convergence to the target at rate eps",
+        (ModelKind::Metric, FieldKind::Linear, _) => {
+            "contraction in the metric J_psi^T J_psi, convergence to the target"
+        }
+        (ModelKind::Metric, _, _) => {
+            "global convergence to the target: |psi(x) - psi(x*)| strictly decreasing"
+        }
+    }
+}

@@ -1,0 +1,59 @@
+//! `ncds-train rollout`: trajectories of the deployed f32 model.
+
+use super::demo_args::lasa_for_model;
+use super::tables::{columns, number, read_states, write_csv};
+use crate::deployed::{self, rollout};
+use anyhow::{bail, Result};
+use std::path::PathBuf;
+
+/// The arguments of `rollout`.
+#[derive(clap::Args)]
+pub struct RolloutArgs {
+    model: PathBuf,
+    /// Start states, CSV with header `x1..xD`.
+    #[arg(long, conflicts_with = "lasa")]
+    starts: Option<PathBuf>,
+    /// Roll out from each demo start of this LASA shape.
+    #[arg(long)]
+    lasa: Option<String>,
+    #[arg(long)]
+    lasa_dir: Option<PathBuf>,
+    /// Step (s).
+    #[arg(long, default_value_t = 0.02)]
+    dt: f64,
+    /// Steps (default: 3× the longest demo for --lasa, else 500).
+    #[arg(long)]
+    steps: Option<usize>,
+    #[arg(short = 'o', long = "output")]
+    output: PathBuf,
+}
+
+/// Explicit Euler from every start; writes `start,t,x1..xD`.
+pub fn run(a: RolloutArgs) -> Result<()> {
+    if !(a.dt.is_finite() && a.dt > 0.0) {
+        bail!("--dt must be a positive number of seconds");
+    }
+    let m = deployed::load(&a.model)?;
+    let d = m.dim();
+    let (starts, default_steps) = match (&a.starts, &a.lasa) {
+        (Some(p), None) => (read_states(p, d)?, 500),
+        (None, Some(names)) => {
+            let ds = lasa_for_model(names, a.lasa_dir.as_deref(), d)?;
+            let n = (3.0 * ds.longest_duration() / a.dt).ceil() as usize;
+            (ds.demos.iter().map(|x| x.x[0].clone()).collect(), n)
+        }
+        _ => bail!("give exactly one of --starts CSV or --lasa NAME"),
+    };
+    let steps = a.steps.unwrap_or(default_steps);
+    let mut header = vec!["start".to_string(), "t".to_string()];
+    header.extend(columns("x", d));
+    let mut rows = Vec::new();
+    for (i, s) in starts.iter().enumerate() {
+        for (k, x) in rollout(&m, s, a.dt, steps).iter().enumerate() {
+            let mut r = vec![i.to_string(), number(k as f64 * a.dt)];
+            r.extend(x.iter().map(|&v| number(v)));
+            rows.push(r);
+        }
+    }
+    write_csv(&a.output, &header, rows.into_iter())
+}

@@ -1,0 +1,230 @@
+//! `ncds-train train`: fit a model to demonstrations and write its blob.
+
+use super::demo_args::TrainingData;
+use crate::data;
+use crate::deployed;
+use crate::spec::{self, ModelSpec};
+use crate::train::{self, Augment, Loss, RestartScore, TrainConfig};
+use anyhow::{bail, Context, Result};
+use clap::ValueEnum;
+use ncds_embedded::blob::{FieldKind, ModelKind};
+use ncds_embedded::Activation;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, ValueEnum)]
+enum KindArg {
+    Metric,
+    Ncds,
+    Anchored,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ActivationArg {
+    Tanh,
+    Softplus,
+    Sigmoid,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FieldArg {
+    Network,
+    Linear,
+}
+
+/// The arguments of `train`.
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    #[command(flatten)]
+    data: TrainingData,
+    /// Output blob.
+    #[arg(short = 'o', long = "output")]
+    output: PathBuf,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Hidden width of the Jacobian network.
+    #[arg(long, default_value_t = spec::DEFAULT_HIDDEN)]
+    hidden: usize,
+    /// Gauss–Legendre nodes.
+    #[arg(long, default_value_t = spec::DEFAULT_QUADRATURE)]
+    quadrature: usize,
+    /// Passes over the data [default: 200 for metric, 300 for ncds and anchored].
+    #[arg(long)]
+    epochs: Option<usize>,
+    #[arg(long, value_enum, default_value = "metric")]
+    kind: KindArg,
+    /// Add the skew-symmetric part to Ĵ.
+    #[arg(long, overrides_with = "no_skew")]
+    skew: bool,
+    /// No skew-symmetric part (the default).
+    #[arg(long)]
+    no_skew: bool,
+    /// Use the network output as Ĵ (ablation; no guarantee).
+    #[arg(long)]
+    unconstrained: bool,
+    #[arg(long, value_enum, default_value = "tanh")]
+    activation: ActivationArg,
+    /// Field of the metric kind: network (default) or linear (contracting in the metric J_ψᵀJ_ψ).
+    #[arg(long, value_enum, default_value = "network")]
+    field: FieldArg,
+    /// Contraction floor ε, 1/s in model coordinates.
+    #[arg(long)]
+    eps: Option<f32>,
+    /// Coupling layers of the metric kind's flow.
+    #[arg(long, default_value_t = spec::DEFAULT_FLOW_LAYERS)]
+    flow_layers: usize,
+    /// Width of each coupling conditioner.
+    #[arg(long, default_value_t = spec::DEFAULT_FLOW_HIDDEN)]
+    flow_hidden: usize,
+    /// Bound on each coupling log-scale.
+    #[arg(long, default_value_t = spec::DEFAULT_MAX_LOG_SCALE)]
+    max_log_scale: f32,
+    #[arg(long, default_value_t = 128)]
+    batch: usize,
+    #[arg(long, default_value_t = 5e-3)]
+    lr: f64,
+    /// Restart candidates: each trains --restart-epochs epochs from its own
+    /// initialization, the lowest-loss one continues (1 = no search).
+    #[arg(long, default_value_t = TrainConfig::default().restarts)]
+    restarts: usize,
+    /// Epochs per restart candidate before the best is kept.
+    #[arg(long, default_value_t = TrainConfig::default().restart_epochs)]
+    restart_epochs: usize,
+    /// What ranks restart candidates: their training loss, or the DTWD
+    /// of their rollouts from the training demos' starts.
+    #[arg(long, value_enum, default_value_t = TrainConfig::default().restart_by)]
+    restart_by: RestartScore,
+    /// Rollout windows for the step loss: from each sample, N explicit
+    /// Euler steps at the demo's own time step, compared with the next N
+    /// samples and back-propagated through (1 = the one-step loss).
+    #[arg(long, default_value_t = TrainConfig::default().horizon)]
+    horizon: usize,
+    /// Corrective noise: this many noisy copies of every training pair,
+    /// each moved by a uniform offset of deviation --augment-sigma
+    /// with a velocity that returns at --augment-gain (1/s).
+    /// 0 = the demonstrations alone [default: 1 for metric, 0 for ncds
+    /// and anchored].
+    #[arg(long)]
+    augment_copies: Option<usize>,
+    /// Deviation of the corrective-noise offset in data units (mm for
+    /// LASA) [default: 6 % of the data's normalization scale].
+    #[arg(long)]
+    augment_sigma: Option<f64>,
+    /// Return rate of the corrective noise, 1/s.
+    #[arg(long, default_value_t = train::DEFAULT_AUGMENT.gain)]
+    augment_gain: f64,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+impl TrainArgs {
+    /// Refuses combinations of flags that have no meaning.
+    fn check(&self) -> Result<()> {
+        if self.horizon == 0 || (self.horizon > 1 && self.data.loss != Loss::Step) {
+            bail!("--horizon must be at least 1, and above 1 only with --loss step");
+        }
+        if self.augment_copies.is_some_and(|c| c > 0) && self.horizon > 1 {
+            bail!("--augment-copies needs --horizon 1 (windows follow the demonstrations)");
+        }
+        if self
+            .augment_sigma
+            .is_some_and(|s| !(s.is_finite() && s > 0.0))
+        {
+            bail!("--augment-sigma must be positive");
+        }
+        if !(self.augment_gain.is_finite() && self.augment_gain >= 0.0) {
+            bail!("--augment-gain must be non-negative");
+        }
+        if matches!(self.field, FieldArg::Linear) && matches!(self.kind, KindArg::Ncds) {
+            bail!("--field linear needs --kind metric or anchored");
+        }
+        Ok(())
+    }
+
+    fn kind(&self) -> ModelKind {
+        match self.kind {
+            KindArg::Metric => ModelKind::Metric,
+            KindArg::Ncds => ModelKind::Ncds,
+            KindArg::Anchored => ModelKind::Anchored,
+        }
+    }
+
+    /// The model's structure for data of dimension `dim`.
+    fn spec(&self, dim: usize) -> ModelSpec {
+        let kind = self.kind();
+        ModelSpec {
+            kind,
+            dim,
+            hidden: self.hidden,
+            activation: match self.activation {
+                ActivationArg::Tanh => Activation::Tanh,
+                ActivationArg::Softplus => Activation::Softplus,
+                ActivationArg::Sigmoid => Activation::Sigmoid,
+            },
+            field: match self.field {
+                FieldArg::Network => FieldKind::Network,
+                FieldArg::Linear => FieldKind::Linear,
+            },
+            eps: self.eps.unwrap_or(ModelSpec::defaults(kind, 2).eps),
+            skew: self.skew,
+            unconstrained: self.unconstrained,
+            quadrature: self.quadrature,
+            flow_layers: self.flow_layers,
+            flow_hidden: self.flow_hidden,
+            max_log_scale: self.max_log_scale,
+        }
+    }
+
+    /// The optimizer's settings.
+    fn config(&self) -> TrainConfig {
+        let kind = self.kind();
+        // With --horizon above 1 the trainer uses no noise (windows
+        // follow the demonstrations), so the kind's default is harmless.
+        let copies = self
+            .augment_copies
+            .unwrap_or_else(|| train::default_augment(kind).map_or(0, |a| a.copies));
+        TrainConfig {
+            seed: self.seed,
+            epochs: self.epochs.unwrap_or(train::default_epochs(kind)),
+            batch: self.batch,
+            lr: self.lr,
+            downsample: self.data.downsample,
+            progress: !self.quiet,
+            loss: self.data.loss,
+            restarts: self.restarts,
+            restart_epochs: self.restart_epochs,
+            restart_by: self.restart_by,
+            horizon: self.horizon,
+            augment: (copies > 0).then_some(Augment {
+                copies,
+                sigma: self.augment_sigma,
+                gain: self.augment_gain,
+            }),
+            ..Default::default()
+        }
+    }
+}
+
+/// Trains, checks that the deployed model loads, and writes the blob.
+pub fn run(a: TrainArgs) -> Result<()> {
+    a.check()?;
+    let ds = data::preprocess(&a.data.raw()?, a.data.downsample);
+    let spec = a.spec(ds.dim());
+    spec.header().validate().context("invalid model settings")?;
+    let trained = train::train(&spec, &ds, &a.config());
+    let blob = trained.to_blob();
+    deployed::load_bytes(&blob, "trained model")?;
+    ncds_output::write_atomic(&a.output, &blob)?;
+    eprintln!(
+        "trained {} on {} ({} demos, {} samples) in {:.1} s, loss {:.3e}; wrote {} ({} bytes)",
+        spec.kind.name(),
+        ds.source,
+        ds.demos.len(),
+        ds.demos.iter().map(|d| d.x.len()).sum::<usize>(),
+        trained.seconds,
+        trained.net.header.meta.loss,
+        a.output.display(),
+        blob.len()
+    );
+    Ok(())
+}
