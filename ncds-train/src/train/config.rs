@@ -1,0 +1,151 @@
+//! Training settings and their defaults per model kind.
+
+use ncds_embedded::blob::ModelKind;
+
+/// Default epochs of the `ncds` and `anchored` kinds.
+pub const DEFAULT_EPOCHS: usize = 300;
+/// Default epochs of the `metric` kind (the default kind): with the 64-wide
+/// couplings it fits better at 200 epochs than at 300 on the 10-shape table
+/// (docs/results.md), in about two thirds of the time.
+pub const DEFAULT_METRIC_EPOCHS: usize = 200;
+
+/// The default number of epochs for `kind`.
+pub fn default_epochs(kind: ModelKind) -> usize {
+    match kind {
+        ModelKind::Metric => DEFAULT_METRIC_EPOCHS,
+        _ => DEFAULT_EPOCHS,
+    }
+}
+/// Default downsampling factor.
+pub const DEFAULT_DOWNSAMPLE: usize = 4;
+
+/// Training settings.
+#[derive(Clone, Debug)]
+pub struct TrainConfig {
+    /// Seed: same seed, same data, same blob, byte for byte.
+    pub seed: u64,
+    /// Passes over the data.
+    pub epochs: usize,
+    /// Minibatch size.
+    pub batch: usize,
+    /// Peak learning rate (cosine-decayed to 1 % of it).
+    pub lr: f64,
+    /// Gradient-norm clip.
+    pub clip: f64,
+    /// Keep every `downsample`-th sample.
+    pub downsample: usize,
+    /// Show a progress bar.
+    pub progress: bool,
+    /// Which loss.
+    pub loss: Loss,
+    /// Restart candidates (1 = no search): see [`train`](super::train()).
+    pub restarts: usize,
+    /// Epochs each restart candidate trains before the best one is kept.
+    pub restart_epochs: usize,
+    /// What ranks restart candidates.
+    pub restart_by: RestartScore,
+    /// Euler steps per rollout window of the step loss (1 = the one-step
+    /// loss): see [`Net::window_loss_and_grad`](crate::net::Net::window_loss_and_grad).
+    pub horizon: usize,
+    /// Noisy copies of the training pairs with a corrective velocity (see
+    /// [`Augment`]); `None` trains on the demonstrations alone. Not used
+    /// with rollout windows (`horizon` above 1).
+    pub augment: Option<Augment>,
+}
+
+/// Corrective noise: `copies` extra copies of every training pair `(x, v)`,
+/// each `(x + δ, v − gain · δ)` with `δ` uniform of standard deviation
+/// `sigma` (physical units; by default [`DEFAULT_AUGMENT_SIGMA_OF_SCALE`] of
+/// the data's normalization scale) per coordinate. The field learns to return to
+/// the demonstrations at rate `gain` (1/s) from up to ≈ `√3 · sigma` away.
+/// An epoch still draws as many rows as there are demonstration samples.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Augment {
+    /// Noisy copies per pair.
+    pub copies: usize,
+    /// Standard deviation of the offset, physical units (`None`: the
+    /// default share of the data's scale).
+    pub sigma: Option<f64>,
+    /// Return rate toward the demonstration, 1/s.
+    pub gain: f64,
+}
+
+/// The default deviation of the corrective-noise offset, as a share of the
+/// data's normalization scale (the largest coordinate distance of a sample
+/// from the target): 1.7–3 mm on the LASA shapes.
+pub const DEFAULT_AUGMENT_SIGMA_OF_SCALE: f64 = 0.06;
+
+/// What ranks the candidates of a restart search.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum RestartScore {
+    /// The last warm-up epoch's training loss.
+    #[default]
+    Loss,
+    /// The mean per-point DTWD between the training demos and explicit
+    /// Euler rollouts from their starts at their own mean step (`f64`,
+    /// model units): what the one-step loss cannot see.
+    Rollout,
+}
+
+/// The training loss.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Loss {
+    /// `‖x_{t+1} − (x_t + Δt f(x_t))‖² / Δt²`: the paper's one-step loss,
+    /// i.e. the squared error against forward-difference velocities.
+    #[default]
+    Step,
+    /// Velocity MSE against central-difference velocities
+    /// `(x_{t+1} − x_{t−1}) / (t_{t+1} − t_{t−1})` (forward/backward at the ends).
+    Velocity,
+}
+
+impl TrainConfig {
+    /// The defaults for `kind` (the epoch count and the corrective noise
+    /// depend on it).
+    pub fn for_kind(kind: ModelKind) -> Self {
+        Self {
+            epochs: default_epochs(kind),
+            augment: default_augment(kind),
+            ..Self::default()
+        }
+    }
+}
+
+/// The default corrective noise of the default kind: one noisy copy of
+/// every pair, deviation [`DEFAULT_AUGMENT_SIGMA_OF_SCALE`] of the scale,
+/// return rate 2 1/s.
+pub const DEFAULT_AUGMENT: Augment = Augment {
+    copies: 1,
+    sigma: None,
+    gain: 2.0,
+};
+
+/// The default corrective noise for `kind`: [`DEFAULT_AUGMENT`] for
+/// `metric`; none for `ncds` (kept as the paper trains it) and `anchored`.
+pub fn default_augment(kind: ModelKind) -> Option<Augment> {
+    match kind {
+        ModelKind::Metric => Some(DEFAULT_AUGMENT),
+        _ => None,
+    }
+}
+
+impl Default for TrainConfig {
+    /// The defaults of the default kind (`metric`).
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            epochs: DEFAULT_METRIC_EPOCHS,
+            batch: 128,
+            lr: 5e-3,
+            clip: 1.0,
+            downsample: DEFAULT_DOWNSAMPLE,
+            progress: true,
+            loss: Loss::Step,
+            restarts: 1,
+            restart_epochs: 20,
+            restart_by: RestartScore::Loss,
+            horizon: 1,
+            augment: Some(DEFAULT_AUGMENT),
+        }
+    }
+}

@@ -1,0 +1,94 @@
+//! Training: Adam on the velocity loss, both cores, deterministic (same
+//! seed and data, same blob, byte for byte).
+//!
+//! - [`config`](TrainConfig): the settings and their defaults per kind;
+//! - `pairs`: the velocity pairs, rollout windows and noisy copies fitted;
+//! - `objective`: the loss and gradient of one run on them;
+//! - `optimizer` and `candidate`: Adam and one optimization run;
+//! - `restart`: the search over initializations;
+//! - `export`: the header a dataset implies and the blob.
+
+mod candidate;
+mod config;
+mod export;
+mod objective;
+mod optimizer;
+mod pairs;
+mod restart;
+#[cfg(test)]
+mod tests;
+
+pub use config::{
+    default_augment, default_epochs, Augment, Loss, RestartScore, TrainConfig, DEFAULT_AUGMENT,
+    DEFAULT_AUGMENT_SIGMA_OF_SCALE, DEFAULT_DOWNSAMPLE, DEFAULT_EPOCHS, DEFAULT_METRIC_EPOCHS,
+};
+pub use export::dataset_header;
+pub use pairs::{training_pairs, training_windows, Windows};
+
+use crate::data::Dataset;
+use crate::net::Net;
+use crate::spec::ModelSpec;
+use ncds_embedded::blob::TrainMeta;
+use objective::TrainingSet;
+use std::time::Instant;
+
+/// A trained model: header (normalization, bounds, metadata) and `f64` parameters.
+#[derive(Clone, Debug)]
+pub struct Trained {
+    /// The network structure.
+    pub net: Net,
+    /// Best parameters seen.
+    pub params: Vec<f64>,
+    /// Wall time of training (s); not stored in the blob.
+    pub seconds: f64,
+}
+
+/// Trains `spec` on `ds` (already preprocessed).
+///
+/// With `cfg.restarts = K > 1`, K candidates (different initializations and
+/// orders) first train `cfg.restart_epochs` epochs each on the same schedule;
+/// the one with the lowest loss continues to `cfg.epochs`. Those warm-up
+/// epochs count toward the winner's budget, so the search costs
+/// `(K − 1) · restart_epochs` extra epochs.
+pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
+    let start = Instant::now();
+    let ts = TrainingSet::new(spec, ds, cfg);
+    let ob = ts.objective(cfg);
+    let warm = restart::warm_up_epochs(&ob);
+    let bar = progress_bar(cfg, cfg.epochs + (cfg.restarts.max(1) - 1) * warm);
+    let mut run = restart::search(&ts, &ob, &bar);
+    for _ in warm..cfg.epochs {
+        run.epoch(&ob);
+        bar.set_message(format!("{:.3e}", run.last_loss));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let (loss, params) = run.into_kept(&ob);
+    let TrainingSet { mut net, .. } = ts;
+    net.header.meta = TrainMeta {
+        seed: cfg.seed,
+        epochs: cfg.epochs as u32,
+        loss: loss as f32,
+        source: net.header.meta.source.clone(),
+    };
+    Trained {
+        net,
+        params,
+        seconds: start.elapsed().as_secs_f64(),
+    }
+}
+
+/// A bar over `epochs` epochs, or a hidden one without `cfg.progress`.
+fn progress_bar(cfg: &TrainConfig, epochs: usize) -> indicatif::ProgressBar {
+    if !cfg.progress {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(epochs as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} epochs  loss {msg}  eta {eta}",
+        )
+        .expect("template"),
+    );
+    bar
+}

@@ -1,0 +1,198 @@
+//! The objective of one training run: the loss of a parameter vector on
+//! the training set (or a minibatch of it), its gradient, and the rollout
+//! score a restart search can rank by.
+
+use super::config::TrainConfig;
+use super::export::dataset_header;
+use super::pairs::{augmented, model_coords, training_pairs, training_windows, Windows};
+use crate::data::Dataset;
+use crate::net::Net;
+use crate::spec::ModelSpec;
+use ndarray::Array2;
+
+/// What every epoch of a training run works on: the network, the pairs
+/// (or windows) and the schedule.
+pub struct Objective<'a> {
+    /// The network whose parameters are fitted.
+    pub net: &'a Net,
+    x: &'a Array2<f64>,
+    v: &'a Array2<f64>,
+    windows: Option<&'a Windows>,
+    demos: &'a [RolloutDemo],
+    /// Rows drawn per epoch: all of them, or with rollout windows of `L`
+    /// steps one in `L` (a fresh random draw each epoch), so that an epoch
+    /// costs the same number of velocity evaluations either way.
+    pub per_epoch: usize,
+    /// Rows per minibatch.
+    pub batch: usize,
+    /// Optimizer steps of the whole schedule.
+    pub total_steps: usize,
+    /// The settings.
+    pub cfg: &'a TrainConfig,
+}
+
+impl<'a> Objective<'a> {
+    /// Rows per epoch, minibatch size and schedule length for `x` (and
+    /// `windows`, if any) under `cfg`.
+    fn new(
+        net: &'a Net,
+        x: &'a Array2<f64>,
+        v: &'a Array2<f64>,
+        rows_per_epoch: usize,
+        windows: Option<&'a Windows>,
+        demos: &'a [RolloutDemo],
+        cfg: &'a TrainConfig,
+    ) -> Self {
+        // With windows, a minibatch of `batch / L` windows costs what a
+        // one-step minibatch of `batch` rows costs.
+        let steps = windows.map_or(1, |w| w.targets.len());
+        let per_epoch = rows_per_epoch.min(x.nrows()).div_ceil(steps);
+        let batch = (cfg.batch / steps).min(per_epoch).max(2);
+        Self {
+            net,
+            x,
+            v,
+            windows,
+            demos,
+            per_epoch,
+            batch,
+            total_steps: (cfg.epochs * per_epoch.div_ceil(batch)).max(1),
+            cfg,
+        }
+    }
+
+    /// The loss of `p` on the rows `idx` (all rows if `None`), its gradient
+    /// scaled by `weight` added into `grad`.
+    pub fn loss_and_grad(
+        &self,
+        p: &[f64],
+        idx: Option<&[usize]>,
+        weight: f64,
+        grad: &mut [f64],
+    ) -> f64 {
+        let ax = ndarray::Axis(0);
+        match (self.windows, idx) {
+            (None, None) => self
+                .net
+                .loss_and_grad(p, self.x.view(), self.v.view(), weight, grad),
+            (None, Some(idx)) => {
+                let (xb, vb) = (self.x.select(ax, idx), self.v.select(ax, idx));
+                self.net
+                    .loss_and_grad(p, xb.view(), vb.view(), weight, grad)
+            }
+            (Some(w), idx) => {
+                let sel;
+                let w = match idx {
+                    Some(idx) => {
+                        sel = w.select(idx);
+                        &sel
+                    }
+                    None => w,
+                };
+                self.net
+                    .window_loss_and_grad(p, w.x0.view(), &w.targets, w.h.view(), weight, grad)
+            }
+        }
+    }
+
+    /// The score of `p` for [`RestartScore::Rollout`](super::RestartScore::Rollout): the mean over demos
+    /// of the per-point DTWD of a rollout from the demo's start against the
+    /// demo (non-finite ranks last).
+    pub fn rollout_score(&self, p: &[f64]) -> f64 {
+        let d = self.net.dim();
+        let total: f64 = self
+            .demos
+            .iter()
+            .map(|demo| {
+                let mut x = Array2::from_shape_vec((1, d), demo.x[0].clone()).expect("shape");
+                let mut traj = vec![demo.x[0].clone()];
+                for _ in 1..demo.x.len() {
+                    let u = self.net.velocity(p, x.view());
+                    x = x + u * demo.dt;
+                    traj.push(x.row(0).to_vec());
+                }
+                crate::eval::dtwd(&traj, &demo.x).1
+            })
+            .sum();
+        let score = total / self.demos.len().max(1) as f64;
+        if score.is_finite() {
+            score
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// A training demo in model coordinates with its mean step, for
+/// [`RestartScore::Rollout`](super::RestartScore::Rollout).
+struct RolloutDemo {
+    x: Vec<Vec<f64>>,
+    dt: f64,
+}
+
+/// The training data of one run in model coordinates: the network and
+/// everything an [`Objective`] borrows.
+pub struct TrainingSet {
+    /// The network, its header set from the data.
+    pub net: Net,
+    /// Training states, `N × D` (demonstration pairs, then noisy copies).
+    pub x: Array2<f64>,
+    /// Their velocity targets, `N × D`.
+    pub v: Array2<f64>,
+    /// Rows an epoch draws: the demonstration samples (augmented copies
+    /// are drawn from, not added to, an epoch).
+    rows_per_epoch: usize,
+    windows: Option<Windows>,
+    demos: Vec<RolloutDemo>,
+}
+
+impl TrainingSet {
+    /// The objective of `cfg`'s schedule on this data.
+    pub fn objective<'a>(&'a self, cfg: &'a TrainConfig) -> Objective<'a> {
+        Objective::new(
+            &self.net,
+            &self.x,
+            &self.v,
+            self.rows_per_epoch,
+            self.windows.as_ref(),
+            &self.demos,
+            cfg,
+        )
+    }
+
+    /// The network for `spec` on `ds`, its training pairs in model
+    /// coordinates and, for a horizon above one, its rollout windows.
+    pub fn new(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Self {
+        let header = dataset_header(spec, ds);
+        let shift: Vec<f64> = header.shift.iter().map(|&v| v as f64).collect();
+        let scale = header.scale as f64;
+        let (x, v) = training_pairs(ds, scale, &shift, cfg.loss);
+        let rows_per_epoch = x.nrows();
+        // Windows follow the demonstrations: the noise is for the one-step pairs.
+        let (x, v) = match cfg.augment {
+            Some(a) if a.copies > 0 && cfg.horizon <= 1 => augmented(&x, &v, a, scale, cfg.seed),
+            _ => (x, v),
+        };
+        let windows = (cfg.horizon > 1).then(|| training_windows(ds, scale, &shift, cfg.horizon));
+        let demos = ds
+            .demos
+            .iter()
+            .map(|demo| RolloutDemo {
+                x: demo
+                    .x
+                    .iter()
+                    .map(|p| model_coords(p, scale, &shift))
+                    .collect(),
+                dt: demo.mean_step(),
+            })
+            .collect();
+        Self {
+            net: Net::new(header),
+            x,
+            v,
+            rows_per_epoch,
+            windows,
+            demos,
+        }
+    }
+}

@@ -1,0 +1,38 @@
+//! The restart search: several initializations warm up on the same
+//! schedule, the best-ranked one continues.
+
+use super::candidate::{candidate_rng, Candidate};
+use super::objective::{Objective, TrainingSet};
+use indicatif::ProgressBar;
+
+/// Warm-up epochs of each candidate: `cfg.restart_epochs` (at most the
+/// whole schedule) with a search, none without one.
+pub fn warm_up_epochs(ob: &Objective) -> usize {
+    if ob.cfg.restarts > 1 {
+        ob.cfg.restart_epochs.min(ob.cfg.epochs)
+    } else {
+        0
+    }
+}
+
+/// Trains `cfg.restarts` candidates [`warm_up_epochs`] epochs each and
+/// returns the best-ranked one (the first on ties; candidate 0 alone
+/// without a search), ready to continue.
+pub fn search(ts: &TrainingSet, ob: &Objective, bar: &ProgressBar) -> Candidate {
+    let restarts = ob.cfg.restarts.max(1);
+    let warm = warm_up_epochs(ob);
+    (0..restarts)
+        .map(|k| {
+            let mut c = Candidate::new(&ts.net, ts.x.nrows(), candidate_rng(ob.cfg.seed, k));
+            for _ in 0..warm {
+                c.epoch(ob);
+                bar.set_message(format!("{:.3e} (candidate {})", c.last_loss, k + 1));
+                bar.inc(1);
+            }
+            let score = if restarts > 1 { c.rank(ob) } else { 0.0 };
+            (score, c)
+        })
+        .reduce(|a, b| if b.0 < a.0 { b } else { a })
+        .expect("at least one candidate")
+        .1
+}
