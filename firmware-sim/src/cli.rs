@@ -2,7 +2,9 @@
 //! `--can IFACE --image MODEL [--base-id ID] [--rate-hz N] [--timeout-ms N] [--fd]`,
 //! `--replay TRACE -o OUT --image MODEL [...]` and `dbc --image MODEL [--base-id ID] [--fd] -o FILE`.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
+
+use crate::sim::{self, BusSettings};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -47,31 +49,31 @@ fn parse_id(s: &str) -> Result<u16, String> {
 
 /// Arguments of the controller.
 #[derive(Args, Debug)]
-pub struct RunArgs {
+struct RunArgs {
     /// SocketCAN interface (e.g. vcan0, can0).
     #[arg(long = "can", value_name = "IFACE")]
-    pub iface: Option<String>,
+    iface: Option<String>,
     /// The flash image (weight blob).
     #[arg(long, value_name = "MODEL")]
-    pub image: Option<PathBuf>,
+    image: Option<PathBuf>,
     /// Base CAN id (decimal or 0x-hex) of the controller's 8-id block.
     #[arg(long = "base-id", value_parser = parse_id, default_value = "0x100")]
-    pub base_id: u16,
+    base_id: u16,
     /// Loop rate.
     #[arg(long = "rate-hz", default_value_t = 1000)]
-    pub rate_hz: u32,
+    rate_hz: u32,
     /// No valid state for this long → hold with zero velocity.
     #[arg(long = "timeout-ms", default_value_t = 50)]
-    pub timeout_ms: u32,
+    timeout_ms: u32,
     /// Vectors as CAN FD frames (the interface must be FD-capable).
     #[arg(long)]
-    pub fd: bool,
+    fd: bool,
     /// Run the loop lock-step on a candump trace instead of a bus.
     #[arg(long, value_name = "TRACE", conflicts_with = "iface")]
-    pub replay: Option<PathBuf>,
+    replay: Option<PathBuf>,
     /// Where --replay writes the frames the controller sends (candump log).
     #[arg(short = 'o', value_name = "OUT", requires = "replay")]
-    pub out: Option<PathBuf>,
+    out: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -95,8 +97,7 @@ pub fn main() -> i32 {
     let cli = Cli::parse();
     let result = match cli.command {
         Some(Cmd::Dbc(a)) => dbc(&a),
-        None if cli.run.replay.is_some() => crate::sim::replay(&cli.run),
-        None => crate::sim::run(&cli.run),
+        None => controller(&cli.run),
     };
     match result {
         Ok(code) => code,
@@ -107,12 +108,23 @@ pub fn main() -> i32 {
     }
 }
 
-/// Writes `contents` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp~");
-    std::fs::write(&tmp, contents).with_context(|| format!("{}: cannot write", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("{}: cannot rename into place", path.display()))
+/// The controller on a bus or, with `--replay`, on a trace.
+fn controller(a: &RunArgs) -> Result<i32> {
+    let Some(image) = a.image.as_deref() else {
+        bail!("--image MODEL is required");
+    };
+    let settings = BusSettings {
+        base_id: a.base_id,
+        rate_hz: a.rate_hz,
+        timeout_ms: a.timeout_ms,
+        fd: a.fd,
+    };
+    match (&a.replay, &a.out, &a.iface) {
+        (Some(trace), Some(out), _) => sim::replay(trace, out, image, &settings),
+        (Some(_), None, _) => bail!("--replay TRACE needs -o OUT"),
+        (None, _, Some(iface)) => sim::run(iface, image, &settings),
+        (None, _, None) => bail!("--can IFACE is required (or use the `dbc` subcommand)"),
+    }
 }
 
 fn dbc(a: &DbcArgs) -> Result<i32> {
@@ -143,6 +155,6 @@ fn dbc(a: &DbcArgs) -> Result<i32> {
             model_id: header.payload_crc,
         },
     )?;
-    write_atomic(&a.out, text.as_bytes())?;
+    ncds_output::write_atomic(&a.out, text.as_bytes())?;
     Ok(0)
 }

@@ -19,8 +19,6 @@ use ncds_embedded::can::{Bus, StatusReport, ID_BLOCK};
 use ncds_embedded::Model;
 use socketcan::{CanFdSocket, CanFilter, CanSocket, Socket, SocketOptions};
 
-use crate::cli::RunArgs;
-
 /// `std::time::Instant` and `thread::sleep`.
 struct StdClock(Instant);
 
@@ -36,14 +34,32 @@ impl Clock for StdClock {
     }
 }
 
-/// Runs the controller as the command line says; returns the exit code.
-pub fn run(a: &RunArgs) -> Result<i32> {
-    let Some(iface) = a.iface.as_deref() else {
-        bail!("--can IFACE is required (or use the `dbc` subcommand)");
-    };
-    let Some(image) = a.image.as_deref() else {
-        bail!("--image MODEL is required");
-    };
+/// How the controller meets its bus: the options of the command line.
+#[derive(Clone, Copy, Debug)]
+pub struct BusSettings {
+    /// Base id of the controller's 8-id block.
+    pub base_id: u16,
+    /// Loop rate.
+    pub rate_hz: u32,
+    /// No valid state for this long: hold with zero velocity.
+    pub timeout_ms: u32,
+    /// Vectors as CAN FD frames.
+    pub fd: bool,
+}
+
+impl BusSettings {
+    fn bus(&self) -> Bus {
+        if self.fd {
+            Bus::Fd
+        } else {
+            Bus::Classic
+        }
+    }
+}
+
+/// Runs the controller on `iface` with the flash image `image` until
+/// stop or SIGTERM; returns the exit code.
+pub fn run(iface: &str, image: &Path, a: &BusSettings) -> Result<i32> {
     if a.rate_hz == 0 || a.timeout_ms == 0 {
         bail!("--rate-hz and --timeout-ms must be positive");
     }
@@ -55,7 +71,7 @@ pub fn run(a: &RunArgs) -> Result<i32> {
     let cfg = Config {
         period_ns: 1_000_000_000 / a.rate_hz as u64,
         timeout_ns: a.timeout_ms as u64 * 1_000_000,
-        ..Config::new(a.base_id, if a.fd { Bus::Fd } else { Bus::Classic })
+        ..Config::new(a.base_id, a.bus())
     };
     eprintln!(
         "firmware-sim: {iface}, base id {:#x}, {} Hz, timeout {} ms, {}",
@@ -223,14 +239,9 @@ fn summary(r: &StatusReport, s: &ComputeStats) {
 /// Interface name written into replay output lines.
 pub const REPLAY_IFACE: &str = "can0";
 
-/// `--replay TRACE -o OUT`: the loop lock-step on a candump trace.
-pub fn replay(a: &RunArgs) -> Result<i32> {
-    let (Some(trace), Some(out)) = (a.replay.as_deref(), a.out.as_deref()) else {
-        bail!("--replay TRACE needs -o OUT");
-    };
-    let Some(image) = a.image.as_deref() else {
-        bail!("--image MODEL is required");
-    };
+/// `--replay TRACE -o OUT`: the loop lock-step on a candump trace; the
+/// frames it sends are written to `out` as a candump log.
+pub fn replay(trace: &Path, out: &Path, image: &Path, a: &BusSettings) -> Result<i32> {
     let text = std::fs::read_to_string(trace)
         .with_context(|| format!("{}: cannot read", trace.display()))?;
     let mut frames = Vec::new();
@@ -243,7 +254,7 @@ pub fn replay(a: &RunArgs) -> Result<i32> {
     }
     let cfg = Config {
         timeout_ns: a.timeout_ms as u64 * 1_000_000,
-        ..Config::new(a.base_id, if a.fd { Bus::Fd } else { Bus::Classic })
+        ..Config::new(a.base_id, a.bus())
     };
     let mut session = ReplaySession {
         cfg,
@@ -251,7 +262,7 @@ pub fn replay(a: &RunArgs) -> Result<i32> {
         output: String::new(),
     };
     let code = boot(image, &mut session)?;
-    crate::cli::write_atomic(out, session.output.as_bytes())?;
+    ncds_output::write_atomic(out, session.output.as_bytes())?;
     Ok(code)
 }
 
