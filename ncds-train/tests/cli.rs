@@ -326,3 +326,52 @@ fn corrective_noise_trains_deterministically_and_bad_settings_are_errors() {
         assert!(err.contains(names), "{bad:?}: {err}");
     }
 }
+
+#[test]
+fn inspect_prints_the_committed_description_of_the_example_blob() {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../ncds-embedded/tests/data");
+    let got = run_ok(bin().current_dir(&data).args(["inspect", "example.ncds"]));
+    let want = std::fs::read_to_string(data.join("example.inspect.txt")).unwrap();
+    assert_eq!(got, want);
+}
+
+#[test]
+fn outputs_replace_files_whole_and_a_failed_write_leaves_the_old_file() {
+    let csv = tmp("whole.csv");
+    write(&csv, &demo_csv());
+    let blob = tmp("whole.ncds");
+    train_tiny(&csv, &blob, &[]);
+    let before = std::fs::read(&blob).unwrap();
+    // A destination folder that does not exist: the error names it, and
+    // nothing is written anywhere.
+    let missing = tmp("no-such-folder").join("m.ncds");
+    let err =
+        run_err(train_csv(&csv, &missing).args(["--epochs", "1", "--hidden", "8", "--quiet"]));
+    assert!(err.contains("no-such-folder/m.ncds"), "{err}");
+    // Rollout output over an existing file replaces it whole.
+    let starts = tmp("whole-starts.csv");
+    write(&starts, "x1,x2\n30,20\n");
+    let out = tmp("whole-roll.csv");
+    write(&out, "old contents\n");
+    run_ok(
+        bin()
+            .arg("rollout")
+            .arg(&blob)
+            .arg("--starts")
+            .arg(&starts)
+            .args(["--steps", "3", "-o"])
+            .arg(&out),
+    );
+    let rolled = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        rolled.starts_with("start,t,x1,x2\n") && rolled.lines().count() == 5,
+        "{rolled}"
+    );
+    assert_eq!(std::fs::read(&blob).unwrap(), before);
+    let leftovers: Vec<_> = std::fs::read_dir(out.parent().unwrap())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
