@@ -26,6 +26,13 @@ pub struct Config {
     pub status_period_ns: u64,
 }
 
+/// A state whose first part arrived longer ago than this many timeouts is
+/// dropped as incomplete (1 s at the default 50 ms): long enough for any
+/// pause of the host inside a state, short enough that a part of an old
+/// state is never joined with a part of a new one that happens to reuse
+/// its 8-bit `seq`.
+pub const PARTIAL_EXPIRY_TIMEOUTS: u64 = 20;
+
 impl Config {
     /// Defaults of the command line: 1 kHz, 50 ms timeout, 10 Hz status.
     pub fn new(base: u16, bus: Bus) -> Self {
@@ -159,6 +166,8 @@ pub struct Controller<P> {
     commanded_hold: bool,
     stale: bool,
     last_valid_ns: Option<u64>,
+    /// Arrival of the first part of the pending incomplete state.
+    pending_since_ns: Option<u64>,
     last_seq: u8,
     next_status_ns: u64,
     outbox: Deque<OutFrame, OUTBOX>,
@@ -205,6 +214,7 @@ impl<P: Policy> Controller<P> {
             commanded_hold: false,
             stale: false,
             last_valid_ns: None,
+            pending_since_ns: None,
             last_seq: 0,
             next_status_ns: 0,
             outbox: Deque::new(),
@@ -352,6 +362,11 @@ impl<P: Policy> Controller<P> {
         if outcome.abandoned {
             bump(&mut self.report.counters.incomplete_vectors, 1);
         }
+        if outcome.complete.is_some() {
+            self.pending_since_ns = None;
+        } else if outcome.abandoned || self.pending_since_ns.is_none() {
+            self.pending_since_ns = Some(clock.now_ns());
+        }
         if let Some(seq) = outcome.complete {
             let gaps = self.seqs.observe(seq);
             bump(&mut self.report.counters.sequence_gaps, gaps);
@@ -392,17 +407,30 @@ impl<P: Policy> Controller<P> {
         self.queue_velocity(seq, &v[..dim]);
     }
 
-    /// Time-driven work: the input timeout and the heartbeat.
+    /// Time-driven work: the input timeout, the expiry of an old
+    /// incomplete state and the heartbeat.
+    ///
+    /// The timeout holds the robot but keeps a pending incomplete state:
+    /// when its missing parts arrive (the host paused inside a state), it
+    /// is answered and the controller runs again. Only a state older than
+    /// [`PARTIAL_EXPIRY_TIMEOUTS`] timeouts is dropped.
     pub fn tick(&mut self, now_ns: u64) {
+        let expiry = self.cfg.timeout_ns.saturating_mul(PARTIAL_EXPIRY_TIMEOUTS);
+        if self
+            .pending_since_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) > expiry)
+        {
+            self.pending_since_ns = None;
+            if self.assembler.abandon() {
+                bump(&mut self.report.counters.incomplete_vectors, 1);
+            }
+        }
         let timed_out = self
             .last_valid_ns
             .is_some_and(|t| now_ns.saturating_sub(t) > self.cfg.timeout_ns);
         if self.policy.is_some() && !self.commanded_hold && !self.stale && timed_out {
             self.stale = true;
             bump(&mut self.report.counters.stale_input, 1);
-            if self.assembler.abandon() {
-                bump(&mut self.report.counters.incomplete_vectors, 1);
-            }
             let zero = [0.0f32; MAX_VECTOR_DIM];
             let dim = self.policy.as_ref().map_or(0, |(p, _)| p.dim());
             self.queue_velocity(self.last_seq, &zero[..dim]);

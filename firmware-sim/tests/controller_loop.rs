@@ -324,6 +324,134 @@ fn silence_holds_with_zero_velocity_then_fresh_states_resume() {
     assert_eq!(rig.report.state, ControllerState::Running);
 }
 
+/// All orders of `n` parts.
+fn permutations(n: usize) -> Vec<Vec<usize>> {
+    if n == 1 {
+        return vec![vec![0]];
+    }
+    let mut out = Vec::new();
+    for p in permutations(n - 1) {
+        for at in 0..n {
+            let mut q = p.clone();
+            q.insert(at, n - 1);
+            out.push(q);
+        }
+    }
+    out
+}
+
+/// The loop period, counted from the answer to a state, in which the
+/// input timeout fires (the controller sends its zero hold).
+fn timeout_period(dim: usize, bus: Bus) -> usize {
+    let mut rig = Rig::new(dim, bus);
+    let f = rig.state_frames(1, &vec![1.0; dim]);
+    rig.push(f);
+    rig.step(1);
+    rig.answers();
+    for k in 1..1000 {
+        rig.step(1);
+        if !rig.answers().is_empty() {
+            return k;
+        }
+    }
+    panic!("no timeout");
+}
+
+#[test]
+fn a_state_whose_first_part_arrives_as_the_timeout_fires_is_answered_in_every_part_order() {
+    for (dim, bus) in [(3, Bus::Classic), (8, Bus::Classic), (44, Bus::Fd)] {
+        let fire = timeout_period(dim, bus);
+        let x: Vec<f32> = (0..dim).map(|k| 3.0 - k as f32 * 0.25).collect();
+        let want = bits(&expected_velocity(&x));
+        let parts = Layout::new(dim, bus).unwrap().parts();
+        // Orders of up to 4 parts in full; of 8, the identity, the reverse
+        // and a stride.
+        let orders = if parts <= 4 {
+            permutations(parts)
+        } else {
+            let id: Vec<usize> = (0..parts).collect();
+            let rev: Vec<usize> = id.iter().rev().copied().collect();
+            let stride: Vec<usize> = (0..parts).map(|i| (i * 3) % parts).collect();
+            vec![id, rev, stride]
+        };
+        // The first part one period before, in and one after the period
+        // where the timeout fires; the rest one period apart, or after a
+        // pause of 3 timeouts inside the state.
+        for order in &orders {
+            for first_at in [fire - 1, fire, fire + 1] {
+                for pause in [1, 60] {
+                    let what = format!(
+                        "D {dim} {bus:?} order {order:?} first at {first_at} pause {pause}"
+                    );
+                    let mut rig = Rig::new(dim, bus);
+                    let f = rig.state_frames(1, &vec![1.0; dim]);
+                    rig.push(f);
+                    rig.step(1);
+                    rig.answers();
+                    rig.step(first_at - 1);
+                    let frames = rig.state_frames(2, &x);
+                    rig.push([frames[order[0]]]);
+                    rig.step(1);
+                    for (i, &p) in order[1..].iter().enumerate() {
+                        rig.step(if i == 0 { pause } else { 1 });
+                        rig.push([frames[p]]);
+                    }
+                    rig.step(1);
+                    let got = rig.answers();
+                    let answered: Vec<_> = got.iter().filter(|(s, _)| *s == 2).collect();
+                    assert_eq!(answered.len(), 1, "{what}: {got:?}");
+                    assert_eq!(bits(&answered[0].1), want, "{what}");
+                    let c = rig.report.counters;
+                    assert_eq!(c.incomplete_vectors, 0, "{what}");
+                    assert_eq!(c.sequence_gaps, 0, "{what}");
+                    // The timeout fired iff the zero hold went out; it must
+                    // have when the first part came in or after its period,
+                    // or the state paused inside longer than the timeout.
+                    let holds = got.iter().filter(|(s, _)| *s == 1).count() as u16;
+                    assert_eq!(c.stale_input, holds, "{what}");
+                    if first_at >= fire || pause > 20 {
+                        assert_eq!(holds, 1, "{what}");
+                    }
+                    assert_eq!(rig.report.state, ControllerState::Running, "{what}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn a_state_left_incomplete_past_the_expiry_is_dropped_and_counted_once() {
+    use firmware_sim::controller::PARTIAL_EXPIRY_TIMEOUTS;
+    let mut rig = Rig::new(3, Bus::Classic);
+    let x = [1.0f32, 2.0, 3.0];
+    let frames = rig.state_frames(5, &x);
+    rig.push([frames[0]]);
+    // The rig's timeout is 20 ms; the expiry 20 timeouts later.
+    let expiry_ms = (20 * PARTIAL_EXPIRY_TIMEOUTS) as usize;
+    rig.step(expiry_ms - 2);
+    rig.answers();
+    assert_eq!(
+        rig.report.counters.incomplete_vectors, 0,
+        "kept until the expiry"
+    );
+    rig.step(4);
+    rig.answers();
+    assert_eq!(rig.report.counters.incomplete_vectors, 1);
+    // The late parts of the same seq do not join the dropped first part.
+    rig.push([frames[1], frames[2]]);
+    rig.step(1);
+    assert!(rig.answers().is_empty());
+    // The next complete state is answered; the late parts, pending when it
+    // starts, are one more incomplete vector.
+    let f = rig.state_frames(6, &x);
+    rig.push(f);
+    rig.step(1);
+    let got = rig.answers();
+    assert_eq!(got.len(), 1);
+    assert_eq!(got[0].0, 6);
+    assert_eq!(rig.report.counters.incomplete_vectors, 2);
+}
+
 #[test]
 fn hold_resume_reload_and_stop_commands() {
     let mut rig = Rig::new(2, Bus::Classic);
