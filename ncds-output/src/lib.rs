@@ -165,6 +165,53 @@ mod tests {
         assert_eq!(mode(&d.join("atomic")), mode(&d.join("plain")));
     }
 
+    /// Size of each version the killed writer writes.
+    const VERSION_LEN: usize = 4 << 20;
+
+    /// The writer child: replaces `path` with versions 1, 2, … (each
+    /// [`VERSION_LEN`] bytes of its number) until it is killed.
+    fn writer_loop(path: &Path) -> ! {
+        for n in 1u8.. {
+            write_atomic(path, &vec![n.max(1); VERSION_LEN]).unwrap();
+        }
+        unreachable!()
+    }
+
+    #[test]
+    fn a_writer_killed_at_any_moment_leaves_a_whole_version() {
+        if let Some(path) = std::env::var_os("NCDS_OUTPUT_KILLED_WRITER") {
+            writer_loop(Path::new(&path));
+        }
+        let d = scratch_dir("killed");
+        let p = d.join("out.bin");
+        write_atomic(&p, &vec![0u8; VERSION_LEN]).unwrap();
+        let mut seen = std::collections::BTreeSet::new();
+        for round in 0..16u64 {
+            let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+                .args([
+                    "--exact",
+                    "tests::a_writer_killed_at_any_moment_leaves_a_whole_version",
+                ])
+                .env("NCDS_OUTPUT_KILLED_WRITER", &p)
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(20 + 13 * round));
+            child.kill().unwrap();
+            child.wait().unwrap();
+            let got = std::fs::read(&p).unwrap();
+            assert_eq!(got.len(), VERSION_LEN, "round {round}: torn length");
+            assert!(
+                got.iter().all(|&b| b == got[0]),
+                "round {round}: mixed versions"
+            );
+            seen.insert(got[0]);
+        }
+        // The kills landed at different points of the writes.
+        assert!(seen.len() > 1, "versions seen: {seen:?}");
+    }
+
     #[test]
     fn a_bare_file_name_writes_into_the_working_folder() {
         let d = scratch_dir("bare");

@@ -90,9 +90,10 @@ pub fn plot(m: &Deployed, ds: &Dataset, overlay: Option<Overlay>, out: &Path) ->
         c[1] + span / 2.0,
     );
 
-    let tmp = out.with_extension("tmp.png");
+    const SIDE: u32 = 900;
+    let mut pixels = vec![0u8; (SIDE * SIDE * 3) as usize];
     {
-        let root = BitMapBackend::new(&tmp, (900, 900)).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut pixels, (SIDE, SIDE)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut builder = ChartBuilder::on(&root);
         builder.margin(12);
@@ -194,11 +195,14 @@ pub fn plot(m: &Deployed, ds: &Dataset, overlay: Option<Overlay>, out: &Path) ->
                 .position(SeriesLabelPosition::UpperRight)
                 .draw()?;
         }
-        root.present()
-            .with_context(|| format!("{}: cannot write", tmp.display()))?;
+        root.present()?;
     }
-    std::fs::rename(&tmp, out)
-        .with_context(|| format!("{}: cannot rename into place", out.display()))?;
+    let image = image::RgbImage::from_raw(SIDE, SIDE, pixels).expect("the buffer is SIDE² RGB");
+    let mut png = std::io::Cursor::new(Vec::new());
+    image
+        .write_to(&mut png, image::ImageFormat::Png)
+        .context("cannot encode the plot as PNG")?;
+    ncds_output::write_atomic(out, png.get_ref())?;
     Ok(())
 }
 
