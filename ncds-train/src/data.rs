@@ -258,15 +258,24 @@ pub fn read_points_csv(
     path: &Path,
     id_column: Option<&str>,
 ) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
+    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot open", path.display()))?;
+    parse_points_csv(&bytes, &path.display().to_string(), id_column)
+}
+
+/// [`read_points_csv`] on the bytes of a file called `name` (for errors).
+pub fn parse_points_csv(
+    bytes: &[u8],
+    name: &str,
+    id_column: Option<&str>,
+) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
     let with_demo_t = id_column.is_some();
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
-        .from_path(path)
-        .with_context(|| format!("{}: cannot open", path.display()))?;
+        .from_reader(bytes);
     let headers: Vec<String> = rdr
         .headers()
-        .with_context(|| format!("{}: line 1: cannot read the header row", path.display()))?
+        .with_context(|| format!("{name}: line 1: cannot read the header row"))?
         .iter()
         .map(str::to_string)
         .collect();
@@ -274,8 +283,7 @@ pub fn read_points_csv(
     if let Some(id) = id_column {
         if headers.len() < 3 || headers[0] != id || headers[1] != "t" {
             bail!(
-                "{}: line 1: header must be `{id},t,x1,…,xD`, found `{}`",
-                path.display(),
+                "{name}: line 1: header must be `{id},t,x1,…,xD`, found `{}`",
                 headers.join(",")
             );
         }
@@ -284,23 +292,22 @@ pub fn read_points_csv(
         let want = format!("x{}", j - first_x + 1);
         if *h != want {
             bail!(
-                "{}: line 1, column {}: expected `{want}`, found `{h}`",
-                path.display(),
+                "{name}: line 1, column {}: expected `{want}`, found `{h}`",
                 j + 1
             );
         }
     }
     if headers.len() <= first_x {
-        bail!("{}: line 1: no state columns `x1…xD`", path.display());
+        bail!("{name}: line 1: no state columns `x1…xD`");
     }
+    let mut labels = Vec::new();
     let mut rows = Vec::new();
     for (i, rec) in rdr.records().enumerate() {
         let line = i + 2;
-        let rec = rec.with_context(|| format!("{}: line {line}: malformed CSV", path.display()))?;
+        let rec = rec.with_context(|| format!("{name}: line {line}: malformed CSV"))?;
         if rec.len() != headers.len() {
             bail!(
-                "{}: line {line}: {} columns, header has {}",
-                path.display(),
+                "{name}: line {line}: {} columns, header has {}",
                 rec.len(),
                 headers.len()
             );
@@ -308,20 +315,19 @@ pub fn read_points_csv(
         let mut row = Vec::with_capacity(rec.len());
         for (j, f) in rec.iter().enumerate() {
             if with_demo_t && j == 0 {
+                labels.push(f.to_string());
                 continue;
             }
             let v: f64 = f.parse().map_err(|_| {
                 anyhow!(
-                    "{}: line {line}, column {} (`{}`): `{f}` is not a number",
-                    path.display(),
+                    "{name}: line {line}, column {} (`{}`): `{f}` is not a number",
                     j + 1,
                     headers[j]
                 )
             })?;
             if !v.is_finite() {
                 bail!(
-                    "{}: line {line}, column {} (`{}`): value is not finite",
-                    path.display(),
+                    "{name}: line {line}, column {} (`{}`): value is not finite",
                     j + 1,
                     headers[j]
                 );
@@ -331,24 +337,21 @@ pub fn read_points_csv(
         rows.push(row);
     }
     if rows.is_empty() {
-        bail!("{}: no data rows", path.display());
+        bail!("{name}: no data rows");
     }
-    let labels = if with_demo_t {
-        let mut rdr = csv::ReaderBuilder::new()
-            .trim(csv::Trim::All)
-            .from_path(path)?;
-        rdr.records()
-            .map(|r| Ok(r?[0].to_string()))
-            .collect::<Result<_>>()?
-    } else {
-        vec![]
-    };
     Ok((labels, rows))
 }
 
 /// Loads a user's demonstrations from `demo,t,x1..xD` CSV.
 pub fn load_csv(path: &Path) -> Result<Dataset> {
-    let (labels, rows) = read_points_csv(path, Some("demo"))?;
+    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot open", path.display()))?;
+    parse_demos_csv(&bytes, &path.display().to_string())
+}
+
+/// [`load_csv`] on the bytes of a file called `name` (for errors and the
+/// dataset's source).
+pub fn parse_demos_csv(bytes: &[u8], name: &str) -> Result<Dataset> {
+    let (labels, rows) = parse_points_csv(bytes, name, Some("demo"))?;
     let mut demos: Vec<(String, Demo)> = Vec::new();
     for (i, (label, row)) in labels.into_iter().zip(rows).enumerate() {
         let line = i + 2;
@@ -356,14 +359,14 @@ pub fn load_csv(path: &Path) -> Result<Dataset> {
         match demos.last_mut() {
             Some((l, d)) if *l == label => {
                 if t <= *d.t.last().expect("non-empty") {
-                    bail!("{}: line {line}, column 2 (`t`): time does not increase within demo `{label}`", path.display());
+                    bail!("{name}: line {line}, column 2 (`t`): time does not increase within demo `{label}`");
                 }
                 d.t.push(t);
                 d.x.push(x);
             }
             _ => {
                 if demos.iter().any(|(l, _)| *l == label) {
-                    bail!("{}: line {line}, column 1 (`demo`): rows of demo `{label}` are not contiguous", path.display());
+                    bail!("{name}: line {line}, column 1 (`demo`): rows of demo `{label}` are not contiguous");
                 }
                 demos.push((
                     label,
@@ -376,10 +379,10 @@ pub fn load_csv(path: &Path) -> Result<Dataset> {
         }
     }
     if let Some((l, _)) = demos.iter().find(|(_, d)| d.x.len() < 3) {
-        bail!("{}: demo `{l}` has fewer than 3 samples", path.display());
+        bail!("{name}: demo `{l}` has fewer than 3 samples");
     }
     Ok(Dataset {
-        source: format!("csv:{}", path.display()),
+        source: format!("csv:{name}"),
         unit: String::new(),
         demos: demos.into_iter().map(|(_, d)| d).collect(),
     })

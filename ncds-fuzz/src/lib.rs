@@ -1,0 +1,163 @@
+//! One function per decoder of untrusted bytes, each taking any input
+//! without panicking: the bodies of the libFuzzer targets in `fuzz/` and of
+//! the smoke test `tests/smoke.rs`, which replays the committed corpora in
+//! `corpus/<target>/` and mutations of them on the stable toolchain.
+//!
+//! | target | what it decodes |
+//! |---|---|
+//! | [`blob`] | a flash image: `Blob::parse`, `Model::from_blob`, then one `f(x)` |
+//! | [`can_frames`] | a frame sequence into the controller: ids, commands, STATE reassembly, timeouts |
+//! | [`can_codec`] | one frame through every frame decoder (`classify`, `Command`, `Layout`, STATUS pages) |
+//! | [`trace`] | a candump log, replayed lock-step on the example model |
+//! | [`csv_points`] | an `x1..xD` / `start,t,x1..xD` CSV |
+//! | [`csv_demos`] | a `demo,t,x1..xD` demonstrations CSV |
+
+use firmware_sim::clock::ManualClock;
+use firmware_sim::controller::{Config, Controller, RxFrame};
+use firmware_sim::replay::Replay;
+use firmware_sim::trace::TraceFrame;
+use firmware_sim::ModelPolicy;
+use ncds_embedded::blob::AlignedBytes;
+use ncds_embedded::can::{classify, Bus, Command, Layout, Message, StatusReport};
+use ncds_embedded::Model;
+
+/// The committed example model (D = 2) the CAN targets run.
+pub const EXAMPLE_BLOB: &[u8] = include_bytes!("../../ncds-embedded/tests/data/example.ncds");
+
+/// A fuzz target: takes any bytes, never panics.
+pub type Target = fn(&[u8]);
+
+/// The targets by name, for the smoke test and the corpus tools.
+pub const TARGETS: &[(&str, Target)] = &[
+    ("blob", blob),
+    ("can_frames", can_frames),
+    ("can_codec", can_codec),
+    ("trace", trace),
+    ("csv_points", csv_points),
+    ("csv_demos", csv_demos),
+];
+
+/// A flash image from aligned memory; if it is valid, one velocity at a
+/// state inside its bounds and its Jacobian.
+pub fn blob(data: &[u8]) {
+    let a = AlignedBytes::new(data);
+    let _ = ncds_embedded::blob::Blob::parse_header(a.as_bytes());
+    let Ok(m) = Model::from_blob(a.as_bytes()) else {
+        return;
+    };
+    let (lo, hi) = m.bounds();
+    let x: Vec<f32> = lo.iter().zip(hi).map(|(l, h)| 0.5 * (l + h)).collect();
+    let mut v = vec![0.0f32; m.dim()];
+    let mut scratch = vec![0.0f32; m.scratch_len::<f32>()];
+    m.velocity(&x, &mut v, &mut scratch)
+        .expect("sizes from the model");
+}
+
+fn example_policy() -> ModelPolicy<'static, Vec<f32>> {
+    let a: &'static AlignedBytes = Box::leak(Box::new(AlignedBytes::new(EXAMPLE_BLOB)));
+    let m = Model::from_blob(a.as_bytes()).expect("the example blob is valid");
+    ModelPolicy::on_heap(m).expect("heap scratch fits")
+}
+
+/// Frames for the controller, each `[kind, id_lo, id_hi, len, data…]`:
+/// `kind` bit 0 extended id, bit 1 remote, bit 2 CAN FD bus (first frame
+/// only), bits 4–7 milliseconds to advance the clock and tick before it.
+pub fn can_frames(data: &[u8]) {
+    let bus = if data.first().is_some_and(|k| k & 4 != 0) {
+        Bus::Fd
+    } else {
+        Bus::Classic
+    };
+    let cfg = Config {
+        timeout_ns: 5_000_000,
+        ..Config::new(0x100, bus)
+    };
+    let mut ctl = Controller::new(cfg, Ok(example_policy()), None);
+    let mut clock = ManualClock::default();
+    let mut rest = data;
+    while rest.len() >= 4 {
+        let (kind, id, len) = (rest[0], u16::from_le_bytes([rest[1], rest[2]]), rest[3]);
+        let len = (len as usize).min(64).min(rest.len() - 4);
+        let frame = &rest[4..4 + len];
+        rest = &rest[4 + len..];
+        clock.now += u64::from(kind >> 4) * 1_000_000;
+        ctl.tick(clock.now);
+        // Ids near the block, so most frames are the controller's.
+        let id = 0x100
+            + u32::from(id % 16)
+            + if kind & 1 != 0 {
+                u32::from(id) << 13
+            } else {
+                0
+            };
+        let _ = ctl.on_frame(
+            &mut clock,
+            RxFrame {
+                id,
+                extended: kind & 1 != 0,
+                remote: kind & 2 != 0,
+                data: frame,
+            },
+        );
+        while ctl.pop_out().is_some() {}
+    }
+}
+
+/// One frame through each decoder of the protocol, for both buses and
+/// every dimension the first byte names.
+pub fn can_codec(data: &[u8]) {
+    let Some((&head, frame)) = data.split_first() else {
+        return;
+    };
+    let _ = classify(0x100, u16::from(head) << 3);
+    let _ = Command::decode(frame);
+    let _ = StatusReport::booting().decode_page(frame);
+    let dim = usize::from(head % 64) + 1;
+    for bus in [Bus::Classic, Bus::Fd] {
+        let Some(layout) = Layout::new(dim, bus) else {
+            continue;
+        };
+        for message in [Message::State, Message::Velocity] {
+            if let Ok((_, part)) = layout.decode_header(message, frame) {
+                let mut values = [0.0f32; 64];
+                layout.decode_components(part as usize, frame, &mut values);
+            }
+        }
+    }
+}
+
+/// A candump log: every line parsed; the valid frames replayed on the
+/// example model, its output written as a log.
+pub fn trace(data: &[u8]) {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    let frames: Vec<TraceFrame> = text
+        .lines()
+        .filter_map(|l| TraceFrame::parse(l).ok().flatten())
+        .collect();
+    let ctl = Controller::new(Config::new(0x100, Bus::Fd), Ok(example_policy()), None);
+    let mut replay = Replay::new(ctl);
+    let mut out = String::new();
+    for f in &frames {
+        let _ = replay.feed(f, &mut out, "can0");
+    }
+    let _ = replay.finish(&mut out, "can0");
+    // What the replay writes reads back.
+    for line in out.lines() {
+        TraceFrame::parse(line).expect("the replay's own output parses");
+    }
+}
+
+/// A points CSV without and with an id column.
+pub fn csv_points(data: &[u8]) {
+    let _ = ncds_train::data::parse_points_csv(data, "fuzz.csv", None);
+    let _ = ncds_train::data::parse_points_csv(data, "fuzz.csv", Some("start"));
+}
+
+/// A demonstrations CSV, preprocessed as training does if it is valid.
+pub fn csv_demos(data: &[u8]) {
+    if let Ok(ds) = ncds_train::data::parse_demos_csv(data, "fuzz.csv") {
+        let _ = ncds_train::data::preprocess(&ds, 2);
+    }
+}
