@@ -199,6 +199,7 @@ pub fn control_step<P: Policy>(
             };
             ctl.on_frame(&mut clock, rx);
         }
+        ctl.answer_pending(&mut clock);
         let mut sent = 0;
         while let Some(out) = ctl.pop_out() {
             core::hint::black_box(out.data());

@@ -168,6 +168,8 @@ pub struct Controller<P> {
     last_valid_ns: Option<u64>,
     /// Arrival of the first part of the pending incomplete state.
     pending_since_ns: Option<u64>,
+    /// The newest accepted complete state not yet answered: `seq` and `x`.
+    to_answer: Option<(u8, [f32; MAX_VECTOR_DIM])>,
     last_seq: u8,
     next_status_ns: u64,
     outbox: Deque<OutFrame, OUTBOX>,
@@ -215,6 +217,7 @@ impl<P: Policy> Controller<P> {
             stale: false,
             last_valid_ns: None,
             pending_since_ns: None,
+            to_answer: None,
             last_seq: 0,
             next_status_ns: 0,
             outbox: Deque::new(),
@@ -305,7 +308,8 @@ impl<P: Policy> Controller<P> {
         bump(&mut self.report.counters.bad_frames, 1);
     }
 
-    /// Handles one received frame; answers a completed state at once.
+    /// Handles one received frame. A completed state is checked and kept
+    /// for [`answer_pending`](Self::answer_pending).
     pub fn on_frame<K: Clock>(&mut self, clock: &mut K, frame: RxFrame<'_>) -> Request {
         if frame.extended || frame.id > 0x7FF {
             return Request::Continue; // not in any 11-bit block: someone else's
@@ -370,15 +374,18 @@ impl<P: Policy> Controller<P> {
         if let Some(seq) = outcome.complete {
             let gaps = self.seqs.observe(seq);
             bump(&mut self.report.counters.sequence_gaps, gaps);
-            self.on_state(clock, seq, &layout);
+            self.on_state(seq, &layout);
         }
     }
 
-    fn on_state<K: Clock>(&mut self, clock: &mut K, seq: u8, layout: &Layout) {
+    /// Checks a complete state and keeps it to answer; a state still
+    /// waiting from earlier in the loop period is dropped and counted (the
+    /// newest state wins).
+    fn on_state(&mut self, seq: u8, layout: &Layout) {
         let mut x = [0.0f32; MAX_VECTOR_DIM];
         let dim = layout.dim();
         x[..dim].copy_from_slice(self.assembler.values(layout));
-        let Some((policy, _)) = self.policy.as_mut() else {
+        let Some((policy, _)) = self.policy.as_ref() else {
             return;
         };
         match policy.check(&x[..dim]) {
@@ -386,6 +393,23 @@ impl<P: Policy> Controller<P> {
             Check::OutOfBounds => return bump(&mut self.report.counters.out_of_bounds_input, 1),
             Check::Accepted => {}
         }
+        if self.to_answer.replace((seq, x)).is_some() {
+            bump(&mut self.report.counters.overload_dropped, 1);
+        }
+    }
+
+    /// Answers the newest accepted state received since the last call, if
+    /// any: `v = f(x)` (or zero under a commanded hold). The loop calls it
+    /// once its receive queue is drained (or its frame budget spent), so a
+    /// burst of states faster than `f(x)` costs one computation per period.
+    pub fn answer_pending<K: Clock>(&mut self, clock: &mut K) {
+        let Some((seq, x)) = self.to_answer.take() else {
+            return;
+        };
+        let Some((policy, layout)) = self.policy.as_mut() else {
+            return;
+        };
+        let dim = layout.dim();
         let mut v = [0.0f32; MAX_VECTOR_DIM];
         let start = clock.now_ns();
         if !self.commanded_hold {

@@ -62,6 +62,8 @@ impl<P: Policy> Replay<P> {
             data: frame.data(),
         };
         let request = self.ctl.on_frame(&mut self.clock, rx);
+        // Lock-step: one frame is a loop period, so nothing is superseded.
+        self.ctl.answer_pending(&mut self.clock);
         self.drain(out, iface)?;
         Ok(request)
     }

@@ -1,7 +1,12 @@
-//! The fixed-rate loop: every period, drain the receive queue (answering
-//! each completed state at once), run the time-driven work, send, then wait
-//! for the next period. Written against `embedded_can::nb::Can` and
-//! [`Clock`]; no heap, no std.
+//! The fixed-rate loop: every period, drain the receive queue (at most
+//! [`FRAMES_PER_PERIOD`] frames), answer the newest complete state, run the
+//! time-driven work, send, then wait for the next period. Written against
+//! `embedded_can::nb::Can` and [`Clock`]; no heap, no std.
+//!
+//! Under overload (states arriving faster than `f(x)`), the loop computes
+//! one state per period, the newest; the others are counted as
+//! `overload_dropped`. No queue of the controller's grows: the states wait
+//! in the driver's receive queue, which the budget drains every period.
 
 use embedded_can::{nb::Can, Frame, Id};
 
@@ -65,6 +70,12 @@ fn rx_frame<F: Frame>(f: &F) -> RxFrame<'_> {
     }
 }
 
+/// Frames received per loop period at most, so that the timeout, the
+/// heartbeat and the answer run every period however fast frames arrive.
+/// 256 frames are 64 states of 4 parts; a 1 Mbit/s classic bus carries
+/// about 9 frames per millisecond, CAN FD at 8 Mbit/s about 25.
+pub const FRAMES_PER_PERIOD: usize = 256;
+
 /// Runs the loop until a stop or reload command, or until `should_stop`.
 /// A final STATUS burst is sent before returning.
 pub fn run<C: Can, K: Clock, P: Policy>(
@@ -79,7 +90,7 @@ pub fn run<C: Can, K: Clock, P: Policy>(
         if should_stop() {
             return finish(can, clock, ctl, next, Exit::Shutdown);
         }
-        loop {
+        for _ in 0..FRAMES_PER_PERIOD {
             let request = match can.receive() {
                 Ok(frame) => ctl.on_frame(clock, rx_frame(&frame)),
                 Err(nb::Error::WouldBlock) => break,
@@ -95,6 +106,8 @@ pub fn run<C: Can, K: Clock, P: Policy>(
                 Request::Stop => return finish(can, clock, ctl, next, Exit::Stop),
             }
         }
+        ctl.answer_pending(clock);
+        flush(can, clock, ctl, next);
         let now = clock.now_ns();
         ctl.tick(now);
         flush(can, clock, ctl, next);
@@ -115,6 +128,8 @@ fn finish<C: Can, K: Clock, P: Policy>(
     deadline: u64,
     exit: Exit,
 ) -> Exit {
+    // A state that completed before the command is answered first.
+    ctl.answer_pending(clock);
     ctl.queue_status();
     let until = deadline.max(clock.now_ns() + 10_000_000);
     flush(can, clock, ctl, until);

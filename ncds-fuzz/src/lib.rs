@@ -61,7 +61,8 @@ fn example_policy() -> ModelPolicy<'static, Vec<f32>> {
 
 /// Frames for the controller, each `[kind, id_lo, id_hi, len, data…]`:
 /// `kind` bit 0 extended id, bit 1 remote, bit 2 CAN FD bus (first frame
-/// only), bits 4–7 milliseconds to advance the clock and tick before it.
+/// only), bit 3 end of a loop period after it (answer the newest state),
+/// bits 4–7 milliseconds to advance the clock and tick before it.
 pub fn can_frames(data: &[u8]) {
     let bus = if data.first().is_some_and(|k| k & 4 != 0) {
         Bus::Fd
@@ -99,8 +100,13 @@ pub fn can_frames(data: &[u8]) {
                 data: frame,
             },
         );
+        if kind & 8 != 0 {
+            ctl.answer_pending(&mut clock);
+        }
         while ctl.pop_out().is_some() {}
     }
+    ctl.answer_pending(&mut clock);
+    while ctl.pop_out().is_some() {}
 }
 
 /// One frame through each decoder of the protocol, for both buses and

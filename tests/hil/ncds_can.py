@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import os
 import re
+import subprocess
 import time
 from dataclasses import dataclass, field
 
@@ -15,7 +16,7 @@ import cantools
 
 #: Ids a controller owns, from its base id (docs/can-protocol.md).
 ID_BLOCK = 8
-STATUS_PAGES = 4
+STATUS_PAGES = 5
 COUNTERS = (
     "bad_frames",
     "incomplete_vectors",
@@ -24,6 +25,7 @@ COUNTERS = (
     "non_finite_input",
     "out_of_bounds_input",
     "deadline_misses",
+    "overload_dropped",
 )
 
 
@@ -134,7 +136,7 @@ class Client:
                     detail=p[0]["detail"],
                     heartbeat=p[0]["heartbeat"],
                     model_id=p[0]["model_id"],
-                    counters={k: int(v) for pg in (1, 2, 3) for k, v in p[pg].items() if k in COUNTERS},
+                    counters={k: int(v) for pg in (1, 2, 3, 4) for k, v in p[pg].items() if k in COUNTERS},
                     compute_us_last=int(p[3]["compute_us_last"]),
                     compute_us_max=int(p[3]["compute_us_max"]),
                 )
@@ -258,3 +260,16 @@ def write_trajectories(path, trajs: dict[int, list[list[float]]], dt: float):
             for k, x in enumerate(trajs[s]):
                 w.writerow([s, repr(k * dt)] + [repr(c) for c in x])
     os.replace(tmp, path)
+
+
+def query(model, states, out_dir, name):
+    """`ncds-train query` of `model` at `states`: the velocities, one list per state."""
+    pts = out_dir / f"{name}-states.csv"
+    res = out_dir / f"{name}-query.csv"
+    with open(pts, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow([f"x{k + 1}" for k in range(len(states[0]))])
+        w.writerows([[repr(c) for c in x] for x in states])
+    subprocess.run(["ncds-train", "query", str(model), str(pts), "-o", str(res)], check=True)
+    with open(res) as f:
+        return [[float(v) for v in row.values()] for row in csv.DictReader(f)]

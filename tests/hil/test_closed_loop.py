@@ -4,23 +4,9 @@ and every velocity must equal `ncds-train query` bit for bit."""
 
 from __future__ import annotations
 
-import csv
 import math
-import subprocess
 
-from ncds_can import Client, closed_loop, write_trajectories
-
-
-def _query(model, states, out_dir, name):
-    pts = out_dir / f"{name}-states.csv"
-    res = out_dir / f"{name}-query.csv"
-    with open(pts, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow([f"x{k + 1}" for k in range(len(states[0]))])
-        w.writerows([[repr(c) for c in x] for x in states])
-    subprocess.run(["ncds-train", "query", str(model), str(pts), "-o", str(res)], check=True)
-    with open(res) as f:
-        return [[float(v) for v in row.values()] for row in csv.DictReader(f)]
+from ncds_can import Client, closed_loop, query, write_trajectories
 
 
 def test_closed_loop_matches_rollout_and_query_bit_for_bit(model, dbc, reference, bus, firmware, out_dir):
@@ -48,7 +34,7 @@ def test_closed_loop_matches_rollout_and_query_bit_for_bit(model, dbc, reference
             assert a == b, f"start {start} step {k}: CAN {a} vs rollout {b}"
         end = math.dist(traj[-1], [0.0] * len(traj[-1]))
         assert end <= 0.5, f"start {start} ends {end:.3f} mm from the target"
-    expected = _query(model, [x for x, _ in pairs], out_dir, "closed-loop")
+    expected = query(model, [x for x, _ in pairs], out_dir, "closed-loop")
     assert len(expected) == len(pairs)
     mismatches = [(x, v, q) for (x, v), q in zip(pairs, expected) if v != q]
     assert not mismatches, f"{len(mismatches)} velocities differ from query, first {mismatches[0]}"

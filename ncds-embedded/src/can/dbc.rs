@@ -154,7 +154,7 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
     Signal::unsigned("detail", " m0", 16, 8).write(w, h)?;
     Signal::unsigned("heartbeat", " m0", 24, 8).write(w, h)?;
     Signal::unsigned("model_id", " m0", 32, 32).write(w, h)?;
-    let pages: [(&str, [&str; 3]); 3] = [
+    let pages: [(&str, [&str; 3]); 4] = [
         (" m1", ["bad_frames", "incomplete_vectors", "sequence_gaps"]),
         (
             " m2",
@@ -164,9 +164,10 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
             " m3",
             ["deadline_misses", "compute_us_last", "compute_us_max"],
         ),
+        (" m4", ["overload_dropped", "", ""]),
     ];
     for (mux, names) in pages {
-        for (i, name) in names.iter().enumerate() {
+        for (i, name) in names.iter().enumerate().filter(|(_, n)| !n.is_empty()) {
             let unit = if name.starts_with("compute") {
                 "us"
             } else {

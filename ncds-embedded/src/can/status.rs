@@ -8,7 +8,7 @@ use super::{FrameError, Message};
 /// Data length of every STATUS page.
 pub const STATUS_LEN: usize = 8;
 /// Number of STATUS pages.
-pub const STATUS_PAGES: u8 = 4;
+pub const STATUS_PAGES: u8 = 5;
 
 /// The controller's state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,6 +79,9 @@ pub struct Counters {
     pub out_of_bounds_input: u16,
     /// Loop periods whose work ended after the next period's start.
     pub deadline_misses: u16,
+    /// Accepted states not computed because a newer one completed before
+    /// the loop got to them (overload: the newest state wins).
+    pub overload_dropped: u16,
 }
 
 impl core::fmt::Display for Counters {
@@ -86,14 +89,15 @@ impl core::fmt::Display for Counters {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(
             f,
-            "bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={} deadline_misses={}",
+            "bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={} deadline_misses={} overload_dropped={}",
             self.bad_frames,
             self.incomplete_vectors,
             self.sequence_gaps,
             self.stale_input,
             self.non_finite_input,
             self.out_of_bounds_input,
-            self.deadline_misses
+            self.deadline_misses,
+            self.overload_dropped
         )
     }
 }
@@ -133,6 +137,7 @@ impl StatusReport {
                 non_finite_input: 0,
                 out_of_bounds_input: 0,
                 deadline_misses: 0,
+                overload_dropped: 0,
             },
             compute_us_last: 0,
             compute_us_max: 0,
@@ -157,7 +162,8 @@ impl StatusReport {
             }
             1 => words(c.bad_frames, c.incomplete_vectors, c.sequence_gaps),
             2 => words(c.stale_input, c.non_finite_input, c.out_of_bounds_input),
-            _ => words(c.deadline_misses, self.compute_us_last, self.compute_us_max),
+            3 => words(c.deadline_misses, self.compute_us_last, self.compute_us_max),
+            _ => words(c.overload_dropped, 0, 0),
         }
     }
 
@@ -190,6 +196,7 @@ impl StatusReport {
             3 => {
                 (c.deadline_misses, self.compute_us_last, self.compute_us_max) = (w(2), w(4), w(6))
             }
+            4 => c.overload_dropped = w(2),
             p => {
                 return Err(FrameError::BadPart {
                     part: p,
@@ -220,6 +227,7 @@ mod tests {
                 non_finite_input: 5,
                 out_of_bounds_input: 6,
                 deadline_misses: 7,
+                overload_dropped: 10,
             },
             compute_us_last: 8,
             compute_us_max: 9,
@@ -229,7 +237,9 @@ mod tests {
             assert_eq!(got.decode_page(&report.encode_page(p)), Ok(p));
         }
         assert_eq!(got, report);
-        assert!(got.decode_page(&[4, 0, 0, 0, 0, 0, 0, 0]).is_err());
+        assert!(got
+            .decode_page(&[STATUS_PAGES, 0, 0, 0, 0, 0, 0, 0])
+            .is_err());
         assert!(got.decode_page(&[0, 9, 0, 0, 0, 0, 0, 0]).is_err());
         assert!(got.decode_page(&[0; 7]).is_err());
     }
