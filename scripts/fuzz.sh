@@ -31,7 +31,7 @@ for t in "${targets[@]}"; do
       exit 1
     }
   runs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo "?")
-  done_line=$(grep -E '#[0-9]+ *DONE' "$log" | tail -1 || true)
+  done_line=$(grep -E '#[0-9]+[[:space:]]+DONE' "$log" | tail -1 || true)
   cov=$(sed -n 's/.*cov: \([0-9]*\).*/\1/p' <<<"$done_line")
   ft=$(sed -n 's/.*ft: \([0-9]*\).*/\1/p' <<<"$done_line")
   corp=$(sed -n 's/.*corp: \([0-9]*\).*/\1/p' <<<"$done_line")

@@ -53,8 +53,11 @@ pub fn blob(data: &[u8]) {
         .expect("sizes from the model");
 }
 
+/// The example model on a fresh heap scratch; its aligned bytes are made
+/// once per process (a leak per input would be one to LeakSanitizer).
 fn example_policy() -> ModelPolicy<'static, Vec<f32>> {
-    let a: &'static AlignedBytes = Box::leak(Box::new(AlignedBytes::new(EXAMPLE_BLOB)));
+    static BYTES: std::sync::OnceLock<AlignedBytes> = std::sync::OnceLock::new();
+    let a = BYTES.get_or_init(|| AlignedBytes::new(EXAMPLE_BLOB));
     let m = Model::from_blob(a.as_bytes()).expect("the example blob is valid");
     ModelPolicy::on_heap(m).expect("heap scratch fits")
 }
