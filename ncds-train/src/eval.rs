@@ -1,5 +1,6 @@
-//! Metrics: DTWD (the paper's definition and the per-point mean), distance to
-//! the target, and measured contraction of the deployed field.
+//! Evaluation of a deployed model on demonstrations: fit (DTWD, RMSE,
+//! discrete Fréchet; see [`crate::trajectory_metrics`]), distance to the
+//! target, and measured contraction and convergence of the deployed field.
 
 use crate::data::{dist, Dataset};
 use crate::deployed::{rollout, Deployed};
@@ -7,16 +8,7 @@ use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::Serialize;
 
-/// `(Σ_j min_i d(a_j, b_i) + Σ_i min_j d(b_i, a_j), same with each sum divided by its count)`.
-pub fn dtwd(a: &[Vec<f64>], b: &[Vec<f64>]) -> (f64, f64) {
-    let one_way = |p: &[Vec<f64>], q: &[Vec<f64>]| -> f64 {
-        p.iter()
-            .map(|x| q.iter().map(|y| dist(x, y)).fold(f64::INFINITY, f64::min))
-            .sum()
-    };
-    let (ab, ba) = (one_way(a, b), one_way(b, a));
-    (ab + ba, ab / a.len() as f64 + ba / b.len() as f64)
-}
+pub use crate::trajectory_metrics::{discrete_frechet, dtwd, rmse_matched};
 
 /// Largest eigenvalue of the symmetric part of a row-major `d × d` matrix.
 pub fn max_sym_eig(j: &[f32], d: usize) -> f64 {
@@ -108,6 +100,12 @@ pub struct Report {
     pub dtwd_point_std: f64,
     /// Points per trajectory for DTWD (the demo's own sample count).
     pub dtwd_points: usize,
+    /// RMSE between the demo and the rollout from its start at the demo's
+    /// mean step, point k against point k (matched time), mean over demos (mm).
+    pub rmse_mean: f64,
+    /// Discrete Fréchet distance between the demo and that rollout, mean
+    /// over demos (mm).
+    pub frechet_mean: f64,
     /// Distance to target at the end of each demo's duration, mean (mm).
     pub final_dist_mean: f64,
     /// Largest distance to target after 3× the longest duration, from the
@@ -215,18 +213,27 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
     let target = ds.target();
     // Every rollout below is independent of the others: they run in
     // parallel and are combined in their sequential order.
-    let per_demo: Vec<(f64, f64, f64)> = ds
+    let per_demo: Vec<(f64, f64, f64, f64, f64)> = ds
         .demos
         .par_iter()
         .map(|demo| {
             let traj = rollout(m, &demo.x[0], demo.mean_step(), demo.x.len() - 1);
             let (s, p) = dtwd(&traj, &demo.x);
-            (s, p, dist(traj.last().expect("non-empty"), &target))
+            let end = dist(traj.last().expect("non-empty"), &target);
+            (
+                s,
+                p,
+                end,
+                rmse_matched(&traj, &demo.x),
+                discrete_frechet(&traj, &demo.x),
+            )
         })
         .collect();
     let sums: Vec<f64> = per_demo.iter().map(|r| r.0).collect();
     let means: Vec<f64> = per_demo.iter().map(|r| r.1).collect();
     let finals: Vec<f64> = per_demo.iter().map(|r| r.2).collect();
+    let rmse: Vec<f64> = per_demo.iter().map(|r| r.3).collect();
+    let frechet: Vec<f64> = per_demo.iter().map(|r| r.4).collect();
     let horizon = 3.0 * ds.longest_duration();
     let dt = 0.02;
     let mut starts: Vec<Vec<f64>> = ds.demos.iter().map(|d| d.x[0].clone()).collect();
@@ -269,6 +276,8 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         dtwd_point_mean: pm,
         dtwd_point_std: psd,
         dtwd_points: ds.demos[0].x.len(),
+        rmse_mean: mean_std(&rmse).0,
+        frechet_mean: mean_std(&frechet).0,
         final_dist_mean: mean_std(&finals).0,
         dist_after_3t_max: worst,
         dist_after_3t_max_1ms: worst_1ms,

@@ -21,6 +21,7 @@ pub mod plot;
 pub mod quadrature;
 pub mod spec;
 pub mod train;
+pub mod trajectory_metrics;
 
 #[cfg(test)]
 mod grad_tests;

@@ -45,6 +45,16 @@ fn eval_table(r: &eval::Report) -> String {
     );
     let _ = writeln!(
         s,
+        "RMSE at matched time           {:.3} mm (mean over demos)",
+        r.rmse_mean
+    );
+    let _ = writeln!(
+        s,
+        "discrete Frechet distance      {:.3} mm (mean over demos)",
+        r.frechet_mean
+    );
+    let _ = writeln!(
+        s,
         "distance to target at demo end {:.3} mm (mean over demos)",
         r.final_dist_mean
     );
