@@ -375,3 +375,73 @@ fn outputs_replace_files_whole_and_a_failed_write_leaves_the_old_file() {
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
+
+#[test]
+fn eval_plot_and_quadrature_take_the_users_own_csv_demonstrations() {
+    let csv = tmp("own.csv");
+    write(&csv, &demo_csv());
+    let blob = tmp("own.ncds");
+    train_tiny(&csv, &blob, &[]);
+    let json = tmp("own-eval.json");
+    let table = run_ok(
+        bin()
+            .arg("eval")
+            .arg(&blob)
+            .arg("--csv")
+            .arg(&csv)
+            .arg("--json")
+            .arg(&json),
+    );
+    assert!(
+        table.contains("csv:") && table.contains("discrete Frechet distance"),
+        "{table}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for field in [
+        "dtwd_point_mean",
+        "rmse_mean",
+        "frechet_mean",
+        "dist_after_3t_max",
+    ] {
+        assert!(
+            r[field].as_f64().is_some_and(f64::is_finite),
+            "{field}: {}",
+            r[field]
+        );
+    }
+    // The same demonstrations through eval and train's preprocessing: the
+    // DTWD of the CSV equals that of the same data given again.
+    let again = run_ok(bin().arg("eval").arg(&blob).arg("--csv").arg(&csv));
+    assert_eq!(again, table);
+    let png = tmp("own.png");
+    run_ok(
+        bin()
+            .arg("plot")
+            .arg(&blob)
+            .arg("--csv")
+            .arg(&csv)
+            .arg("-o")
+            .arg(&png),
+    );
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+    run_ok(bin().arg("quadrature").arg(&blob).arg("--csv").arg(&csv));
+    // Neither or both sources, or demos of another dimension: clear errors.
+    let none = run_err(bin().arg("eval").arg(&blob));
+    assert!(none.contains("--lasa") && none.contains("--csv"), "{none}");
+    let both = run_err(
+        bin()
+            .arg("eval")
+            .arg(&blob)
+            .args(["--lasa", "Sshape", "--csv"])
+            .arg(&csv),
+    );
+    assert!(both.contains("cannot be used with"), "{both}");
+    let csv3 = tmp("own3.csv");
+    write(
+        &csv3,
+        "demo,t,x1,x2,x3\na,0,1,2,3\na,0.1,1,1,1\na,0.2,0,0,0\n",
+    );
+    let e = run_err(bin().arg("eval").arg(&blob).arg("--csv").arg(&csv3));
+    assert!(e.contains("own3.csv") && e.contains("D = 3"), "{e}");
+}

@@ -1,6 +1,6 @@
 //! `ncds-train eval`: the metrics of a model against LASA demonstrations.
 
-use super::demo_args::LasaSet;
+use super::demo_args::DemoSet;
 use crate::{deployed, eval};
 use anyhow::Result;
 use std::fmt::Write as _;
@@ -11,7 +11,7 @@ use std::path::PathBuf;
 pub struct EvalArgs {
     model: PathBuf,
     #[command(flatten)]
-    demos: LasaSet,
+    demos: DemoSet,
     #[arg(long)]
     json: Option<PathBuf>,
 }

@@ -1,6 +1,6 @@
 //! `ncds-train plot`: the LASA figure of a model.
 
-use super::demo_args::LasaSet;
+use super::demo_args::DemoSet;
 use crate::deployed;
 use crate::plot::{self, Overlay};
 use anyhow::Result;
@@ -11,7 +11,7 @@ use std::path::PathBuf;
 pub struct PlotArgs {
     model: PathBuf,
     #[command(flatten)]
-    demos: LasaSet,
+    demos: DemoSet,
     /// Extra trajectories to draw (`start,t,x1,x2` CSV, e.g. the CAN closed loop).
     #[arg(long)]
     trajectories: Option<PathBuf>,

@@ -1,6 +1,6 @@
 //! `ncds-train quadrature`: the same weights at Q = 4…32 nodes.
 
-use super::demo_args::LasaSet;
+use super::demo_args::DemoSet;
 use crate::quadrature;
 use anyhow::{Context, Result};
 use ncds_embedded::blob::Blob;
@@ -11,7 +11,7 @@ use std::path::PathBuf;
 pub struct QuadratureArgs {
     model: PathBuf,
     #[command(flatten)]
-    demos: LasaSet,
+    demos: DemoSet,
     #[arg(long)]
     json: Option<PathBuf>,
 }
