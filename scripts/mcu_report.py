@@ -16,8 +16,8 @@ MHZ = 168
 CPI = 1.5  # assumed cycles per instruction on a 168 MHz M4F (FPU code, flash wait states hidden by the ART cache)
 
 # (shape, H, Q, extra train flags, name suffix): the default kind (metric,
-# flow of 8 couplings × 64, 200 epochs) over H and Q, the previous default
-# flow (8 × 32, 300 epochs), smaller flows, the flow-free anchored kind, and
+# flow of 8 couplings × 64, 200 epochs) over H and Q, an 8 × 32 flow at
+# 300 epochs, smaller flows, the flow-free anchored kind, and
 # a direct LASA-8D model.
 CONFIGS = (
     [("Sshape", h, q, [], "") for h in (32, 64, 100) for q in (4, 8)]
