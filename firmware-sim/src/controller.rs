@@ -168,8 +168,10 @@ pub struct Controller<P> {
     last_valid_ns: Option<u64>,
     /// Arrival of the first part of the pending incomplete state.
     pending_since_ns: Option<u64>,
-    /// The newest accepted complete state not yet answered: `seq` and `x`.
-    to_answer: Option<(u8, [f32; MAX_VECTOR_DIM])>,
+    /// The `seq` of the newest accepted complete state not yet answered;
+    /// its components are in `to_answer_x`.
+    to_answer: Option<u8>,
+    to_answer_x: [f32; MAX_VECTOR_DIM],
     last_seq: u8,
     next_status_ns: u64,
     outbox: Deque<OutFrame, OUTBOX>,
@@ -183,6 +185,11 @@ fn bump(c: &mut u16, by: u16) {
 impl<P: Policy> Controller<P> {
     /// Boots with the validated image, or in `fault` with the defect's code.
     /// `previous` carries counters over a reload.
+    ///
+    /// Inlined: built in its caller's frame, the controller (its outbox and
+    /// histogram, ≈ 9 KB) is not also copied through a frame of its own,
+    /// which on the MCU added 10 KB to the stack high-water mark.
+    #[inline(always)]
     pub fn new(cfg: Config, image: Result<P, u8>, previous: Option<&StatusReport>) -> Self {
         let mut report = previous.copied().unwrap_or(StatusReport::booting());
         let policy = match image {
@@ -218,6 +225,7 @@ impl<P: Policy> Controller<P> {
             last_valid_ns: None,
             pending_since_ns: None,
             to_answer: None,
+            to_answer_x: [0.0; MAX_VECTOR_DIM],
             last_seq: 0,
             next_status_ns: 0,
             outbox: Deque::new(),
@@ -382,18 +390,17 @@ impl<P: Policy> Controller<P> {
     /// waiting from earlier in the loop period is dropped and counted (the
     /// newest state wins).
     fn on_state(&mut self, seq: u8, layout: &Layout) {
-        let mut x = [0.0f32; MAX_VECTOR_DIM];
-        let dim = layout.dim();
-        x[..dim].copy_from_slice(self.assembler.values(layout));
         let Some((policy, _)) = self.policy.as_ref() else {
             return;
         };
-        match policy.check(&x[..dim]) {
+        let x = self.assembler.values(layout);
+        match policy.check(x) {
             Check::NonFinite => return bump(&mut self.report.counters.non_finite_input, 1),
             Check::OutOfBounds => return bump(&mut self.report.counters.out_of_bounds_input, 1),
             Check::Accepted => {}
         }
-        if self.to_answer.replace((seq, x)).is_some() {
+        self.to_answer_x[..x.len()].copy_from_slice(x);
+        if self.to_answer.replace(seq).is_some() {
             bump(&mut self.report.counters.overload_dropped, 1);
         }
     }
@@ -403,7 +410,7 @@ impl<P: Policy> Controller<P> {
     /// once its receive queue is drained (or its frame budget spent), so a
     /// burst of states faster than `f(x)` costs one computation per period.
     pub fn answer_pending<K: Clock>(&mut self, clock: &mut K) {
-        let Some((seq, x)) = self.to_answer.take() else {
+        let Some(seq) = self.to_answer.take() else {
             return;
         };
         let Some((policy, layout)) = self.policy.as_mut() else {
@@ -413,7 +420,7 @@ impl<P: Policy> Controller<P> {
         let mut v = [0.0f32; MAX_VECTOR_DIM];
         let start = clock.now_ns();
         if !self.commanded_hold {
-            policy.velocity(&x[..dim], &mut v[..dim]);
+            policy.velocity(&self.to_answer_x[..dim], &mut v[..dim]);
             let ns = clock.now_ns().saturating_sub(start);
             self.stats.record(ns);
             let us = (ns / 1000).min(u16::MAX as u64) as u16;
