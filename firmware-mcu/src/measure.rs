@@ -199,8 +199,13 @@ pub fn control_step<P: Policy>(
             };
             ctl.on_frame(&mut clock, rx);
         }
-        ctl.answer_pending(&mut clock);
         let mut sent = 0;
+        while ctl.answer_next(&mut clock) {
+            while let Some(out) = ctl.pop_out() {
+                core::hint::black_box(out.data());
+                sent += 1;
+            }
+        }
         while let Some(out) = ctl.pop_out() {
             core::hint::black_box(out.data());
             sent += 1;

@@ -150,6 +150,55 @@ impl ComputeStats {
     }
 }
 
+/// States a loop period answers at most: the newest this many of those
+/// completed in it. A loop up to three periods late (a busy host, an
+/// emulated CPU) still answers every state; under sustained overload the
+/// oldest are dropped and counted (`overload_dropped`).
+pub const ANSWERS_PER_PERIOD: usize = 4;
+
+/// The accepted states waiting for their answer, oldest first.
+struct AnswerRing {
+    seq: [u8; ANSWERS_PER_PERIOD],
+    x: [[f32; MAX_VECTOR_DIM]; ANSWERS_PER_PERIOD],
+    head: usize,
+    len: usize,
+}
+
+impl AnswerRing {
+    const fn new() -> Self {
+        AnswerRing {
+            seq: [0; ANSWERS_PER_PERIOD],
+            x: [[0.0; MAX_VECTOR_DIM]; ANSWERS_PER_PERIOD],
+            head: 0,
+            len: 0,
+        }
+    }
+
+    /// Keeps a state; returns whether the oldest was dropped to make room.
+    fn push(&mut self, seq: u8, x: &[f32]) -> bool {
+        let dropped = self.len == ANSWERS_PER_PERIOD;
+        if dropped {
+            self.head = (self.head + 1) % ANSWERS_PER_PERIOD;
+            self.len -= 1;
+        }
+        let slot = (self.head + self.len) % ANSWERS_PER_PERIOD;
+        self.seq[slot] = seq;
+        self.x[slot][..x.len()].copy_from_slice(x);
+        self.len += 1;
+        dropped
+    }
+
+    /// The oldest state's slot, taken out of the ring.
+    fn pop(&mut self) -> Option<usize> {
+        (self.len > 0).then(|| {
+            let slot = self.head;
+            self.head = (self.head + 1) % ANSWERS_PER_PERIOD;
+            self.len -= 1;
+            slot
+        })
+    }
+}
+
 /// Outgoing frames one event can produce: one velocity vector (an answer or
 /// the zero velocity of a stale hold, never both) and two status bursts.
 /// The runner drains the outbox after every event.
@@ -168,10 +217,9 @@ pub struct Controller<P> {
     last_valid_ns: Option<u64>,
     /// Arrival of the first part of the pending incomplete state.
     pending_since_ns: Option<u64>,
-    /// The `seq` of the newest accepted complete state not yet answered;
-    /// its components are in `to_answer_x`.
-    to_answer: Option<u8>,
-    to_answer_x: [f32; MAX_VECTOR_DIM],
+    /// Accepted complete states not yet answered, oldest first: a ring of
+    /// [`ANSWERS_PER_PERIOD`] slots (`seq` and components).
+    to_answer: AnswerRing,
     last_seq: u8,
     next_status_ns: u64,
     outbox: Deque<OutFrame, OUTBOX>,
@@ -224,8 +272,7 @@ impl<P: Policy> Controller<P> {
             stale: false,
             last_valid_ns: None,
             pending_since_ns: None,
-            to_answer: None,
-            to_answer_x: [0.0; MAX_VECTOR_DIM],
+            to_answer: AnswerRing::new(),
             last_seq: 0,
             next_status_ns: 0,
             outbox: Deque::new(),
@@ -317,7 +364,7 @@ impl<P: Policy> Controller<P> {
     }
 
     /// Handles one received frame. A completed state is checked and kept
-    /// for [`answer_pending`](Self::answer_pending).
+    /// for [`answer_next`](Self::answer_next).
     pub fn on_frame<K: Clock>(&mut self, clock: &mut K, frame: RxFrame<'_>) -> Request {
         if frame.extended || frame.id > 0x7FF {
             return Request::Continue; // not in any 11-bit block: someone else's
@@ -386,9 +433,9 @@ impl<P: Policy> Controller<P> {
         }
     }
 
-    /// Checks a complete state and keeps it to answer; a state still
-    /// waiting from earlier in the loop period is dropped and counted (the
-    /// newest state wins).
+    /// Checks a complete state and keeps it to answer; if
+    /// [`ANSWERS_PER_PERIOD`] are already waiting, the oldest of them is
+    /// dropped and counted (the newest states win).
     fn on_state(&mut self, seq: u8, layout: &Layout) {
         let Some((policy, _)) = self.policy.as_ref() else {
             return;
@@ -399,28 +446,28 @@ impl<P: Policy> Controller<P> {
             Check::OutOfBounds => return bump(&mut self.report.counters.out_of_bounds_input, 1),
             Check::Accepted => {}
         }
-        self.to_answer_x[..x.len()].copy_from_slice(x);
-        if self.to_answer.replace(seq).is_some() {
+        if self.to_answer.push(seq, x) {
             bump(&mut self.report.counters.overload_dropped, 1);
         }
     }
 
-    /// Answers the newest accepted state received since the last call, if
-    /// any: `v = f(x)` (or zero under a commanded hold). The loop calls it
-    /// once its receive queue is drained (or its frame budget spent), so a
-    /// burst of states faster than `f(x)` costs one computation per period.
-    pub fn answer_pending<K: Clock>(&mut self, clock: &mut K) {
-        let Some(seq) = self.to_answer.take() else {
-            return;
+    /// Answers the oldest waiting state, if any (`v = f(x)`, or zero under
+    /// a commanded hold), and returns whether it did. The loop calls it
+    /// until it returns `false` once its receive queue is drained (or its
+    /// frame budget spent), sending after each answer.
+    pub fn answer_next<K: Clock>(&mut self, clock: &mut K) -> bool {
+        let Some(slot) = self.to_answer.pop() else {
+            return false;
         };
+        let seq = self.to_answer.seq[slot];
         let Some((policy, layout)) = self.policy.as_mut() else {
-            return;
+            return false;
         };
         let dim = layout.dim();
         let mut v = [0.0f32; MAX_VECTOR_DIM];
         let start = clock.now_ns();
         if !self.commanded_hold {
-            policy.velocity(&self.to_answer_x[..dim], &mut v[..dim]);
+            policy.velocity(&self.to_answer.x[slot][..dim], &mut v[..dim]);
             let ns = clock.now_ns().saturating_sub(start);
             self.stats.record(ns);
             let us = (ns / 1000).min(u16::MAX as u64) as u16;
@@ -436,6 +483,7 @@ impl<P: Policy> Controller<P> {
             }
         }
         self.queue_velocity(seq, &v[..dim]);
+        true
     }
 
     /// Time-driven work: the input timeout, the expiry of an old

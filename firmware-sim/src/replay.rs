@@ -63,7 +63,9 @@ impl<P: Policy> Replay<P> {
         };
         let request = self.ctl.on_frame(&mut self.clock, rx);
         // Lock-step: one frame is a loop period, so nothing is superseded.
-        self.ctl.answer_pending(&mut self.clock);
+        while self.ctl.answer_next(&mut self.clock) {
+            self.drain(out, iface)?;
+        }
         self.drain(out, iface)?;
         Ok(request)
     }

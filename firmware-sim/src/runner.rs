@@ -1,10 +1,11 @@
 //! The fixed-rate loop: every period, drain the receive queue (at most
-//! [`FRAMES_PER_PERIOD`] frames), answer the newest complete state, run the
-//! time-driven work, send, then wait for the next period. Written against
-//! `embedded_can::nb::Can` and [`Clock`]; no heap, no std.
+//! [`FRAMES_PER_PERIOD`] frames), answer the states completed meanwhile
+//! (the newest [`ANSWERS_PER_PERIOD`](crate::controller::ANSWERS_PER_PERIOD)
+//! of them), run the time-driven work, send, then wait for the next period.
+//! Written against `embedded_can::nb::Can` and [`Clock`]; no heap, no std.
 //!
-//! Under overload (states arriving faster than `f(x)`), the loop computes
-//! one state per period, the newest; the others are counted as
+//! Under overload (states arriving faster than `f(x)`), a period computes
+//! at most that many states, the newest; the older ones are counted as
 //! `overload_dropped`. No queue of the controller's grows: the states wait
 //! in the driver's receive queue, which the budget drains every period.
 
@@ -106,8 +107,9 @@ pub fn run<C: Can, K: Clock, P: Policy>(
                 Request::Stop => return finish(can, clock, ctl, next, Exit::Stop),
             }
         }
-        ctl.answer_pending(clock);
-        flush(can, clock, ctl, next);
+        while ctl.answer_next(clock) {
+            flush(can, clock, ctl, next);
+        }
         let now = clock.now_ns();
         ctl.tick(now);
         flush(can, clock, ctl, next);
@@ -128,10 +130,12 @@ fn finish<C: Can, K: Clock, P: Policy>(
     deadline: u64,
     exit: Exit,
 ) -> Exit {
-    // A state that completed before the command is answered first.
-    ctl.answer_pending(clock);
-    ctl.queue_status();
     let until = deadline.max(clock.now_ns() + 10_000_000);
+    // States that completed before the command are answered first.
+    while ctl.answer_next(clock) {
+        flush(can, clock, ctl, until);
+    }
+    ctl.queue_status();
     flush(can, clock, ctl, until);
     exit
 }

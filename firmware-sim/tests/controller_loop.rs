@@ -560,46 +560,58 @@ fn overrunning_periods_are_deadline_misses() {
     });
     let misses = ctl.report().counters.deadline_misses;
     assert!(misses >= 1, "misses {misses}");
-    // The three states arrived in one period: the newest was computed.
-    assert!(ctl.stats().count == 1 && ctl.stats().max_ns >= 400_000);
-    assert_eq!(ctl.report().counters.overload_dropped, 2);
+    // The three states arrived in one period: all within its answer budget.
+    assert!(ctl.stats().count == 3 && ctl.stats().max_ns >= 400_000);
+    assert_eq!(ctl.report().counters.overload_dropped, 0);
 }
 
 #[test]
-fn a_burst_faster_than_the_loop_answers_the_newest_state_in_order_and_counts_the_rest() {
-    for (dim, bus) in [(3, Bus::Classic), (2, Bus::Fd)] {
+fn a_burst_faster_than_the_loop_answers_the_newest_states_in_order_and_counts_the_rest() {
+    use firmware_sim::controller::ANSWERS_PER_PERIOD;
+    for (dim, bus) in [
+        (3, Bus::Classic),
+        (2, Bus::Fd),
+        (16, Bus::Classic),
+        (64, Bus::Fd),
+    ] {
         let mut rig = Rig::new(dim, bus);
-        let x = |seq: u8| -> Vec<f32> { (0..dim).map(|k| seq as f32 * 0.1 + k as f32).collect() };
-        // Bursts of 1..=12 states per loop period, 40 periods.
-        let (mut seq, mut dropped, mut newest) = (0u8, 0u16, Vec::new());
+        let x = |seq: u8| -> Vec<f32> {
+            (0..dim)
+                .map(|k| seq as f32 * 0.1 + k as f32 * 0.01)
+                .collect()
+        };
+        // Bursts of 1..=12 states per loop period, 40 periods: each period
+        // answers the newest ANSWERS_PER_PERIOD of its burst, in order.
+        let (mut seq, mut dropped, mut want, mut got) = (0u8, 0u16, Vec::new(), Vec::new());
         for period in 0..40usize {
             let burst = 1 + period % 12;
+            let first = seq;
             for _ in 0..burst {
                 let f = rig.state_frames(seq, &x(seq));
                 rig.push(f);
                 seq = seq.wrapping_add(1);
             }
-            dropped += (burst - 1) as u16;
-            newest.push(seq.wrapping_sub(1));
+            let kept = burst.min(ANSWERS_PER_PERIOD);
+            dropped += (burst - kept) as u16;
+            want.extend((burst - kept..burst).map(|k| first.wrapping_add(k as u8)));
             rig.step(1);
+            got.extend(rig.answers());
         }
-        let got = rig.answers();
         let seqs: Vec<u8> = got.iter().map(|(s, _)| *s).collect();
         assert_eq!(
-            seqs, newest,
-            "D {dim} {bus:?}: one answer per period, the newest"
+            seqs, want,
+            "D {dim} {bus:?}: the newest states of each period, in order"
         );
         for (s, v) in &got {
             assert_eq!(bits(v), bits(&expected_velocity(&x(*s))));
         }
         let c = rig.report.counters;
-        assert_eq!(c.overload_dropped, dropped);
+        assert_eq!(c.overload_dropped, dropped, "D {dim} {bus:?}");
         assert_eq!(
             (c.incomplete_vectors, c.sequence_gaps, c.bad_frames),
             (0, 0, 0)
         );
-        // No queue of the controller grows: the outbox held one answer and
-        // the status bursts per period (the rig drains after each step).
+        assert_eq!(rig.ctl.stats().count as usize, want.len());
         assert_eq!(rig.report.state, ControllerState::Running);
     }
 }
@@ -609,20 +621,27 @@ fn the_loop_receives_at_most_its_frame_budget_per_period() {
     use firmware_sim::runner::FRAMES_PER_PERIOD;
     let mut rig = Rig::new(2, Bus::Fd);
     // More one-frame states than one period's budget: the first period
-    // answers the newest state within the budget, the next the rest's.
+    // answers the newest states within the budget, the next the rest's.
     let n = FRAMES_PER_PERIOD + 10;
     for k in 0..n {
         let seq = (k % 256) as u8;
         let f = rig.state_frames(seq, &[k as f32 * 0.01, 1.0]);
         rig.push(f);
     }
+    use firmware_sim::controller::ANSWERS_PER_PERIOD;
     rig.step(1);
-    let first = rig.answers();
-    assert_eq!(first.len(), 1);
-    assert_eq!(first[0].0, ((FRAMES_PER_PERIOD - 1) % 256) as u8);
+    let first: Vec<u8> = rig.answers().iter().map(|(s, _)| *s).collect();
+    let last_of = |end: usize| -> Vec<u8> {
+        (end - ANSWERS_PER_PERIOD..end)
+            .map(|k| (k % 256) as u8)
+            .collect()
+    };
+    assert_eq!(first, last_of(FRAMES_PER_PERIOD));
     rig.step(1);
-    let second = rig.answers();
-    assert_eq!(second.len(), 1);
-    assert_eq!(second[0].0, ((n - 1) % 256) as u8);
-    assert_eq!(rig.report.counters.overload_dropped, (n - 2) as u16);
+    let second: Vec<u8> = rig.answers().iter().map(|(s, _)| *s).collect();
+    assert_eq!(second, last_of(n));
+    assert_eq!(
+        rig.report.counters.overload_dropped,
+        (n - 2 * ANSWERS_PER_PERIOD) as u16
+    );
 }

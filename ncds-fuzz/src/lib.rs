@@ -64,7 +64,7 @@ fn example_policy() -> ModelPolicy<'static, Vec<f32>> {
 
 /// Frames for the controller, each `[kind, id_lo, id_hi, len, data…]`:
 /// `kind` bit 0 extended id, bit 1 remote, bit 2 CAN FD bus (first frame
-/// only), bit 3 end of a loop period after it (answer the newest state),
+/// only), bit 3 end of a loop period after it (answer the waiting states),
 /// bits 4–7 milliseconds to advance the clock and tick before it.
 pub fn can_frames(data: &[u8]) {
     let bus = if data.first().is_some_and(|k| k & 4 != 0) {
@@ -104,12 +104,15 @@ pub fn can_frames(data: &[u8]) {
             },
         );
         if kind & 8 != 0 {
-            ctl.answer_pending(&mut clock);
+            while ctl.answer_next(&mut clock) {
+                while ctl.pop_out().is_some() {}
+            }
         }
         while ctl.pop_out().is_some() {}
     }
-    ctl.answer_pending(&mut clock);
-    while ctl.pop_out().is_some() {}
+    while ctl.answer_next(&mut clock) {
+        while ctl.pop_out().is_some() {}
+    }
 }
 
 /// One frame through each decoder of the protocol, for both buses and

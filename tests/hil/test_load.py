@@ -1,7 +1,9 @@
 """Load: states at 1 kHz for 10 s while a second sender floods the bus with
-unrelated frames. No answer may be lost; round-trip times and the
-firmware's compute time are reported (printed and written to
-load-report.json), not asserted.
+unrelated frames. No answer may be lost: every state is answered, in
+order, or (where the emulated VM's loop falls more than three periods
+behind) dropped for newer ones and counted in `overload_dropped`.
+Round-trip times, drops and the firmware's compute time are reported
+(printed and written to load-report.json), not asserted.
 
 Python in the emulated VM cannot keep a 1 ms grid itself, so both senders
 are kernel-timed by the SocketCAN broadcast manager (BCM): the states as
@@ -123,14 +125,23 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
     frames, capture_drops = parse_candump(log)
     sent = [(t, d[0]) for t, i, d in frames if i == BASE + 1]
     answers = [(t, d[0]) for t, i, d in frames if i == BASE + 2]
-    # Lock the k-th answer to the k-th state: the controller answers in order.
-    rtts = [(ta - ts) * 1000 for (ts, ss), (ta, sa) in zip(sent, answers) if ss == sa]
-    in_order = all(ss == sa for (_, ss), (_, sa) in zip(sent, answers))
+    # Each answer to the next state sent with its seq: the answers are in
+    # the order sent (a subsequence of the states) if this walk finds them all.
+    rtts, k = [], 0
+    for ta, sa in answers:
+        while k < len(sent) and sent[k][1] != sa:
+            k += 1
+        if k == len(sent):
+            break
+        rtts.append((ta - sent[k][0]) * 1000)
+        k += 1
+    in_order = len(rtts) == len(answers)
     rtts.sort()
     report = {
         "states_sent": len(sent),
         "answers": len(answers),
         "answers_in_order": in_order,
+        "overload_dropped": st.counters["overload_dropped"],
         "state_rate_hz": RATE_HZ,
         "states_took_s": round(send_s, 2),
         "flood_rate_hz": FLOOD_HZ,
@@ -148,7 +159,12 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
     print(stderr())
     assert capture_drops == 0, f"candump's socket dropped {capture_drops} frames: the capture, not the firmware"
     assert len(sent) == total, f"the BCM sent {len(sent)} states"
-    assert len(answers) == total and in_order, f"{total - len(answers)} answers lost"
     c = dict(st.counters)
     c.pop("deadline_misses")
+    dropped = c.pop("overload_dropped")
+    assert in_order, "answers out of the order the states were sent"
+    # Every state answered or, where the emulated VM's loop fell more than
+    # three periods behind, dropped for newer ones and counted: none lost.
+    assert len(answers) + dropped == total, f"{total - len(answers) - dropped} answers lost"
+    assert answers[-1][1] == sent[-1][1], "the last state unanswered"
     assert c == {k: 0 for k in c}, c

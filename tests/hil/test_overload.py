@@ -1,5 +1,5 @@
 """Overload: bursts of states sent back to back, far faster than the
-emulated VM computes `f(x)`. The controller answers the newest state of
+emulated VM computes `f(x)`. The controller answers the newest states of
 each loop period, in the order sent, and counts the states it dropped;
 every state is accounted for exactly once, and the last state of every
 burst (the newest when the burst ends) is answered."""
@@ -28,7 +28,7 @@ def send_retrying(client: Client, msg: can.Message):
     raise AssertionError("the transmit queue never drained")
 
 
-def test_bursts_answer_the_newest_state_in_order_and_count_every_other(model, dbc_fd, bus, firmware, out_dir):
+def test_bursts_answer_the_newest_states_in_order_and_count_every_other(model, dbc_fd, bus, firmware, out_dir):
     client = Client(bus, str(dbc_fd))
     assert len(client.state_msg.parts) == 1
     answered, sent_total = [], 0
