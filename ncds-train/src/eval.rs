@@ -115,6 +115,11 @@ pub struct Report {
     /// convergence theorem is about continuous time; an Euler step is
     /// stable only where the field is not much stiffer than `1/Δt`.
     pub dist_after_3t_max_1ms: f64,
+    /// Share of those starts (20 ms steps) that end within 1 % of the
+    /// data's scale from the target ([`crate::ood::REACH_SHARE`]).
+    pub reach_frac: f64,
+    /// The 48 out-of-distribution starts ([`crate::ood`]).
+    pub ood: crate::ood::OodReport,
     /// `‖f(x*)‖` (mm/s).
     pub f_at_target: f64,
     /// Contraction over the margin box (50 %).
@@ -238,16 +243,20 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
     let dt = 0.02;
     let mut starts: Vec<Vec<f64>> = ds.demos.iter().map(|d| d.x[0].clone()).collect();
     starts.extend(random_starts(ds, 7));
-    let worst_at = |dt: f64| {
+    let ends_at = |dt: f64| -> Vec<f64> {
         let steps = (horizon / dt).ceil() as usize;
         starts
             .par_iter()
             .map(|s| dist(rollout(m, s, dt, steps).last().expect("non-empty"), &target))
             .map(|d| if d.is_nan() { f64::INFINITY } else { d })
-            .reduce(|| 0.0, f64::max)
+            .collect()
     };
-    let worst = worst_at(dt);
-    let worst_1ms = worst_at(0.001);
+    let ends = ends_at(dt);
+    let worst = ends.iter().copied().fold(0.0, f64::max);
+    let worst_1ms = ends_at(0.001).into_iter().fold(0.0, f64::max);
+    let tol = crate::ood::REACH_SHARE * crate::ood::data_scale(ds);
+    let reach_frac = ends.iter().filter(|&&d| d <= tol).count() as f64 / ends.len() as f64;
+    let ood = crate::ood::evaluate_ood(m, ds);
     let v_inc = (m.header().flow.is_some()).then(|| {
         lyapunov_max_increase(m, &starts, 0.002, (ds.longest_duration() / 0.002) as usize)
     });
@@ -281,6 +290,8 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         final_dist_mean: mean_std(&finals).0,
         dist_after_3t_max: worst,
         dist_after_3t_max_1ms: worst_1ms,
+        reach_frac,
+        ood,
         f_at_target: f_t,
         v_rate_max: m
             .header()

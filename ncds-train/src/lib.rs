@@ -17,6 +17,7 @@ pub mod flow;
 pub mod mat;
 pub mod net;
 pub mod nn;
+pub mod ood;
 pub mod plot;
 pub mod quadrature;
 pub mod spec;

@@ -70,6 +70,22 @@ fn eval_table(r: &eval::Report) -> String {
     );
     let _ = writeln!(
         s,
+        "reaching the target            {:.0} % of those starts (within 1 % of the data's scale)",
+        100.0 * r.reach_frac
+    );
+    let o = &r.ood;
+    let _ = writeln!(
+        s,
+        "out-of-distribution starts     {:.0} % of {} reach it; outside the margin box by {:.1} mm median, {:.1} max; path / straight line {:.2} median, {:.2} max",
+        100.0 * o.reach_frac,
+        o.starts,
+        o.excursion_median,
+        o.excursion_max,
+        o.path_ratio_median,
+        o.path_ratio_max
+    );
+    let _ = writeln!(
+        s,
         "|f(target)|                    {:.3e} mm/s",
         r.f_at_target
     );
