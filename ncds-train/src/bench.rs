@@ -5,7 +5,9 @@ use anyhow::Result;
 use std::hint::black_box;
 use std::time::Instant;
 
-fn time_ns(mut f: impl FnMut(), reps: usize) -> (f64, f64) {
+/// Median and 90th percentile (ns) of one call of `f`, timed in batches of
+/// 20 after a warm-up of a tenth of `reps`.
+pub fn time_ns(mut f: impl FnMut(), reps: usize) -> (f64, f64) {
     // Warm up, then time batches of calls so the clock's resolution does not matter.
     for _ in 0..reps / 10 + 1 {
         f();

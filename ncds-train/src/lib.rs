@@ -21,6 +21,7 @@ pub mod ood;
 pub mod plot;
 pub mod quadrature;
 pub mod spec;
+pub mod suite;
 pub mod train;
 pub mod trajectory_metrics;
 

@@ -445,3 +445,66 @@ fn eval_plot_and_quadrature_take_the_users_own_csv_demonstrations() {
     let e = run_err(bin().arg("eval").arg(&blob).arg("--csv").arg(&csv3));
     assert!(e.contains("own3.csv") && e.contains("D = 3"), "{e}");
 }
+
+#[test]
+fn suite_checks_names_first_writes_a_summary_and_resumes_without_retraining() {
+    let out = tmp("suite");
+    let _ = std::fs::remove_dir_all(&out);
+    // A bad name is an error before anything is trained or written.
+    let e = run_err(
+        bin()
+            .args(["suite", "--lasa", "Sshape,Nope", "-o"])
+            .arg(&out),
+    );
+    assert!(e.contains("`Nope`"), "{e}");
+    assert!(!out.exists());
+    let suite = || {
+        let mut c = bin();
+        c.args([
+            "suite",
+            "--lasa",
+            "Worm",
+            "--kinds",
+            "metric,ncds",
+            "--seeds",
+            "1",
+        ])
+        .args(["--epochs", "2", "-o"])
+        .arg(&out);
+        c
+    };
+    let first = suite().output().unwrap();
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert!(lines.next().unwrap().starts_with(
+        "motion,kind,seed,dtwd_mean,rmse,frechet,dist_3t_max,reach_frac,ood_reach_frac,train_s"
+    ));
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 2);
+    assert!(rows[0].starts_with("Worm,metric,0,") && rows[1].starts_with("Worm,ncds,0,"));
+    assert!(std::fs::read_to_string(out.join("summary.md"))
+        .unwrap()
+        .contains("| metric | 1 | mean |"));
+    // Run again: nothing is retrained, the summary is the same.
+    let blob = out.join("models/Worm-metric-s0.ncds");
+    let before = std::fs::metadata(&blob).unwrap().modified().unwrap();
+    let again = suite().output().unwrap();
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(
+        again.status.success() && err.contains("0 run now, 2 finished before"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::metadata(&blob).unwrap().modified().unwrap(),
+        before
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("summary.csv")).unwrap(),
+        csv
+    );
+}

@@ -10,6 +10,7 @@ mod plot;
 mod quadrature;
 mod query;
 mod rollout;
+mod suite;
 mod tables;
 mod train;
 
@@ -48,6 +49,9 @@ enum Cmd {
     Quadrature(quadrature::QuadratureArgs),
     /// Time f(x) and the Jacobian at batch 1 (f32 no_std path, and the f64 path).
     Bench(bench::BenchArgs),
+    /// Train and evaluate every motion × kind × seed; resumes, and writes
+    /// DIR/summary.csv and DIR/summary.md.
+    Suite(suite::SuiteArgs),
 }
 
 /// Runs one parsed command line.
@@ -61,6 +65,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Cmd::Plot(a) => plot::run(a),
         Cmd::Quadrature(a) => quadrature::run(a),
         Cmd::Bench(a) => bench::run(a),
+        Cmd::Suite(a) => suite::run(a),
     }
 }
 

@@ -1,0 +1,355 @@
+//! The benchmark suite: every motion × kind × seed trained at the defaults
+//! and evaluated, one JSON per job (a finished job is never redone, so an
+//! interrupted suite resumes), and one summary table.
+
+use crate::data::{self, LASA_SHAPES};
+use crate::spec::ModelSpec;
+use crate::train::{self, TrainConfig};
+use crate::{bench, deployed, eval};
+use anyhow::{bail, Context, Result};
+use ncds_embedded::blob::ModelKind;
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+/// One job: a motion, a kind and a seed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Job {
+    /// LASA motion (canonical name).
+    pub motion: String,
+    /// Model kind.
+    pub kind: ModelKind,
+    /// Training seed.
+    pub seed: u64,
+}
+
+impl Job {
+    /// The job's file stem, `MOTION-KIND-sSEED`.
+    pub fn name(&self) -> String {
+        format!("{}-{}-s{}", self.motion, self.kind.name(), self.seed)
+    }
+}
+
+/// What a job measured; the JSON of one job and one row of the summary.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct JobResult {
+    /// LASA motion.
+    pub motion: String,
+    /// Model kind.
+    pub kind: String,
+    /// Training seed.
+    pub seed: u64,
+    /// DTWD (the paper's sum), mean over demos (mm).
+    pub dtwd_mean: f64,
+    /// Per-point DTWD, mean over demos (mm).
+    pub dtwd_point_mean: f64,
+    /// RMSE at matched time, mean over demos (mm).
+    pub rmse: f64,
+    /// Discrete Fréchet distance, mean over demos (mm).
+    pub frechet: f64,
+    /// Largest distance to the target after 3 durations (mm).
+    pub dist_3t_max: f64,
+    /// Share of `eval`'s starts that reach the target.
+    pub reach_frac: f64,
+    /// Share of the 48 out-of-distribution starts that reach it.
+    pub ood_reach_frac: f64,
+    /// Worst excursion of those rollouts outside the margin box (mm).
+    pub ood_excursion_max: f64,
+    /// Wall time of training (s).
+    pub train_s: f64,
+    /// Median time of one deployed `f(x)` (µs).
+    pub f_us: f64,
+}
+
+/// The suite's columns, in order: the contract of `summary.csv`.
+pub const COLUMNS: [&str; 13] = [
+    "motion",
+    "kind",
+    "seed",
+    "dtwd_mean",
+    "rmse",
+    "frechet",
+    "dist_3t_max",
+    "reach_frac",
+    "ood_reach_frac",
+    "train_s",
+    "dtwd_point_mean",
+    "ood_excursion_max",
+    "f_us",
+];
+
+/// The motions `names` names (`all`: the 30 LASA motions), canonical and
+/// checked, before any training starts.
+pub fn motions(names: &str) -> Result<Vec<String>> {
+    if names.eq_ignore_ascii_case("all") {
+        return Ok(LASA_SHAPES.iter().map(|s| s.to_string()).collect());
+    }
+    let mut out = Vec::new();
+    for name in names.split(',').map(str::trim) {
+        match LASA_SHAPES.iter().find(|s| s.eq_ignore_ascii_case(name)) {
+            Some(s) => out.push(s.to_string()),
+            None => bail!(
+                "--lasa: unknown motion `{name}`; known: all, {}",
+                LASA_SHAPES.join(", ")
+            ),
+        }
+    }
+    if out.is_empty() {
+        bail!("--lasa: no motion given");
+    }
+    Ok(out)
+}
+
+/// Every motion × kind × seed, in that order.
+pub fn jobs(motions: &[String], kinds: &[ModelKind], seeds: u64) -> Vec<Job> {
+    let mut out = Vec::new();
+    for m in motions {
+        for &kind in kinds {
+            for seed in 0..seeds {
+                out.push(Job {
+                    motion: m.clone(),
+                    kind,
+                    seed,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// Trains and evaluates one job at the kind's defaults (`epochs`
+/// overrides the epoch count), writing its blob to `model`.
+pub fn run_job(
+    job: &Job,
+    lasa_dir: &Path,
+    epochs: Option<usize>,
+    model: &Path,
+) -> Result<JobResult> {
+    let raw = data::load_lasa(lasa_dir, &job.motion)?;
+    let train_ds = data::preprocess(&raw, train::DEFAULT_DOWNSAMPLE);
+    let spec = ModelSpec::defaults(job.kind, train_ds.dim());
+    let cfg = TrainConfig {
+        seed: job.seed,
+        progress: false,
+        epochs: epochs.unwrap_or(train::default_epochs(job.kind)),
+        ..TrainConfig::for_kind(job.kind)
+    };
+    let t0 = Instant::now();
+    let trained = train::train(&spec, &train_ds, &cfg);
+    let train_s = t0.elapsed().as_secs_f64();
+    let blob = trained.to_blob();
+    ncds_output::write_atomic(model, &blob)?;
+    let m = deployed::load_bytes(&blob, &job.name())?;
+    let eval_ds = data::preprocess(&raw, 1);
+    let r = eval::evaluate(&m, &eval_ds);
+    let h = m.header();
+    let x: Vec<f32> = h
+        .shift
+        .iter()
+        .zip(h.bounds_hi.iter())
+        .map(|(s, b)| s + 0.3 * (b - s))
+        .collect();
+    let (f_ns, _) = bench::time_ns(
+        || {
+            std::hint::black_box(m.velocity(std::hint::black_box(&x)));
+        },
+        2_000,
+    );
+    Ok(JobResult {
+        motion: job.motion.clone(),
+        kind: job.kind.name().to_string(),
+        seed: job.seed,
+        dtwd_mean: r.dtwd_mean,
+        dtwd_point_mean: r.dtwd_point_mean,
+        rmse: r.rmse_mean,
+        frechet: r.frechet_mean,
+        dist_3t_max: r.dist_after_3t_max,
+        reach_frac: r.reach_frac,
+        ood_reach_frac: r.ood.reach_frac,
+        ood_excursion_max: r.ood.excursion_max,
+        train_s,
+        f_us: f_ns / 1000.0,
+    })
+}
+
+fn row(r: &JobResult) -> Vec<String> {
+    vec![
+        r.motion.clone(),
+        r.kind.clone(),
+        r.seed.to_string(),
+        format!("{}", r.dtwd_mean),
+        format!("{}", r.rmse),
+        format!("{}", r.frechet),
+        format!("{}", r.dist_3t_max),
+        format!("{}", r.reach_frac),
+        format!("{}", r.ood_reach_frac),
+        format!("{:.3}", r.train_s),
+        format!("{}", r.dtwd_point_mean),
+        format!("{}", r.ood_excursion_max),
+        format!("{:.3}", r.f_us),
+    ]
+}
+
+/// `summary.csv`: one row per job, [`COLUMNS`] as its header.
+pub fn summary_csv(results: &[JobResult]) -> String {
+    let mut s = COLUMNS.join(",");
+    s.push('\n');
+    for r in results {
+        s.push_str(&row(r).join(","));
+        s.push('\n');
+    }
+    s
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+/// `summary.md`: every job, then per kind the mean, median and worst of
+/// each metric over its jobs.
+pub fn summary_md(results: &[JobResult]) -> String {
+    let mut s = String::from("# Suite summary\n\n");
+    let _ = writeln!(
+        s,
+        "| motion | kind | seed | DTWD per point (mm) | RMSE (mm) | Fréchet (mm) | 3T (mm) | reach | OOD reach | OOD excursion (mm) | train (s) | f(x) (µs) |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for r in results {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.4} | {:.0} % | {:.0} % | {:.1} | {:.1} | {:.1} |",
+            r.motion,
+            r.kind,
+            r.seed,
+            r.dtwd_point_mean,
+            r.rmse,
+            r.frechet,
+            r.dist_3t_max,
+            100.0 * r.reach_frac,
+            100.0 * r.ood_reach_frac,
+            r.ood_excursion_max,
+            r.train_s,
+            r.f_us
+        );
+    }
+    let mut kinds: Vec<&str> = results.iter().map(|r| r.kind.as_str()).collect();
+    kinds.dedup();
+    kinds.sort();
+    kinds.dedup();
+    let _ = writeln!(
+        s,
+        "\n| kind | jobs | statistic | DTWD per point | RMSE | Fréchet | 3T | reach | OOD reach |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    for k in kinds {
+        let rs: Vec<&JobResult> = results.iter().filter(|r| r.kind == k).collect();
+        let col = |f: fn(&JobResult) -> f64| rs.iter().map(|r| f(r)).collect::<Vec<f64>>();
+        let cols = [
+            col(|r| r.dtwd_point_mean),
+            col(|r| r.rmse),
+            col(|r| r.frechet),
+            col(|r| r.dist_3t_max),
+            col(|r| r.reach_frac),
+            col(|r| r.ood_reach_frac),
+        ];
+        let n = rs.len();
+        for (stat, f) in [
+            (
+                "mean",
+                (|v: &Vec<f64>| v.iter().sum::<f64>() / v.len() as f64) as fn(&Vec<f64>) -> f64,
+            ),
+            ("median", |v: &Vec<f64>| median(v.clone())),
+            ("worst", |v: &Vec<f64>| {
+                v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            }),
+        ] {
+            let mut vals: Vec<String> = cols.iter().map(|c| format!("{:.3}", f(c))).collect();
+            if stat == "worst" {
+                // The worst reach is the smallest share.
+                for (i, c) in cols.iter().enumerate().skip(4) {
+                    vals[i] = format!("{:.3}", c.iter().copied().fold(f64::INFINITY, f64::min));
+                }
+            }
+            let _ = writeln!(s, "| {k} | {n} | {stat} | {} |", vals.join(" | "));
+        }
+    }
+    s
+}
+
+/// Reads a finished job's JSON, if there is one that parses.
+pub fn finished(path: &Path) -> Option<JobResult> {
+    let text = std::fs::read_to_string(path).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// Writes one job's JSON.
+pub fn write_job(path: &Path, r: &JobResult) -> Result<()> {
+    let text = serde_json::to_string_pretty(r).context("job result")?;
+    Ok(ncds_output::write_atomic(path, text.as_bytes())?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn motion_names_are_checked_and_all_is_the_thirty() {
+        assert_eq!(motions("all").unwrap().len(), 30);
+        assert_eq!(motions("sshape, Worm").unwrap(), ["Sshape", "Worm"]);
+        let e = motions("Sshape,Nope").unwrap_err().to_string();
+        assert!(e.contains("`Nope`") && e.contains("Multi_Models_1"), "{e}");
+        let j = jobs(
+            &motions("Angle,Worm").unwrap(),
+            &[ModelKind::Metric, ModelKind::Ncds],
+            2,
+        );
+        assert_eq!(j.len(), 8);
+        assert_eq!(j[3].name(), "Angle-ncds-s1");
+    }
+
+    #[test]
+    fn the_summary_has_the_contract_columns_and_per_kind_statistics() {
+        let r = |motion: &str, kind: &str, d: f64, reach: f64| JobResult {
+            motion: motion.into(),
+            kind: kind.into(),
+            seed: 0,
+            dtwd_mean: 1000.0 * d,
+            dtwd_point_mean: d,
+            rmse: 2.0 * d,
+            frechet: 3.0 * d,
+            dist_3t_max: 0.0,
+            reach_frac: reach,
+            ood_reach_frac: reach,
+            ood_excursion_max: 1.0,
+            train_s: 1.0,
+            f_us: 5.0,
+        };
+        let rs = [
+            r("A", "metric", 1.0, 1.0),
+            r("B", "metric", 3.0, 0.5),
+            r("A", "ncds", 2.0, 0.0),
+        ];
+        let csv = summary_csv(&rs);
+        let header = csv.lines().next().unwrap();
+        assert!(header.starts_with(
+            "motion,kind,seed,dtwd_mean,rmse,frechet,dist_3t_max,reach_frac,ood_reach_frac,train_s"
+        ));
+        assert_eq!(csv.lines().count(), 4);
+        let md = summary_md(&rs);
+        assert!(
+            md.contains("| metric | 2 | mean | 2.000 | 4.000 | 6.000 | 0.000 | 0.750 | 0.750 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| metric | 2 | worst | 3.000 | 6.000 | 9.000 | 0.000 | 0.500 | 0.500 |"),
+            "{md}"
+        );
+        assert!(md.contains("| ncds | 1 | median | 2.000 |"), "{md}");
+    }
+}
