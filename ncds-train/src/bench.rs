@@ -27,23 +27,36 @@ pub fn time_ns(mut f: impl FnMut(), reps: usize) -> (f64, f64) {
     (q(0.5), q(0.9))
 }
 
+/// The state the benchmarks evaluate at: 30 % of the way from the target
+/// to the upper bounds.
+pub fn bench_state(m: &deployed::Deployed) -> Vec<f32> {
+    let h = m.header();
+    h.shift
+        .iter()
+        .zip(h.bounds_hi.iter())
+        .map(|(s, b)| s + 0.3 * (b - s))
+        .collect()
+}
+
+/// Median and 90th percentile (ns) of one deployed `f(x)` at
+/// [`bench_state`], over `reps` calls.
+pub fn velocity_ns(m: &deployed::Deployed, reps: usize) -> (f64, f64) {
+    let x = bench_state(m);
+    time_ns(
+        || {
+            black_box(m.velocity(black_box(&x)));
+        },
+        reps,
+    )
+}
+
 /// Runs the benchmark and prints (and optionally writes) the figures.
 pub fn run(model: &std::path::Path, json: Option<&std::path::Path>) -> Result<()> {
     let m = deployed::load(model)?;
     let h = m.header().clone();
-    let x: Vec<f32> = h
-        .shift
-        .iter()
-        .zip(h.bounds_hi.iter())
-        .map(|(s, b)| s + 0.3 * (b - s))
-        .collect();
+    let x = bench_state(&m);
     let xd: Vec<f64> = x.iter().map(|&v| v as f64).collect();
-    let (f_med, f_p90) = time_ns(
-        || {
-            black_box(m.velocity(black_box(&x)));
-        },
-        20_000,
-    );
+    let (f_med, f_p90) = velocity_ns(&m, 20_000);
     let (j_med, j_p90) = time_ns(
         || {
             black_box(m.jacobian(black_box(&x)));

@@ -143,19 +143,7 @@ pub fn run_job(
     let m = deployed::load_bytes(&blob, &job.name())?;
     let eval_ds = data::preprocess(&raw, 1);
     let r = eval::evaluate(&m, &eval_ds);
-    let h = m.header();
-    let x: Vec<f32> = h
-        .shift
-        .iter()
-        .zip(h.bounds_hi.iter())
-        .map(|(s, b)| s + 0.3 * (b - s))
-        .collect();
-    let (f_ns, _) = bench::time_ns(
-        || {
-            std::hint::black_box(m.velocity(std::hint::black_box(&x)));
-        },
-        2_000,
-    );
+    let (f_ns, _) = bench::velocity_ns(&m, 2_000);
     Ok(JobResult {
         motion: job.motion.clone(),
         kind: job.kind.name().to_string(),
