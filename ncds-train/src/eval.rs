@@ -21,6 +21,16 @@ pub fn max_sym_eig(j: &[f32], d: usize) -> f64 {
         .fold(f64::NEG_INFINITY, f64::max)
 }
 
+/// The median (`NaN` of nothing).
+pub fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
 /// Mean and standard deviation.
 pub fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;

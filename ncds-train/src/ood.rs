@@ -6,6 +6,7 @@
 
 use crate::data::{dist, Dataset};
 use crate::deployed::{rollout, Deployed};
+use crate::eval::median;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -121,18 +122,6 @@ pub fn path_ratio(path: &[Vec<f64>], target: &[f64]) -> f64 {
         1.0
     } else {
         f64::INFINITY
-    }
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n == 0 {
-        f64::NAN
-    } else if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
     }
 }
 

@@ -3,9 +3,10 @@
 //! interrupted suite resumes), and one summary table.
 
 use crate::data::{self, LASA_SHAPES};
+use crate::eval::{self, median};
 use crate::spec::ModelSpec;
 use crate::train::{self, TrainConfig};
-use crate::{bench, deployed, eval};
+use crate::{bench, deployed};
 use anyhow::{bail, Context, Result};
 use ncds_embedded::blob::ModelKind;
 use serde::{Deserialize, Serialize};
@@ -190,15 +191,6 @@ pub fn summary_csv(results: &[JobResult]) -> String {
     s
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-    }
-}
-
 /// `summary.md`: every job, then per kind the mean, median and worst of
 /// each metric over its jobs.
 pub fn summary_md(results: &[JobResult]) -> String {
@@ -227,7 +219,6 @@ pub fn summary_md(results: &[JobResult]) -> String {
         );
     }
     let mut kinds: Vec<&str> = results.iter().map(|r| r.kind.as_str()).collect();
-    kinds.dedup();
     kinds.sort();
     kinds.dedup();
     let _ = writeln!(

@@ -154,20 +154,23 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
     Signal::unsigned("detail", " m0", 16, 8).write(w, h)?;
     Signal::unsigned("heartbeat", " m0", 24, 8).write(w, h)?;
     Signal::unsigned("model_id", " m0", 32, 32).write(w, h)?;
-    let pages: [(&str, [&str; 3]); 4] = [
-        (" m1", ["bad_frames", "incomplete_vectors", "sequence_gaps"]),
+    let pages: [(&str, &[&str]); 4] = [
+        (
+            " m1",
+            &["bad_frames", "incomplete_vectors", "sequence_gaps"],
+        ),
         (
             " m2",
-            ["stale_input", "non_finite_input", "out_of_bounds_input"],
+            &["stale_input", "non_finite_input", "out_of_bounds_input"],
         ),
         (
             " m3",
-            ["deadline_misses", "compute_us_last", "compute_us_max"],
+            &["deadline_misses", "compute_us_last", "compute_us_max"],
         ),
-        (" m4", ["overload_dropped", "", ""]),
+        (" m4", &["overload_dropped"]),
     ];
     for (mux, names) in pages {
-        for (i, name) in names.iter().enumerate().filter(|(_, n)| !n.is_empty()) {
+        for (i, name) in names.iter().enumerate() {
             let unit = if name.starts_with("compute") {
                 "us"
             } else {

@@ -64,20 +64,22 @@ impl DemoSet {
     pub fn load(&self, d: usize) -> Result<Dataset> {
         match (&self.lasa, &self.csv) {
             (Some(names), _) => lasa_for_model(names, self.lasa_dir.as_deref(), d),
-            (None, Some(path)) => {
-                let ds = data::preprocess(&data::load_csv(path)?, 1);
-                if ds.dim() != d {
-                    bail!(
-                        "{}: demonstrations of D = {}, the model has D = {d}",
-                        path.display(),
-                        ds.dim()
-                    );
-                }
-                Ok(ds)
-            }
+            (None, Some(path)) => with_dim(
+                data::preprocess(&data::load_csv(path)?, 1),
+                &path.display().to_string(),
+                d,
+            ),
             (None, None) => bail!("give --lasa NAME or --csv FILE"),
         }
     }
+}
+
+/// `ds` if it has the model's dimension `d`, else an error naming `what`.
+fn with_dim(ds: Dataset, what: &str, d: usize) -> Result<Dataset> {
+    if ds.dim() != d {
+        bail!("{what} has D = {}, the model has D = {d}", ds.dim());
+    }
+    Ok(ds)
 }
 
 /// The LASA demonstrations `names` at full resolution (what `rollout`,
@@ -85,8 +87,5 @@ impl DemoSet {
 /// model's dimension `d`.
 pub fn lasa_for_model(names: &str, lasa_dir: Option<&Path>, d: usize) -> Result<Dataset> {
     let ds = data::preprocess(&data::load_lasa(&data::lasa_dir(lasa_dir)?, names)?, 1);
-    if ds.dim() != d {
-        bail!("--lasa {names} has D = {}, the model has D = {d}", ds.dim());
-    }
-    Ok(ds)
+    with_dim(ds, &format!("--lasa {names}"), d)
 }

@@ -1,5 +1,6 @@
 //! `ncds-train suite`: every motion × kind × seed, resumable, with a summary.
 
+use super::train::KindArg;
 use crate::data;
 use crate::suite::{self, Job};
 use anyhow::{bail, Result};
@@ -14,8 +15,8 @@ pub struct SuiteArgs {
     #[arg(long)]
     lasa: String,
     /// Model kinds, a comma list of metric, ncds, anchored.
-    #[arg(long, default_value = "metric,ncds")]
-    kinds: String,
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "metric,ncds")]
+    kinds: Vec<KindArg>,
     /// Seeds per motion and kind (0..N).
     #[arg(long, default_value_t = 3)]
     seeds: u64,
@@ -30,22 +31,11 @@ pub struct SuiteArgs {
     epochs: Option<usize>,
 }
 
-fn kinds(list: &str) -> Result<Vec<ModelKind>> {
-    list.split(',')
-        .map(|k| match k.trim() {
-            "metric" => Ok(ModelKind::Metric),
-            "ncds" => Ok(ModelKind::Ncds),
-            "anchored" => Ok(ModelKind::Anchored),
-            other => bail!("--kinds: unknown kind `{other}` (metric, ncds, anchored)"),
-        })
-        .collect()
-}
-
 /// Runs the jobs not finished yet, then writes the summary of all of them.
 pub fn run(a: SuiteArgs) -> Result<()> {
     // Every name and the data are checked before any training starts.
     let motions = suite::motions(&a.lasa)?;
-    let kinds = kinds(&a.kinds)?;
+    let kinds: Vec<ModelKind> = a.kinds.iter().map(|&k| k.into()).collect();
     if a.seeds == 0 {
         bail!("--seeds must be at least 1");
     }

@@ -11,11 +11,22 @@ use ncds_embedded::blob::{FieldKind, ModelKind};
 use ncds_embedded::Activation;
 use std::path::PathBuf;
 
+/// `--kind` / `--kinds` values.
 #[derive(Clone, Copy, ValueEnum)]
-enum KindArg {
+pub(super) enum KindArg {
     Metric,
     Ncds,
     Anchored,
+}
+
+impl From<KindArg> for ModelKind {
+    fn from(k: KindArg) -> Self {
+        match k {
+            KindArg::Metric => ModelKind::Metric,
+            KindArg::Ncds => ModelKind::Ncds,
+            KindArg::Anchored => ModelKind::Anchored,
+        }
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -142,11 +153,7 @@ impl TrainArgs {
     }
 
     fn kind(&self) -> ModelKind {
-        match self.kind {
-            KindArg::Metric => ModelKind::Metric,
-            KindArg::Ncds => ModelKind::Ncds,
-            KindArg::Anchored => ModelKind::Anchored,
-        }
+        self.kind.into()
     }
 
     /// The model's structure for data of dimension `dim`.
