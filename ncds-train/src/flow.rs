@@ -4,7 +4,7 @@
 //! Same maps as `ncds_embedded::flow`; the pullback needs each conditioner's
 //! JVP, so its reverse pass is a forward-over-reverse through the conditioners.
 
-use crate::nn::{gather_cols, scatter_add_cols, Cache, MlpShape};
+use crate::nn::{gather_cols, scatter_add_cols, Cache, MlpShape, TangentCache};
 use ncds_embedded::blob::FlowSpec;
 use ncds_embedded::flow::in_conditioning_set;
 use ncds_embedded::Activation;
@@ -53,7 +53,8 @@ pub struct PullState {
     w_out: Array2<f64>,
     /// Conditioner tangent outputs `(ds_raw, dt)`.
     d_o: Array2<f64>,
-    cache: Cache,
+    /// The conditioner's tangent at the forward pass's input.
+    tangent: TangentCache,
 }
 
 /// What the reverse pass through the pullback needs (layers in pullback order).
@@ -119,11 +120,10 @@ impl Flow {
         let mut w = w.to_owned();
         let mut steps = Vec::with_capacity(self.layers.len());
         for (l, st) in self.layers.iter().zip(&tape.layers).rev() {
-            let a = gather_cols(st.z_in.view(), &l.a);
+            // The conditioner's input is the forward pass's, so its cache
+            // serves: only the tangent is new.
             let da = gather_cols(w.view(), &l.a);
-            let (_, d_o, cache) = l
-                .net
-                .forward_tangent(&p[l.range.clone()], a.view(), da.view());
+            let (d_o, tangent) = l.net.tangent(&p[l.range.clone()], &st.cache, da.view());
             let w_out = w.clone();
             let nb = l.b.len();
             for r in 0..w.nrows() {
@@ -134,7 +134,11 @@ impl Flow {
                     w[[r, i]] = (w_out[[r, i]] - st.z_in[[r, i]] * es * ds - d_o[[r, nb + j]]) / es;
                 }
             }
-            steps.push(PullState { w_out, d_o, cache });
+            steps.push(PullState {
+                w_out,
+                d_o,
+                tangent,
+            });
         }
         (w, PullTape { steps })
     }
@@ -195,7 +199,7 @@ impl Flow {
             // δa feeds the conditioner's JVP: add J_condᵀ · d_ō.
             let dabar = l
                 .net
-                .backward(&p[l.range.clone()], &step.cache, dob.view(), None);
+                .backward(&p[l.range.clone()], &st.cache, dob.view(), None);
             scatter_add_cols(&mut wbar_in, &l.a, dabar.view());
             wbar = wbar_in;
             bbar.push(bb);
@@ -210,7 +214,8 @@ impl Flow {
                 self.layer_adjoint(l, &fwd.layers[k], &zbar, Some((&bbar[k], &sbar[k])));
             let (abar, _) = l.net.backward_tangent(
                 &p[l.range.clone()],
-                &step.cache,
+                &fwd.layers[k].cache,
+                &step.tangent,
                 obar.view(),
                 dobar[k].view(),
                 &mut grad[l.range.clone()],

@@ -52,12 +52,12 @@ pub struct Cache {
     /// Activation derivatives at the pre-activations.
     g1: Array2<f64>,
     g2: Array2<f64>,
-    /// Tangent-mode extras (tanh only): input tangent, hidden tangents and
-    /// the pre-activation tangents `u = W dx`.
-    tangent: Option<TangentCache>,
 }
 
-struct TangentCache {
+/// What [`MlpShape::backward_tangent`] needs of a directional derivative
+/// taken by [`MlpShape::tangent`]: the input tangent, the hidden tangents
+/// and the pre-activation tangents `u = W dx`.
+pub struct TangentCache {
     dx: Array2<f64>,
     dh1: Array2<f64>,
     dh2: Array2<f64>,
@@ -154,38 +154,40 @@ impl MlpShape {
                 h2,
                 g1,
                 g2,
-                tangent: None,
             },
         )
     }
 
-    /// Value and directional derivative per row: `(MLP(X), J·dX)`. Tanh only.
-    pub fn forward_tangent(
+    /// The directional derivative `J·dX` per row at the batch `cache` was
+    /// taken at (by [`Self::forward`]), and what its reverse pass needs.
+    /// Tanh only.
+    pub fn tangent(
         &self,
         p: &[f64],
-        x: ArrayView2<f64>,
+        cache: &Cache,
         dx: ArrayView2<f64>,
-    ) -> (Array2<f64>, Array2<f64>, Cache) {
+    ) -> (Array2<f64>, TangentCache) {
         assert_eq!(
             self.activation,
             Activation::Tanh,
             "tangent mode is for tanh conditioners"
         );
         let w = self.split(p);
-        let (y, mut cache) = self.forward(p, x);
         let u1 = dx.dot(&w.w1);
         let dh1 = &u1 * &cache.g1;
         let u2 = dh1.dot(&w.w2);
         let dh2 = &u2 * &cache.g2;
         let dy = dh2.dot(&w.w3);
-        cache.tangent = Some(TangentCache {
-            dx: dx.to_owned(),
-            dh1,
-            dh2,
-            u1,
-            u2,
-        });
-        (y, dy, cache)
+        (
+            dy,
+            TangentCache {
+                dx: dx.to_owned(),
+                dh1,
+                dh2,
+                u1,
+                u2,
+            },
+        )
     }
 
     /// Reverse pass: given `Ȳ`, adds parameter gradients to `grad` (if any)
@@ -215,21 +217,18 @@ impl MlpShape {
         xbar
     }
 
-    /// Reverse pass of [`Self::forward_tangent`]: given `Ȳ` and `dȲ`, adds
-    /// parameter gradients and returns `(X̄, dX̄)`.
+    /// Reverse pass of [`Self::forward`] and [`Self::tangent`] together:
+    /// given `Ȳ` and `dȲ`, adds parameter gradients and returns `(X̄, dX̄)`.
     pub fn backward_tangent(
         &self,
         p: &[f64],
         cache: &Cache,
+        t: &TangentCache,
         ybar: ArrayView2<f64>,
         dybar: ArrayView2<f64>,
         grad: &mut [f64],
     ) -> (Array2<f64>, Array2<f64>) {
         let w = self.split(p);
-        let t = cache
-            .tangent
-            .as_ref()
-            .expect("backward_tangent needs forward_tangent");
         let mut g = self.split_mut(grad);
         // Output layer: y = h2 W3 + b3, dy = dh2 W3.
         g.w3 += &cache.h2.t().dot(&ybar);
@@ -336,7 +335,8 @@ mod tests {
             let tangent = act == Activation::Tanh;
             let loss = |p: &[f64], x: &Array2<f64>, dx: &Array2<f64>| -> f64 {
                 if tangent {
-                    let (y, dy, _) = shape.forward_tangent(p, x.view(), dx.view());
+                    let (y, c) = shape.forward(p, x.view());
+                    let (dy, _) = shape.tangent(p, &c, dx.view());
                     (&y * &ybar).sum() + (&dy * &dybar).sum()
                 } else {
                     let (y, _) = shape.forward(p, x.view());
@@ -345,8 +345,9 @@ mod tests {
             };
             let mut grad = vec![0.0; p.len()];
             let (xbar, dxbar) = if tangent {
-                let (_, _, c) = shape.forward_tangent(&p, x.view(), dx.view());
-                shape.backward_tangent(&p, &c, ybar.view(), dybar.view(), &mut grad)
+                let (_, c) = shape.forward(&p, x.view());
+                let (_, t) = shape.tangent(&p, &c, dx.view());
+                shape.backward_tangent(&p, &c, &t, ybar.view(), dybar.view(), &mut grad)
             } else {
                 let (_, c) = shape.forward(&p, x.view());
                 (
