@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 /// The four magic bytes at offset 0.
 pub const MAGIC: [u8; 4] = *b"NCDS";
 /// The format version this build writes and reads.
-pub const FORMAT_VERSION: u16 = 1;
+pub const FORMAT_VERSION: u16 = 2;
 /// Size of the fixed prefix before the header.
 pub const PREFIX_LEN: usize = 16;
 /// The payload offset is a multiple of this.
@@ -76,6 +76,26 @@ pub struct TrainMeta {
     pub loss: f32,
     /// Data source, e.g. `lasa:Sshape`.
     pub source: heapless::String<64>,
+    /// What `train` measured of the model's rollouts at the end (`None`
+    /// for a blob not made by `train`).
+    pub fit: Option<FitCheck>,
+}
+
+/// How closely a trained model's rollouts follow its training
+/// demonstrations: explicit Euler rollouts from each training demo's start
+/// at the demo's own mean step, in `f64`, scored by the per-point DTWD
+/// against the demo at its training resolution (physical units).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct FitCheck {
+    /// Mean over the training demos.
+    pub dtwd_mean: f32,
+    /// The worst demo's.
+    pub dtwd_max: f32,
+    /// The bound `dtwd_mean` was held to (physical units): a model above it
+    /// after every retry is kept, and says so here.
+    pub tolerance: f32,
+    /// Full trainings run to get this model (1 when the first one fit).
+    pub trainings: u8,
 }
 
 /// The blob header (postcard-encoded after the prefix).

@@ -89,6 +89,14 @@ pub fn report(
         "training        source {}, seed {}, epochs {}, loss {:.4e}",
         h.meta.source, h.meta.seed, h.meta.epochs, h.meta.loss
     )?;
+    match &h.meta.fit {
+        Some(fit) => writeln!(
+            s,
+            "fit check       {}",
+            super::train::fit_summary(fit, &h.unit)
+        )?,
+        None => writeln!(s, "fit check       not measured")?,
+    }
     writeln!(s, "guarantee       {}", guarantee(h))?;
     Ok(s)
 }

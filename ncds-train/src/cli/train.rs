@@ -123,6 +123,14 @@ pub struct TrainArgs {
     /// Return rate of the corrective noise, 1/s.
     #[arg(long, default_value_t = train::DEFAULT_AUGMENT.gain)]
     augment_gain: f64,
+    /// Fit check: a model whose rollouts from the training demos' starts
+    /// stay farther from the demos than this share of the data's scale
+    /// (mean per-point DTWD) is trained again from another initialization.
+    #[arg(long, default_value_t = train::DEFAULT_FIT_TOLERANCE)]
+    fit_tolerance: f64,
+    /// Retries the fit check may start (0 = measure and report only).
+    #[arg(long, default_value_t = train::DEFAULT_FIT_RETRIES)]
+    fit_retries: usize,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -202,6 +210,8 @@ impl TrainArgs {
             restart_epochs: self.restart_epochs,
             restart_by: self.restart_by,
             horizon: self.horizon,
+            fit_tolerance: self.fit_tolerance,
+            fit_retries: self.fit_retries,
             augment: (copies > 0).then_some(Augment {
                 copies,
                 sigma: self.augment_sigma,
@@ -233,5 +243,37 @@ pub fn run(a: TrainArgs) -> Result<()> {
         a.output.display(),
         blob.len()
     );
+    if let Some(fit) = trained.net.header.meta.fit {
+        let u = unit_suffix(&trained.net.header.unit);
+        eprintln!("fit check: {}", fit_summary(&fit, &trained.net.header.unit));
+        if fit.dtwd_mean > fit.tolerance {
+            eprintln!(
+                "warning: after {} trainings the rollouts from the demo starts stay {:.3}{u} per point from the demos, above the fit check's bound of {:.3}{u}: the model converges but does not follow the demonstrations closely (see `ncds-train plot`; more --epochs or a larger --fit-retries may help)",
+                fit.trainings, fit.dtwd_mean, fit.tolerance
+            );
+        }
+    }
     Ok(())
+}
+
+/// The fit check in one line, as `train` and `inspect` print it.
+pub fn fit_summary(fit: &ncds_embedded::blob::FitCheck, unit: &str) -> String {
+    let u = unit_suffix(unit);
+    format!(
+        "rollouts from the training demos' starts, DTWD per point mean {:.3}{u}, worst {:.3}{u} (bound {:.3}{u}); {} training{}",
+        fit.dtwd_mean,
+        fit.dtwd_max,
+        fit.tolerance,
+        fit.trainings,
+        if fit.trainings == 1 { "" } else { "s" }
+    )
+}
+
+/// ` mm` for a named unit, nothing for data without one.
+fn unit_suffix(unit: &str) -> String {
+    if unit.is_empty() {
+        String::new()
+    } else {
+        format!(" {unit}")
+    }
 }

@@ -16,6 +16,11 @@ pub fn default_epochs(kind: ModelKind) -> usize {
         _ => DEFAULT_EPOCHS,
     }
 }
+/// Default bound of the fit check, a share of the data's normalization
+/// scale (the largest coordinate distance of a sample from the target).
+pub const DEFAULT_FIT_TOLERANCE: f64 = 0.15;
+/// Default number of retries the fit check may start.
+pub const DEFAULT_FIT_RETRIES: usize = 2;
 /// Default downsampling factor.
 pub const DEFAULT_DOWNSAMPLE: usize = 4;
 
@@ -47,6 +52,13 @@ pub struct TrainConfig {
     /// Euler steps per rollout window of the step loss (1 = the one-step
     /// loss): see [`Net::window_loss_and_grad`](crate::net::Net::window_loss_and_grad).
     pub horizon: usize,
+    /// The fit check's bound, as a share of the data's normalization scale:
+    /// a trained model whose rollouts from the training demos' starts stay
+    /// farther than this from the demos (mean per-point DTWD) is trained
+    /// again from another initialization (see [`train`](super::train())).
+    pub fit_tolerance: f64,
+    /// Further full trainings the fit check may start (0 = measure only).
+    pub fit_retries: usize,
     /// Noisy copies of the training pairs with a corrective velocity (see
     /// [`Augment`]); `None` trains on the demonstrations alone. Not used
     /// with rollout windows (`horizon` above 1).
@@ -146,6 +158,8 @@ impl Default for TrainConfig {
             restart_by: RestartScore::Loss,
             horizon: 1,
             augment: Some(DEFAULT_AUGMENT),
+            fit_tolerance: DEFAULT_FIT_TOLERANCE,
+            fit_retries: DEFAULT_FIT_RETRIES,
         }
     }
 }

@@ -20,7 +20,8 @@ mod tests;
 
 pub use config::{
     default_augment, default_epochs, Augment, Loss, RestartScore, TrainConfig, DEFAULT_AUGMENT,
-    DEFAULT_AUGMENT_SIGMA_OF_SCALE, DEFAULT_DOWNSAMPLE, DEFAULT_EPOCHS, DEFAULT_METRIC_EPOCHS,
+    DEFAULT_AUGMENT_SIGMA_OF_SCALE, DEFAULT_DOWNSAMPLE, DEFAULT_EPOCHS, DEFAULT_FIT_RETRIES,
+    DEFAULT_FIT_TOLERANCE, DEFAULT_METRIC_EPOCHS,
 };
 pub use export::dataset_header;
 pub use pairs::{training_pairs, training_windows, Windows};
@@ -28,7 +29,7 @@ pub use pairs::{training_pairs, training_windows, Windows};
 use crate::data::Dataset;
 use crate::net::Net;
 use crate::spec::ModelSpec;
-use ncds_embedded::blob::TrainMeta;
+use ncds_embedded::blob::{FitCheck, TrainMeta};
 use objective::TrainingSet;
 use std::time::Instant;
 
@@ -50,26 +51,60 @@ pub struct Trained {
 /// the one with the lowest loss continues to `cfg.epochs`. Those warm-up
 /// epochs count toward the winner's budget, so the search costs
 /// `(K − 1) · restart_epochs` extra epochs.
+///
+/// At the end the fit check rolls the model out from every training demo's
+/// start ([`FitCheck`]). If the mean per-point DTWD exceeds
+/// `cfg.fit_tolerance` of the data's scale, the whole training (search
+/// included) runs again on the next generator streams, up to
+/// `cfg.fit_retries` times, and the model with the lowest mean is kept: the
+/// one-step loss cannot see a model whose rollouts cut across a loop of
+/// the demonstrations, the rollouts can.
 pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     let start = Instant::now();
     let ts = TrainingSet::new(spec, ds, cfg);
     let ob = ts.objective(cfg);
+    let scale = ts.net.header.scale as f64;
+    let tolerance = cfg.fit_tolerance * scale;
     let warm = restart::warm_up_epochs(&ob);
-    let bar = progress_bar(cfg, cfg.epochs + (cfg.restarts.max(1) - 1) * warm);
-    let mut run = restart::search(&ts, &ob, &bar);
-    for _ in warm..cfg.epochs {
-        run.epoch(&ob);
-        bar.set_message(format!("{:.3e}", run.last_loss));
-        bar.inc(1);
+    let streams = cfg.restarts.max(1);
+    let per_training = cfg.epochs + (streams - 1) * warm;
+    let bar = progress_bar(cfg, per_training);
+    let mut kept: Option<(f64, f64, f64, Vec<f64>)> = None;
+    let mut trainings = 0;
+    for retry in 0..=cfg.fit_retries {
+        if retry > 0 {
+            bar.inc_length(per_training as u64);
+        }
+        let mut run = restart::search(&ts, &ob, &bar, retry * streams);
+        for _ in warm..cfg.epochs {
+            run.epoch(&ob);
+            bar.set_message(format!("{:.3e}", run.last_loss));
+            bar.inc(1);
+        }
+        let (loss, params) = run.into_kept(&ob);
+        let (mean, max) = ob.rollout_dtwd(&params);
+        trainings += 1;
+        if kept.as_ref().is_none_or(|k| mean < k.1) {
+            kept = Some((loss, mean, max, params));
+        }
+        if mean * scale <= tolerance {
+            break;
+        }
     }
     bar.finish_and_clear();
-    let (loss, params) = run.into_kept(&ob);
+    let (loss, mean, max, params) = kept.expect("at least one training");
     let TrainingSet { mut net, .. } = ts;
     net.header.meta = TrainMeta {
         seed: cfg.seed,
         epochs: cfg.epochs as u32,
         loss: loss as f32,
         source: net.header.meta.source.clone(),
+        fit: Some(FitCheck {
+            dtwd_mean: (mean * scale) as f32,
+            dtwd_max: (max * scale) as f32,
+            tolerance: tolerance as f32,
+            trainings: trainings.min(u8::MAX as usize) as u8,
+        }),
     };
     Trained {
         net,

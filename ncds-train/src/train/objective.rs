@@ -95,12 +95,23 @@ impl<'a> Objective<'a> {
         }
     }
 
-    /// The score of `p` for [`RestartScore::Rollout`](super::RestartScore::Rollout): the mean over demos
-    /// of the per-point DTWD of a rollout from the demo's start against the
-    /// demo (non-finite ranks last).
+    /// The score of `p` for [`RestartScore::Rollout`](super::RestartScore::Rollout):
+    /// the mean of [`Self::rollout_dtwd`] (non-finite ranks last).
     pub fn rollout_score(&self, p: &[f64]) -> f64 {
+        let score = self.rollout_dtwd(p).0;
+        if score.is_finite() {
+            score
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// The per-point DTWD between each training demo and an explicit Euler
+    /// rollout of `p` from its start at its own mean step (model units):
+    /// `(mean, max)` over the demos; infinite if a rollout diverges.
+    pub fn rollout_dtwd(&self, p: &[f64]) -> (f64, f64) {
         let d = self.net.dim();
-        let total: f64 = self
+        let per_demo: Vec<f64> = self
             .demos
             .iter()
             .map(|demo| {
@@ -113,13 +124,12 @@ impl<'a> Objective<'a> {
                 }
                 crate::eval::dtwd(&traj, &demo.x).1
             })
-            .sum();
-        let score = total / self.demos.len().max(1) as f64;
-        if score.is_finite() {
-            score
-        } else {
-            f64::INFINITY
+            .collect();
+        if per_demo.iter().any(|v| !v.is_finite()) {
+            return (f64::INFINITY, f64::INFINITY);
         }
+        let mean = per_demo.iter().sum::<f64>() / per_demo.len().max(1) as f64;
+        (mean, per_demo.iter().copied().fold(0.0, f64::max))
     }
 }
 

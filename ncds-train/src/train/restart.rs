@@ -15,18 +15,28 @@ pub fn warm_up_epochs(ob: &Objective) -> usize {
     }
 }
 
-/// Trains `cfg.restarts` candidates [`warm_up_epochs`] epochs each and
-/// returns the best-ranked one (the first on ties; candidate 0 alone
-/// without a search), ready to continue.
-pub fn search(ts: &TrainingSet, ob: &Objective, bar: &ProgressBar) -> Candidate {
+/// Trains `cfg.restarts` candidates [`warm_up_epochs`] epochs each, on the
+/// generator streams `first_stream ..`, and returns the best-ranked one
+/// (the first on ties; the first candidate alone without a search), ready
+/// to continue.
+pub fn search(
+    ts: &TrainingSet,
+    ob: &Objective,
+    bar: &ProgressBar,
+    first_stream: usize,
+) -> Candidate {
     let restarts = ob.cfg.restarts.max(1);
     let warm = warm_up_epochs(ob);
-    (0..restarts)
+    (first_stream..first_stream + restarts)
         .map(|k| {
             let mut c = Candidate::new(&ts.net, ts.x.nrows(), candidate_rng(ob.cfg.seed, k));
             for _ in 0..warm {
                 c.epoch(ob);
-                bar.set_message(format!("{:.3e} (candidate {})", c.last_loss, k + 1));
+                bar.set_message(format!(
+                    "{:.3e} (candidate {})",
+                    c.last_loss,
+                    k - first_stream + 1
+                ));
                 bar.inc(1);
             }
             let score = if restarts > 1 { c.rank(ob) } else { 0.0 };

@@ -181,6 +181,7 @@ fn the_search_keeps_the_lowest_loss_candidate_and_one_candidate_is_no_search() {
         epochs: 6,
         batch: 16,
         progress: false,
+        fit_retries: 0,
         ..Default::default()
     };
     let ds = spirals();
@@ -225,6 +226,7 @@ fn windows_train_at_the_cost_of_one_step_epochs_and_lower_their_loss() {
         batch: 16,
         progress: false,
         horizon: 3,
+        fit_retries: 0,
         ..Default::default()
     };
     let su = TrainingSet::new(&small_spec(), &spirals(), &cfg);
@@ -250,6 +252,7 @@ fn the_rollout_ranked_search_keeps_the_candidate_whose_rollouts_fit_best() {
         restarts: 3,
         restart_epochs: 3,
         restart_by: RestartScore::Rollout,
+        fit_retries: 0,
         ..Default::default()
     };
     let scores: Vec<f64> = (0..3).map(|k| candidate_alone(k, 3, &cfg).0).collect();
@@ -276,4 +279,78 @@ fn the_rollout_ranked_search_keeps_the_candidate_whose_rollouts_fit_best() {
         candidate_alone(winner, 6, &cfg).1,
         "winner {winner} of {scores:?}"
     );
+}
+
+#[test]
+fn the_fit_check_stores_the_kept_models_rollout_fit_and_retrains_above_its_bound() {
+    let base = TrainConfig {
+        epochs: 6,
+        batch: 16,
+        progress: false,
+        fit_retries: 0,
+        ..Default::default()
+    };
+    let ds = spirals();
+    let one = train(&small_spec(), &ds, &base);
+    let fit = one.net.header.meta.fit.expect("train measures the fit");
+    let scale = one.net.header.scale as f64;
+    assert_eq!(fit.trainings, 1);
+    assert_eq!(fit.tolerance, (base.fit_tolerance * scale) as f32);
+    assert!(
+        fit.dtwd_mean > 0.0 && fit.dtwd_max >= fit.dtwd_mean,
+        "{fit:?}"
+    );
+    // The same figure, measured independently: the deployed f32 model's
+    // Euler rollouts from the demo starts, scored by `eval` in physical units.
+    let m = crate::deployed::load_bytes(&one.to_blob(), "fit").unwrap();
+    let r = crate::eval::evaluate(&m, &ds);
+    let rel = (r.dtwd_point_mean - fit.dtwd_mean as f64).abs() / r.dtwd_point_mean;
+    assert!(
+        rel < 0.02,
+        "eval {} vs fit check {}",
+        r.dtwd_point_mean,
+        fit.dtwd_mean
+    );
+
+    // A bound nothing meets: every retry runs, each on its own streams, and
+    // the model kept is the one whose rollouts fit best.
+    let strict = TrainConfig {
+        fit_tolerance: 0.0,
+        fit_retries: 2,
+        ..base.clone()
+    };
+    let got = train(&small_spec(), &ds, &strict);
+    let got_fit = got.net.header.meta.fit.unwrap();
+    assert_eq!(got_fit.trainings, 3);
+    let su = TrainingSet::new(&small_spec(), &ds, &base);
+    let ob = su.objective(&base);
+    let alone: Vec<Vec<f64>> = (0..3).map(|k| candidate_alone(k, 6, &base).1).collect();
+    let means: Vec<f64> = alone.iter().map(|p| ob.rollout_dtwd(p).0).collect();
+    assert!(
+        means.windows(2).all(|w| w[0] != w[1]),
+        "trainings must differ: {means:?}"
+    );
+    let best = (0..3)
+        .min_by(|&a, &b| means[a].total_cmp(&means[b]))
+        .unwrap();
+    assert_eq!(got.params, alone[best], "best {best} of {means:?}");
+    assert_eq!(got_fit.dtwd_mean, (means[best] * scale) as f32);
+
+    // A bound the first training just meets (the bound is a share of the
+    // scale, the stored figure physical): no retry, the plain result.
+    let loose = TrainConfig {
+        fit_tolerance: 1.001 * fit.dtwd_mean as f64 / scale,
+        fit_retries: 2,
+        ..base.clone()
+    };
+    let kept = train(&small_spec(), &ds, &loose);
+    assert_eq!(kept.params, one.params);
+    assert_eq!(kept.net.header.meta.fit.unwrap().trainings, 1);
+    // One it just misses: a retry.
+    let tight = TrainConfig {
+        fit_tolerance: 0.999 * fit.dtwd_mean as f64 / scale,
+        ..loose
+    };
+    let retried = train(&small_spec(), &ds, &tight);
+    assert!(retried.net.header.meta.fit.unwrap().trainings >= 2);
 }
