@@ -69,6 +69,84 @@ fn streamline(m: &Deployed, seed: [f64; 2], step_len: f64) -> Vec<(f64, f64)> {
 
 /// Draws the figure into `out` (PNG, 900×900).
 pub fn plot(m: &Deployed, ds: &Dataset, overlay: Option<Overlay>, out: &Path) -> Result<()> {
+    check_2d(m, ds)?;
+    let labels = fonts_or_warn();
+    const SIDE: u32 = 900;
+    let mut pixels = vec![0u8; (SIDE * SIDE * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (SIDE, SIDE)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let caption = format!("{} — {}", ds.source, m.header().kind.name());
+        let style = PanelStyle {
+            labels,
+            caption_size: 22,
+            stroke: 1,
+            demo: 3,
+        };
+        draw_panel(&root, m, ds, overlay, &caption, style)?;
+        root.present()?;
+    }
+    write_png(SIDE, SIDE, pixels, out)
+}
+
+/// One panel of [`plot_grid`]: a model, the data it was trained on, and
+/// the panel's title.
+pub struct Panel<'a> {
+    /// The deployed model.
+    pub model: &'a Deployed,
+    /// Its demonstrations.
+    pub data: &'a Dataset,
+    /// Title drawn above the panel.
+    pub title: String,
+}
+
+/// Side of one [`plot_grid`] panel in pixels.
+pub const GRID_PANEL: u32 = 320;
+
+/// Draws `panels` in a grid of `cols` columns into `out` (PNG,
+/// [`GRID_PANEL`] pixels per panel side): each panel is the [`plot`]
+/// figure (streamlines, demos, rollouts) without axes or legend, like the
+/// paper's LASA figure.
+pub fn plot_grid(panels: &[Panel], cols: usize, out: &Path) -> Result<()> {
+    if panels.is_empty() || cols == 0 {
+        bail!("plot_grid: no panels to draw");
+    }
+    for p in panels {
+        check_2d(p.model, p.data)?;
+    }
+    let labels = fonts_or_warn();
+    let rows = panels.len().div_ceil(cols);
+    let (w, h) = (GRID_PANEL * cols as u32, GRID_PANEL * rows as u32);
+    let mut pixels = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let cells = root.split_evenly((rows, cols));
+        let style = PanelStyle {
+            labels,
+            caption_size: 16,
+            stroke: 1,
+            demo: 2,
+        };
+        for (cell, p) in cells.iter().zip(panels) {
+            draw_panel_bare(cell, p.model, p.data, &p.title, style)?;
+        }
+        root.present()?;
+    }
+    write_png(w, h, pixels, out)
+}
+
+/// Text and line sizes of a panel.
+#[derive(Clone, Copy)]
+struct PanelStyle {
+    labels: bool,
+    caption_size: u32,
+    /// Streamline width; demos are `demo` wide, rollouts one wider than streamlines.
+    stroke: u32,
+    demo: u32,
+}
+
+fn check_2d(m: &Deployed, ds: &Dataset) -> Result<()> {
     if m.dim() != 2 || ds.dim() != 2 {
         bail!(
             "plot draws 2-D models only (model D = {}, data D = {})",
@@ -76,133 +154,190 @@ pub fn plot(m: &Deployed, ds: &Dataset, overlay: Option<Overlay>, out: &Path) ->
             ds.dim()
         );
     }
+    Ok(())
+}
+
+fn fonts_or_warn() -> bool {
     let labels = register_font();
     if !labels {
         eprintln!("ncds-train: no TrueType font found (set NCDS_FONT or install fonts-dejavu-core); drawing without labels");
     }
-    let (lo, hi) = ds.margin_box(0.5);
-    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]);
-    let c = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
-    let (x0, x1, y0, y1) = (
-        c[0] - span / 2.0,
-        c[0] + span / 2.0,
-        c[1] - span / 2.0,
-        c[1] + span / 2.0,
-    );
+    labels
+}
 
-    const SIDE: u32 = 900;
-    let mut pixels = vec![0u8; (SIDE * SIDE * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut pixels, (SIDE, SIDE)).into_drawing_area();
-        root.fill(&WHITE)?;
-        let mut builder = ChartBuilder::on(&root);
-        builder.margin(12);
-        if labels {
-            builder
-                .caption(
-                    format!("{} — {}", ds.source, m.header().kind.name()),
-                    ("sans-serif", 22),
-                )
-                .x_label_area_size(36)
-                .y_label_area_size(48);
-        }
-        let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1)?;
-        if labels {
-            chart
-                .configure_mesh()
-                .x_desc(format!("x1 [{}]", ds.unit))
-                .y_desc(format!("x2 [{}]", ds.unit))
-                .light_line_style(WHITE)
-                .draw()?;
-        }
-        let stream = RGBColor(170, 190, 215);
-        for i in 0..SEEDS {
-            for j in 0..SEEDS {
-                let seed = [
-                    x0 + (i as f64 + 0.5) / SEEDS as f64 * span,
-                    y0 + (j as f64 + 0.5) / SEEDS as f64 * span,
-                ];
-                let line = streamline(m, seed, span / 300.0);
-                chart.draw_series(std::iter::once(PathElement::new(
-                    line,
-                    stream.stroke_width(1),
-                )))?;
-            }
-        }
-        let demo_color = RGBColor(40, 40, 40);
-        for (k, d) in ds.demos.iter().enumerate() {
-            let s = chart.draw_series(std::iter::once(PathElement::new(
-                d.x.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
-                demo_color.stroke_width(3),
-            )))?;
-            if k == 0 && labels {
-                s.label("demonstrations").legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], demo_color.stroke_width(3))
-                });
-            }
-        }
-        let horizon = 3.0 * ds.longest_duration();
-        let dt = 0.02;
-        let steps = (horizon / dt).ceil() as usize;
-        let mut starts: Vec<Vec<f64>> = ds.demos.iter().map(|d| d.x[0].clone()).collect();
-        for cx in [x0, x1] {
-            for cy in [y0, y1] {
-                starts.push(vec![cx, cy]);
-            }
-        }
-        let roll = RGBColor(210, 40, 40);
-        for (k, s) in starts.iter().enumerate() {
-            let traj = rollout(m, s, dt, steps);
-            let series = chart.draw_series(std::iter::once(PathElement::new(
-                traj.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
-                roll.stroke_width(2),
-            )))?;
-            if k == 0 && labels {
-                series
-                    .label("rollouts (demo starts, corners)")
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], roll.stroke_width(2))
-                    });
-            }
-        }
-        if let Some(ov) = overlay {
-            let blue = RGBColor(20, 90, 220);
-            for (k, traj) in ov.trajectories.iter().enumerate() {
-                let series = chart.draw_series(
-                    traj.iter()
-                        .step_by(4)
-                        .map(|p| Circle::new((p[0], p[1]), 2, blue.filled())),
-                )?;
-                if k == 0 && labels {
-                    series
-                        .label(ov.label)
-                        .legend(move |(x, y)| Circle::new((x + 10, y), 3, blue.filled()));
-                }
-            }
-        }
-        let t = ds.target();
-        chart.draw_series(std::iter::once(Cross::new(
-            (t[0], t[1]),
-            8,
-            BLACK.stroke_width(3),
-        )))?;
-        if labels {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 16))
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()?;
-        }
-        root.present()?;
-    }
-    let image = image::RgbImage::from_raw(SIDE, SIDE, pixels).expect("the buffer is SIDE² RGB");
+fn write_png(w: u32, h: u32, pixels: Vec<u8>, out: &Path) -> Result<()> {
+    let image = image::RgbImage::from_raw(w, h, pixels).expect("the buffer is w·h RGB");
     let mut png = std::io::Cursor::new(Vec::new());
     image
         .write_to(&mut png, image::ImageFormat::Png)
         .context("cannot encode the plot as PNG")?;
     ncds_output::write_atomic(out, png.get_ref())?;
+    Ok(())
+}
+
+type Area<'b> = DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>;
+
+/// The square view of a data set: its 50 % margin box, widened to a square.
+fn view(ds: &Dataset) -> (f64, f64, f64, f64, f64) {
+    let (lo, hi) = ds.margin_box(0.5);
+    let span = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+    let c = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+    (
+        c[0] - span / 2.0,
+        c[0] + span / 2.0,
+        c[1] - span / 2.0,
+        c[1] + span / 2.0,
+        span,
+    )
+}
+
+/// A grid panel: title, field, demos, rollouts; no axes, no legend.
+fn draw_panel_bare(
+    area: &Area,
+    m: &Deployed,
+    ds: &Dataset,
+    title: &str,
+    style: PanelStyle,
+) -> Result<()> {
+    let (x0, x1, y0, y1, _) = view(ds);
+    let mut builder = ChartBuilder::on(area);
+    builder.margin(4);
+    if style.labels {
+        builder.caption(title, ("sans-serif", style.caption_size));
+    }
+    let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1)?;
+    draw_content(&mut chart, m, ds, None, style)?;
+    Ok(())
+}
+
+/// The [`plot`] figure on `area`: axes, field, demos, rollouts, overlay, legend.
+fn draw_panel(
+    area: &Area,
+    m: &Deployed,
+    ds: &Dataset,
+    overlay: Option<Overlay>,
+    caption: &str,
+    style: PanelStyle,
+) -> Result<()> {
+    let (x0, x1, y0, y1, _) = view(ds);
+    let mut builder = ChartBuilder::on(area);
+    builder.margin(12);
+    if style.labels {
+        builder
+            .caption(caption, ("sans-serif", style.caption_size))
+            .x_label_area_size(36)
+            .y_label_area_size(48);
+    }
+    let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1)?;
+    if style.labels {
+        chart
+            .configure_mesh()
+            .x_desc(format!("x1 [{}]", ds.unit))
+            .y_desc(format!("x2 [{}]", ds.unit))
+            .light_line_style(WHITE)
+            .draw()?;
+    }
+    draw_content(&mut chart, m, ds, overlay, style)?;
+    if style.labels {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()?;
+    }
+    Ok(())
+}
+
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// Streamlines, demos, rollouts from the demo starts and the view's
+/// corners, the overlay and the target, with legend entries when labelled.
+fn draw_content(
+    chart: &mut Chart,
+    m: &Deployed,
+    ds: &Dataset,
+    overlay: Option<Overlay>,
+    style: PanelStyle,
+) -> Result<()> {
+    let (x0, x1, y0, y1, span) = view(ds);
+    let labels = style.labels;
+    let stream = RGBColor(170, 190, 215);
+    for i in 0..SEEDS {
+        for j in 0..SEEDS {
+            let seed = [
+                x0 + (i as f64 + 0.5) / SEEDS as f64 * span,
+                y0 + (j as f64 + 0.5) / SEEDS as f64 * span,
+            ];
+            let line = streamline(m, seed, span / 300.0);
+            chart.draw_series(std::iter::once(PathElement::new(
+                line,
+                stream.stroke_width(style.stroke),
+            )))?;
+        }
+    }
+    let demo_color = RGBColor(40, 40, 40);
+    for (k, d) in ds.demos.iter().enumerate() {
+        let s = chart.draw_series(std::iter::once(PathElement::new(
+            d.x.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
+            demo_color.stroke_width(style.demo),
+        )))?;
+        if k == 0 && labels {
+            s.label("demonstrations").legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], demo_color.stroke_width(3))
+            });
+        }
+    }
+    let horizon = 3.0 * ds.longest_duration();
+    let dt = 0.02;
+    let steps = (horizon / dt).ceil() as usize;
+    let mut starts: Vec<Vec<f64>> = ds.demos.iter().map(|d| d.x[0].clone()).collect();
+    for cx in [x0, x1] {
+        for cy in [y0, y1] {
+            starts.push(vec![cx, cy]);
+        }
+    }
+    let roll = RGBColor(210, 40, 40);
+    for (k, s) in starts.iter().enumerate() {
+        let traj = rollout(m, s, dt, steps);
+        let series = chart.draw_series(std::iter::once(PathElement::new(
+            traj.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
+            roll.stroke_width(style.stroke + 1),
+        )))?;
+        if k == 0 && labels {
+            series
+                .label("rollouts (demo starts, corners)")
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], roll.stroke_width(2))
+                });
+        }
+    }
+    if let Some(ov) = overlay {
+        let blue = RGBColor(20, 90, 220);
+        for (k, traj) in ov.trajectories.iter().enumerate() {
+            let series = chart.draw_series(
+                traj.iter()
+                    .step_by(4)
+                    .map(|p| Circle::new((p[0], p[1]), 2, blue.filled())),
+            )?;
+            if k == 0 && labels {
+                series
+                    .label(ov.label)
+                    .legend(move |(x, y)| Circle::new((x + 10, y), 3, blue.filled()));
+            }
+        }
+    }
+    let t = ds.target();
+    chart.draw_series(std::iter::once(Cross::new(
+        (t[0], t[1]),
+        6,
+        BLACK.stroke_width(style.stroke + 2),
+    )))?;
     Ok(())
 }
 
@@ -226,6 +361,44 @@ pub fn read_trajectories(path: &Path) -> Result<Vec<Vec<Vec<f64>>>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_grid_has_one_panel_per_model_and_draws_each() {
+        let data = concat!(env!("CARGO_MANIFEST_DIR"), "/../ncds-embedded/tests/data");
+        let m = crate::deployed::load(Path::new(&format!("{data}/example.ncds"))).unwrap();
+        let ds = crate::data::load_csv(Path::new(&format!("{data}/spirals.csv"))).unwrap();
+        let panels: Vec<Panel> = (0..7)
+            .map(|k| Panel {
+                model: &m,
+                data: &ds,
+                title: format!("panel {k}"),
+            })
+            .collect();
+        let out = std::env::temp_dir().join(format!("ncds-grid-{}.png", std::process::id()));
+        plot_grid(&panels, 6, &out).unwrap();
+        let img = image::open(&out).unwrap().to_rgb8();
+        std::fs::remove_file(&out).unwrap();
+        // Seven panels in rows of six: two rows, the last five cells empty.
+        assert_eq!(img.dimensions(), (6 * GRID_PANEL, 2 * GRID_PANEL));
+        let drawn = |cx: u32, cy: u32| {
+            let mut dark = 0;
+            for y in cy * GRID_PANEL..(cy + 1) * GRID_PANEL {
+                for x in cx * GRID_PANEL..(cx + 1) * GRID_PANEL {
+                    let p = img.get_pixel(x, y).0;
+                    // demonstration strokes (dark grey) and rollouts (red)
+                    if p == [40, 40, 40] || p == [210, 40, 40] {
+                        dark += 1;
+                    }
+                }
+            }
+            dark
+        };
+        for k in 0..7 {
+            assert!(drawn(k % 6, k / 6) > 200, "panel {k} is empty");
+        }
+        assert_eq!(drawn(1, 1), 0, "a cell without a model stays blank");
+        assert!(plot_grid(&[], 6, &out).is_err());
+    }
 
     #[test]
     fn trajectories_group_by_start_and_bad_headers_name_the_file() {

@@ -102,6 +102,162 @@ pub fn motions(names: &str) -> Result<Vec<String>> {
     Ok(out)
 }
 
+/// A suite's plan: its settings and every job, `DIR/manifest.json`. Jobs
+/// are independent: any process that reads the manifest can run any of
+/// them ([`run_job`]) into the same folder, or into another whose
+/// `jobs/*.json` are copied back before the merge ([`merge`]).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Manifest {
+    /// Epochs for every job (`None`: each kind's default).
+    pub epochs: Option<usize>,
+    /// The jobs, in summary order.
+    pub jobs: Vec<PlannedJob>,
+}
+
+/// One manifest entry.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Eq)]
+pub struct PlannedJob {
+    /// File stem of its JSON and blob, `MOTION-KIND-sSEED`.
+    pub name: String,
+    /// LASA motion.
+    pub motion: String,
+    /// Kind name.
+    pub kind: String,
+    /// Seed.
+    pub seed: u64,
+}
+
+impl Manifest {
+    /// The plan of `jobs` at `epochs`.
+    pub fn new(jobs: &[Job], epochs: Option<usize>) -> Self {
+        Self {
+            epochs,
+            jobs: jobs
+                .iter()
+                .map(|j| PlannedJob {
+                    name: j.name(),
+                    motion: j.motion.clone(),
+                    kind: j.kind.name().to_string(),
+                    seed: j.seed,
+                })
+                .collect(),
+        }
+    }
+
+    /// The manifest's file in a suite folder.
+    pub fn path(dir: &Path) -> std::path::PathBuf {
+        dir.join("manifest.json")
+    }
+
+    /// Reads `DIR/manifest.json`, naming the file in every error.
+    pub fn read(dir: &Path) -> Result<Self> {
+        let path = Self::path(dir);
+        let text = std::fs::read_to_string(&path).with_context(|| {
+            format!(
+                "cannot read {} (plan the suite first: `ncds-train suite --lasa … -o {} --plan`)",
+                path.display(),
+                dir.display()
+            )
+        })?;
+        let m: Self = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a suite manifest", path.display()))?;
+        for j in &m.jobs {
+            j.job()
+                .with_context(|| format!("{}: job `{}`", path.display(), j.name))?;
+        }
+        Ok(m)
+    }
+
+    /// Writes `DIR/manifest.json` and `DIR/jobs.txt` (one job name per
+    /// line, for schedulers); an existing plan must be the same one.
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let path = Self::path(dir);
+        if path.exists() {
+            let old = Self::read(dir)?;
+            if &old != self {
+                bail!(
+                    "{} holds another suite's plan (other motions, kinds, seeds or epochs); use another -o folder",
+                    path.display()
+                );
+            }
+            return Ok(());
+        }
+        std::fs::create_dir_all(dir)?;
+        let names: String = self.jobs.iter().map(|j| format!("{}\n", j.name)).collect();
+        ncds_output::write_atomic(&dir.join("jobs.txt"), names.as_bytes())?;
+        let text = serde_json::to_string_pretty(self).context("manifest")?;
+        Ok(ncds_output::write_atomic(&path, text.as_bytes())?)
+    }
+
+    /// The job called `name`, or the `index`-th (1-based, as Slurm array
+    /// task ids count), as an error naming the manifest if there is none.
+    pub fn find(&self, name: Option<&str>, index: Option<usize>) -> Result<&PlannedJob> {
+        let found = match (name, index) {
+            (Some(n), _) => self.jobs.iter().find(|j| j.name == n),
+            (None, Some(i)) => i.checked_sub(1).and_then(|i| self.jobs.get(i)),
+            (None, None) => None,
+        };
+        found.with_context(|| match (name, index) {
+            (Some(n), _) => format!(
+                "no job `{n}` in the manifest ({} jobs; see jobs.txt)",
+                self.jobs.len()
+            ),
+            _ => format!(
+                "job index {} is not in 1..={}",
+                index.unwrap_or(0),
+                self.jobs.len()
+            ),
+        })
+    }
+}
+
+impl PlannedJob {
+    /// The job it names.
+    pub fn job(&self) -> Result<Job> {
+        let kind = [ModelKind::Metric, ModelKind::Ncds, ModelKind::Anchored]
+            .into_iter()
+            .find(|k| k.name() == self.kind)
+            .with_context(|| format!("unknown kind `{}`", self.kind))?;
+        let motion = motions(&self.motion)?.remove(0);
+        let job = Job {
+            motion,
+            kind,
+            seed: self.seed,
+        };
+        if job.name() != self.name {
+            bail!(
+                "name `{}` does not match its job `{}`",
+                self.name,
+                job.name()
+            );
+        }
+        Ok(job)
+    }
+}
+
+/// Every job's result from `DIR/jobs/*.json`, in manifest order, or an
+/// error listing the jobs without one.
+pub fn merge(dir: &Path, m: &Manifest) -> Result<Vec<JobResult>> {
+    let mut results = Vec::with_capacity(m.jobs.len());
+    let mut missing = Vec::new();
+    for j in &m.jobs {
+        match finished(&dir.join("jobs").join(format!("{}.json", j.name))) {
+            Some(r) => results.push(r),
+            None => missing.push(j.name.as_str()),
+        }
+    }
+    if !missing.is_empty() {
+        bail!(
+            "{} of {} jobs have no result in {}: {}",
+            missing.len(),
+            m.jobs.len(),
+            dir.join("jobs").display(),
+            missing.join(", ")
+        );
+    }
+    Ok(results)
+}
+
 /// Every motion × kind × seed, in that order.
 pub fn jobs(motions: &[String], kinds: &[ModelKind], seeds: u64) -> Vec<Job> {
     let mut out = Vec::new();
@@ -160,6 +316,42 @@ pub fn run_job(
         train_s,
         f_us: f_ns / 1000.0,
     })
+}
+
+/// The figure of every motion for one kind and seed: `grid-KIND-sSEED.png`
+/// in `dir`, drawn from the job models in `models` (streamlines, demos and
+/// rollouts per motion, six columns), like the paper's LASA figure.
+/// Returns the file written.
+pub fn write_grid(
+    dir: &Path,
+    models: &Path,
+    motions: &[String],
+    kind: ModelKind,
+    seed: u64,
+    lasa_dir: &Path,
+) -> Result<std::path::PathBuf> {
+    let mut loaded = Vec::with_capacity(motions.len());
+    for motion in motions {
+        let job = Job {
+            motion: motion.clone(),
+            kind,
+            seed,
+        };
+        let model = deployed::load(&models.join(format!("{}.ncds", job.name())))?;
+        let ds = data::preprocess(&data::load_lasa(lasa_dir, motion)?, 1);
+        loaded.push((model, ds, motion));
+    }
+    let panels: Vec<crate::plot::Panel> = loaded
+        .iter()
+        .map(|(model, data, motion)| crate::plot::Panel {
+            model,
+            data,
+            title: motion.to_string(),
+        })
+        .collect();
+    let out = dir.join(format!("grid-{}-s{seed}.png", kind.name()));
+    crate::plot::plot_grid(&panels, 6.min(panels.len()), &out)?;
+    Ok(out)
 }
 
 fn row(r: &JobResult) -> Vec<String> {

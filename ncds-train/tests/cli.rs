@@ -490,6 +490,11 @@ fn suite_checks_names_first_writes_a_summary_and_resumes_without_retraining() {
     assert!(std::fs::read_to_string(out.join("summary.md"))
         .unwrap()
         .contains("| metric | 1 | mean |"));
+    // The figure of every motion, one per kind: here one 320-pixel panel.
+    for kind in ["metric", "ncds"] {
+        let png = image::open(out.join(format!("grid-{kind}-s0.png"))).unwrap();
+        assert_eq!((png.width(), png.height()), (320, 320), "{kind}");
+    }
     // Run again: nothing is retrained, the summary is the same.
     let blob = out.join("models/Worm-metric-s0.ncds");
     let before = std::fs::metadata(&blob).unwrap().modified().unwrap();
@@ -506,5 +511,87 @@ fn suite_checks_names_first_writes_a_summary_and_resumes_without_retraining() {
     assert_eq!(
         std::fs::read_to_string(out.join("summary.csv")).unwrap(),
         csv
+    );
+}
+
+#[test]
+fn a_planned_suite_runs_job_by_job_in_two_folders_and_merges_to_the_plain_runs_summary() {
+    let (a, b, c) = (tmp("plan-a"), tmp("plan-b"), tmp("plan-c"));
+    for d in [&a, &b, &c] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+    let suite = |dir: &Path, extra: &[&str]| {
+        let mut cmd = bin();
+        cmd.args(["suite", "--lasa", "Worm", "--kinds", "metric,ncds"])
+            .args(["--seeds", "1", "--epochs", "2", "-o"])
+            .arg(dir)
+            .args(extra);
+        cmd
+    };
+    let ok = |mut cmd: Command| {
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let in_folder = |dir: &Path, extra: &[&str]| {
+        let mut cmd = bin();
+        cmd.arg("suite").arg("-o").arg(dir).args(extra);
+        cmd
+    };
+    // The plan alone: a manifest and a job list, nothing trained.
+    ok(suite(&a, &["--plan"]));
+    let names = std::fs::read_to_string(a.join("jobs.txt")).unwrap();
+    let names: Vec<&str> = names.lines().collect();
+    assert_eq!(names, ["Worm-metric-s0", "Worm-ncds-s0"]);
+    assert!(!a.join("jobs").exists());
+    // Merging before the jobs ran names the missing ones.
+    let e = run_err(&mut in_folder(&a, &["--merge"]));
+    assert!(
+        e.contains("2 of 2 jobs") && e.contains("Worm-ncds-s0"),
+        "{e}"
+    );
+    // Another plan in the same folder is refused; a job index past the end too.
+    let e = run_err(
+        bin()
+            .args(["suite", "--lasa", "Worm", "--seeds", "2", "--plan", "-o"])
+            .arg(&a),
+    );
+    assert!(e.contains("another suite's plan"), "{e}");
+    let e = run_err(&mut in_folder(&a, &["--job-index", "3"]));
+    assert!(e.contains("not in 1..=2"), "{e}");
+    // Job 1 here, job 2 "on another host" (a second folder with the plan).
+    std::fs::create_dir_all(&b).unwrap();
+    std::fs::copy(a.join("manifest.json"), b.join("manifest.json")).unwrap();
+    ok(in_folder(&a, &["--job-index", "1"]));
+    ok(in_folder(&b, &["--job", names[1]]));
+    assert!(!a.join("jobs/Worm-ncds-s0.json").exists());
+    for sub in ["jobs", "models"] {
+        for f in std::fs::read_dir(b.join(sub)).unwrap() {
+            let f = f.unwrap().path();
+            std::fs::copy(&f, a.join(sub).join(f.file_name().unwrap())).unwrap();
+        }
+    }
+    ok(in_folder(&a, &["--merge"]));
+    // The same summary as one plain run, but for the timings.
+    ok(suite(&c, &[]));
+    let deterministic = |dir: &Path| -> Vec<Vec<String>> {
+        let csv = std::fs::read_to_string(dir.join("summary.csv")).unwrap();
+        let mut lines = csv.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        lines
+            .map(|l| {
+                l.split(',')
+                    .zip(&header)
+                    .filter(|(_, h)| !["train_s", "f_us"].contains(h))
+                    .map(|(v, _)| v.to_string())
+                    .collect()
+            })
+            .collect()
+    };
+    assert_eq!(deterministic(&a), deterministic(&c));
+    assert_eq!(deterministic(&a).len(), 2);
+    assert!(a.join("grid-metric-s0.png").exists() && a.join("grid-ncds-s0.png").exists());
+    assert_eq!(
+        std::fs::read(a.join("models/Worm-ncds-s0.ncds")).unwrap(),
+        std::fs::read(c.join("models/Worm-ncds-s0.ncds")).unwrap()
     );
 }
