@@ -14,13 +14,65 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
 
-/// One job: a motion, a kind and a seed.
+/// What a suite job trains: one of the model kinds at its defaults, or a
+/// named configuration of one (the `kind` column of the summary).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Method {
+    /// The default kind.
+    Metric,
+    /// The paper's model.
+    Ncds,
+    /// The field pinned to the target.
+    Anchored,
+    /// Euclideanizing flows (Rana et al. 2020): the default kind with a
+    /// linear field, `ẋ = −J_ψ⁻¹ K (ψ(x) − ψ(x*))`, `K = LᵀL + εI` learned
+    /// (`train --field linear`; the paper fixes `K = I`).
+    Eflow,
+}
+
+impl Method {
+    /// Every method, in `--kinds` order.
+    pub const ALL: [Method; 4] = [
+        Method::Metric,
+        Method::Ncds,
+        Method::Anchored,
+        Method::Eflow,
+    ];
+
+    /// Its name in `--kinds`, job names and the summary.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Eflow => "eflow",
+            k => k.kind().name(),
+        }
+    }
+
+    /// The model kind it trains.
+    pub fn kind(self) -> ModelKind {
+        match self {
+            Method::Metric | Method::Eflow => ModelKind::Metric,
+            Method::Ncds => ModelKind::Ncds,
+            Method::Anchored => ModelKind::Anchored,
+        }
+    }
+
+    /// Its model structure in dimension `dim`.
+    pub fn spec(self, dim: usize) -> ModelSpec {
+        let mut spec = ModelSpec::defaults(self.kind(), dim);
+        if self == Method::Eflow {
+            spec.field = ncds_embedded::blob::FieldKind::Linear;
+        }
+        spec
+    }
+}
+
+/// One job: a motion, a method and a seed.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Job {
     /// LASA motion (canonical name).
     pub motion: String,
-    /// Model kind.
-    pub kind: ModelKind,
+    /// What it trains.
+    pub kind: Method,
     /// Training seed.
     pub seed: u64,
 }
@@ -214,7 +266,7 @@ impl Manifest {
 impl PlannedJob {
     /// The job it names.
     pub fn job(&self) -> Result<Job> {
-        let kind = [ModelKind::Metric, ModelKind::Ncds, ModelKind::Anchored]
+        let kind = Method::ALL
             .into_iter()
             .find(|k| k.name() == self.kind)
             .with_context(|| format!("unknown kind `{}`", self.kind))?;
@@ -259,7 +311,7 @@ pub fn merge(dir: &Path, m: &Manifest) -> Result<Vec<JobResult>> {
 }
 
 /// Every motion × kind × seed, in that order.
-pub fn jobs(motions: &[String], kinds: &[ModelKind], seeds: u64) -> Vec<Job> {
+pub fn jobs(motions: &[String], kinds: &[Method], seeds: u64) -> Vec<Job> {
     let mut out = Vec::new();
     for m in motions {
         for &kind in kinds {
@@ -285,12 +337,12 @@ pub fn run_job(
 ) -> Result<JobResult> {
     let raw = data::load_lasa(lasa_dir, &job.motion)?;
     let train_ds = data::preprocess(&raw, train::DEFAULT_DOWNSAMPLE);
-    let spec = ModelSpec::defaults(job.kind, train_ds.dim());
+    let spec = job.kind.spec(train_ds.dim());
     let cfg = TrainConfig {
         seed: job.seed,
         progress: false,
-        epochs: epochs.unwrap_or(train::default_epochs(job.kind)),
-        ..TrainConfig::for_kind(job.kind)
+        epochs: epochs.unwrap_or(train::default_epochs(job.kind.kind())),
+        ..TrainConfig::for_kind(job.kind.kind())
     };
     let t0 = Instant::now();
     let trained = train::train(&spec, &train_ds, &cfg);
@@ -326,7 +378,7 @@ pub fn write_grid(
     dir: &Path,
     models: &Path,
     motions: &[String],
-    kind: ModelKind,
+    kind: Method,
     seed: u64,
     lasa_dir: &Path,
 ) -> Result<std::path::PathBuf> {
@@ -477,11 +529,24 @@ mod tests {
         assert!(e.contains("`Nope`") && e.contains("Multi_Models_1"), "{e}");
         let j = jobs(
             &motions("Angle,Worm").unwrap(),
-            &[ModelKind::Metric, ModelKind::Ncds],
+            &[Method::Metric, Method::Ncds],
             2,
         );
         assert_eq!(j.len(), 8);
         assert_eq!(j[3].name(), "Angle-ncds-s1");
+        // Euclideanizing flows: the default kind with a linear field, its
+        // own name in jobs and plans.
+        let e = jobs(&motions("Worm").unwrap(), &[Method::Eflow], 1);
+        assert_eq!(e[0].name(), "Worm-eflow-s0");
+        let spec = Method::Eflow.spec(2);
+        assert_eq!(spec.kind, ModelKind::Metric);
+        assert_eq!(spec.field, ncds_embedded::blob::FieldKind::Linear);
+        assert_eq!(
+            Method::Metric.spec(2).field,
+            ncds_embedded::blob::FieldKind::Network
+        );
+        let m = Manifest::new(&e, None);
+        assert_eq!(m.jobs[0].job().unwrap(), e[0]);
     }
 
     #[test]

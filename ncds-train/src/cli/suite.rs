@@ -1,11 +1,9 @@
 //! `ncds-train suite`: every motion × kind × seed, resumable, with a summary;
 //! its plan (`manifest.json`) lets a scheduler run the jobs anywhere.
 
-use super::train::KindArg;
 use crate::data;
-use crate::suite::{self, Job, JobResult, Manifest, PlannedJob};
+use crate::suite::{self, Job, JobResult, Manifest, Method, PlannedJob};
 use anyhow::{bail, Context, Result};
-use ncds_embedded::blob::ModelKind;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -18,9 +16,10 @@ pub struct SuiteArgs {
     /// plan a suite, not to run or merge a planned one.
     #[arg(long, required_unless_present_any = ["job", "job_index", "merge"])]
     lasa: Option<String>,
-    /// Model kinds, a comma list of metric, ncds, anchored.
+    /// What to train, a comma list: the kinds metric, ncds, anchored, and
+    /// eflow (Euclideanizing flows: metric with a linear field).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "metric,ncds")]
-    kinds: Vec<KindArg>,
+    kinds: Vec<Method>,
     /// Seeds per motion and kind (0..N).
     #[arg(long, default_value_t = 3)]
     seeds: u64,
@@ -87,7 +86,7 @@ pub fn run(a: SuiteArgs) -> Result<()> {
     }
     // Every name and the data are checked before any training starts.
     let motions = suite::motions(a.lasa.as_deref().expect("clap requires --lasa here"))?;
-    let kinds: Vec<ModelKind> = a.kinds.iter().map(|&k| k.into()).collect();
+    let kinds = a.kinds.clone();
     if a.seeds == 0 {
         bail!("--seeds must be at least 1");
     }
@@ -190,7 +189,7 @@ fn write_summary(out: &Path, m: &Manifest, lasa_dir: &Path) -> Result<()> {
         suite::summary_md(&results).as_bytes(),
     )?;
     let mut motions: Vec<String> = Vec::new();
-    let mut kinds: Vec<ModelKind> = Vec::new();
+    let mut kinds: Vec<Method> = Vec::new();
     for j in &m.jobs {
         let job = j.job()?;
         if !motions.contains(&job.motion) {
