@@ -3,14 +3,27 @@
 use ncds_embedded::blob::{FieldKind, FlowSpec, Header, ModelKind, TrainMeta};
 use ncds_embedded::Activation;
 
-/// Default hidden width of the Jacobian network.
+/// Default hidden width of the Jacobian network of the `ncds` and
+/// `anchored` kinds (the paper's width).
 pub const DEFAULT_HIDDEN: usize = 100;
+/// Default hidden width of the default kind's Jacobian network: in the
+/// flow's coordinates a narrower field fits the ten tuning shapes better
+/// in less time (docs/results.md).
+pub const DEFAULT_METRIC_HIDDEN: usize = 64;
+
+/// The default hidden width for `kind`.
+pub fn default_hidden(kind: ModelKind) -> usize {
+    match kind {
+        ModelKind::Metric => DEFAULT_METRIC_HIDDEN,
+        _ => DEFAULT_HIDDEN,
+    }
+}
 /// Default Gauss–Legendre nodes.
 pub const DEFAULT_QUADRATURE: usize = 8;
 /// Default coupling layers.
 pub const DEFAULT_FLOW_LAYERS: usize = 8;
 /// Default conditioner width.
-pub const DEFAULT_FLOW_HIDDEN: usize = 64;
+pub const DEFAULT_FLOW_HIDDEN: usize = 32;
 /// Default log-scale bound.
 pub const DEFAULT_MAX_LOG_SCALE: f32 = 1.0;
 /// Default ε (1/s) for the kinds with a guarantee; `ncds` uses 1e-3 as the paper's setting.
@@ -86,7 +99,7 @@ impl ModelSpec {
         Self {
             kind,
             dim,
-            hidden: DEFAULT_HIDDEN,
+            hidden: default_hidden(kind),
             activation: Activation::Tanh,
             field: FieldKind::Network,
             eps: if kind == ModelKind::Ncds {

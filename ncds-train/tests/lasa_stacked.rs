@@ -34,7 +34,6 @@ fn a_4d_stacked_model_trains_and_converges() {
     spec.hidden = 48;
     let cfg = train::TrainConfig {
         progress: false,
-        epochs: 200,
         ..Default::default()
     };
     let t = train::train(&spec, &ds, &cfg);
@@ -55,7 +54,7 @@ fn a_4d_stacked_model_trains_and_converges() {
         r.dist_after_3t_max_1ms
     );
     assert_eq!(r.f_at_target, 0.0);
-    assert!(r.v_rate_max.unwrap() <= 0.99 * -2.0 * spec.eps as f64);
+    assert!(r.v_rate_max.unwrap() <= 0.99 * -2.0 * t.net.header.eps as f64);
     // A fit, not a fixed point: far better than standing still at the starts.
     assert!(r.dtwd_point_mean < 15.0, "DTWD/pt {}", r.dtwd_point_mean);
 }

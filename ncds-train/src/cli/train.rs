@@ -52,9 +52,10 @@ pub struct TrainArgs {
     output: PathBuf,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Hidden width of the Jacobian network.
-    #[arg(long, default_value_t = spec::DEFAULT_HIDDEN)]
-    hidden: usize,
+    /// Hidden width of the Jacobian network [default: 64 for metric, 100
+    /// for ncds and anchored].
+    #[arg(long)]
+    hidden: Option<usize>,
     /// Gauss–Legendre nodes.
     #[arg(long, default_value_t = spec::DEFAULT_QUADRATURE)]
     quadrature: usize,
@@ -125,12 +126,16 @@ pub struct TrainArgs {
     augment_gain: f64,
     /// Fit check: a model whose rollouts from the training demos' starts
     /// stay farther from the demos than this share of the data's scale
-    /// (mean per-point DTWD) is trained again from another initialization.
+    /// (mean per-point DTWD) is trained again from another initialization
+    /// with ε relaxed by --fit-eps-factor.
     #[arg(long, default_value_t = train::DEFAULT_FIT_TOLERANCE)]
     fit_tolerance: f64,
     /// Retries the fit check may start (0 = measure and report only).
     #[arg(long, default_value_t = train::DEFAULT_FIT_RETRIES)]
     fit_retries: usize,
+    /// Each fit-check retry multiplies ε by this (1 = retry at the same ε).
+    #[arg(long, default_value_t = train::DEFAULT_FIT_EPS_FACTOR)]
+    fit_eps_factor: f64,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -154,6 +159,12 @@ impl TrainArgs {
         if !(self.augment_gain.is_finite() && self.augment_gain >= 0.0) {
             bail!("--augment-gain must be non-negative");
         }
+        if !(self.fit_tolerance.is_finite() && self.fit_tolerance >= 0.0) {
+            bail!("--fit-tolerance must be a non-negative share of the data's scale");
+        }
+        if !(self.fit_eps_factor > 0.0 && self.fit_eps_factor <= 1.0) {
+            bail!("--fit-eps-factor must be in (0, 1]");
+        }
         if matches!(self.field, FieldArg::Linear) && matches!(self.kind, KindArg::Ncds) {
             bail!("--field linear needs --kind metric or anchored");
         }
@@ -170,7 +181,9 @@ impl TrainArgs {
         ModelSpec {
             kind,
             dim,
-            hidden: self.hidden,
+            hidden: self
+                .hidden
+                .unwrap_or(spec::default_hidden(self.kind.into())),
             activation: match self.activation {
                 ActivationArg::Tanh => Activation::Tanh,
                 ActivationArg::Softplus => Activation::Softplus,
@@ -212,6 +225,7 @@ impl TrainArgs {
             horizon: self.horizon,
             fit_tolerance: self.fit_tolerance,
             fit_retries: self.fit_retries,
+            fit_eps_factor: self.fit_eps_factor,
             augment: (copies > 0).then_some(Augment {
                 copies,
                 sigma: self.augment_sigma,

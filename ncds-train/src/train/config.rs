@@ -4,10 +4,10 @@ use ncds_embedded::blob::ModelKind;
 
 /// Default epochs of the `ncds` and `anchored` kinds.
 pub const DEFAULT_EPOCHS: usize = 300;
-/// Default epochs of the `metric` kind (the default kind): with the 64-wide
-/// couplings it fits better at 200 epochs than at 300 on the 10-shape table
-/// (docs/results.md), in about two thirds of the time.
-pub const DEFAULT_METRIC_EPOCHS: usize = 200;
+/// Default epochs of the `metric` kind (the default kind): with the
+/// 64-wide field and 32-wide couplings it fits the ten tuning shapes
+/// better at 120 epochs than the wider model did at 200 (docs/results.md).
+pub const DEFAULT_METRIC_EPOCHS: usize = 120;
 
 /// The default number of epochs for `kind`.
 pub fn default_epochs(kind: ModelKind) -> usize {
@@ -18,9 +18,11 @@ pub fn default_epochs(kind: ModelKind) -> usize {
 }
 /// Default bound of the fit check, a share of the data's normalization
 /// scale (the largest coordinate distance of a sample from the target).
-pub const DEFAULT_FIT_TOLERANCE: f64 = 0.15;
+pub const DEFAULT_FIT_TOLERANCE: f64 = 0.10;
 /// Default number of retries the fit check may start.
 pub const DEFAULT_FIT_RETRIES: usize = 2;
+/// Default factor on ε from one fit-check retry to the next.
+pub const DEFAULT_FIT_EPS_FACTOR: f64 = 0.5;
 /// Default downsampling factor.
 pub const DEFAULT_DOWNSAMPLE: usize = 4;
 
@@ -59,6 +61,8 @@ pub struct TrainConfig {
     pub fit_tolerance: f64,
     /// Further full trainings the fit check may start (0 = measure only).
     pub fit_retries: usize,
+    /// Each retry's ε is the previous one's times this (1 = the same ε).
+    pub fit_eps_factor: f64,
     /// Noisy copies of the training pairs with a corrective velocity (see
     /// [`Augment`]); `None` trains on the demonstrations alone. Not used
     /// with rollout windows (`horizon` above 1).
@@ -160,6 +164,7 @@ impl Default for TrainConfig {
             augment: Some(DEFAULT_AUGMENT),
             fit_tolerance: DEFAULT_FIT_TOLERANCE,
             fit_retries: DEFAULT_FIT_RETRIES,
+            fit_eps_factor: DEFAULT_FIT_EPS_FACTOR,
         }
     }
 }

@@ -20,8 +20,8 @@ mod tests;
 
 pub use config::{
     default_augment, default_epochs, Augment, Loss, RestartScore, TrainConfig, DEFAULT_AUGMENT,
-    DEFAULT_AUGMENT_SIGMA_OF_SCALE, DEFAULT_DOWNSAMPLE, DEFAULT_EPOCHS, DEFAULT_FIT_RETRIES,
-    DEFAULT_FIT_TOLERANCE, DEFAULT_METRIC_EPOCHS,
+    DEFAULT_AUGMENT_SIGMA_OF_SCALE, DEFAULT_DOWNSAMPLE, DEFAULT_EPOCHS, DEFAULT_FIT_EPS_FACTOR,
+    DEFAULT_FIT_RETRIES, DEFAULT_FIT_TOLERANCE, DEFAULT_METRIC_EPOCHS,
 };
 pub use export::dataset_header;
 pub use pairs::{training_pairs, training_windows, Windows};
@@ -55,26 +55,34 @@ pub struct Trained {
 /// At the end the fit check rolls the model out from every training demo's
 /// start ([`FitCheck`]). If the mean per-point DTWD exceeds
 /// `cfg.fit_tolerance` of the data's scale, the whole training (search
-/// included) runs again on the next generator streams, up to
-/// `cfg.fit_retries` times, and the model with the lowest mean is kept: the
-/// one-step loss cannot see a model whose rollouts cut across a loop of
-/// the demonstrations, the rollouts can.
+/// included) runs again on the next generator streams with ε multiplied by
+/// `cfg.fit_eps_factor`, up to `cfg.fit_retries` times, and the model with
+/// the lowest mean is kept (its header carries the ε it was trained with).
+/// The one-step loss cannot see a model whose rollouts cut across a loop of
+/// the demonstrations, the rollouts can; and a floor ε too high for demos
+/// that linger far from the target is the usual cause (docs/method.md).
 pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     let start = Instant::now();
-    let ts = TrainingSet::new(spec, ds, cfg);
-    let ob = ts.objective(cfg);
-    let scale = ts.net.header.scale as f64;
-    let tolerance = cfg.fit_tolerance * scale;
-    let warm = restart::warm_up_epochs(&ob);
     let streams = cfg.restarts.max(1);
-    let per_training = cfg.epochs + (streams - 1) * warm;
+    let per_training = {
+        let ts = TrainingSet::new(spec, ds, cfg);
+        let ob = ts.objective(cfg);
+        cfg.epochs + (streams - 1) * restart::warm_up_epochs(&ob)
+    };
     let bar = progress_bar(cfg, per_training);
-    let mut kept: Option<(f64, f64, f64, Vec<f64>)> = None;
+    let mut kept: Option<Kept> = None;
     let mut trainings = 0;
     for retry in 0..=cfg.fit_retries {
         if retry > 0 {
             bar.inc_length(per_training as u64);
         }
+        // Each retry starts from fresh generator streams with the
+        // contraction floor relaxed by `fit_eps_factor`.
+        let mut spec_r = spec.clone();
+        spec_r.eps = (spec.eps as f64 * cfg.fit_eps_factor.powi(retry as i32)) as f32;
+        let ts = TrainingSet::new(&spec_r, ds, cfg);
+        let ob = ts.objective(cfg);
+        let warm = restart::warm_up_epochs(&ob);
         let mut run = restart::search(&ts, &ob, &bar, retry * streams);
         for _ in warm..cfg.epochs {
             run.epoch(&ob);
@@ -84,16 +92,30 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         let (loss, params) = run.into_kept(&ob);
         let (mean, max) = ob.rollout_dtwd(&params);
         trainings += 1;
-        if kept.as_ref().is_none_or(|k| mean < k.1) {
-            kept = Some((loss, mean, max, params));
+        let fits = mean <= cfg.fit_tolerance;
+        if kept.as_ref().is_none_or(|k| mean < k.mean) {
+            let TrainingSet { net, .. } = ts;
+            kept = Some(Kept {
+                net,
+                loss,
+                mean,
+                max,
+                params,
+            });
         }
-        if mean * scale <= tolerance {
+        if fits {
             break;
         }
     }
     bar.finish_and_clear();
-    let (loss, mean, max, params) = kept.expect("at least one training");
-    let TrainingSet { mut net, .. } = ts;
+    let Kept {
+        mut net,
+        loss,
+        mean,
+        max,
+        params,
+    } = kept.expect("at least one training");
+    let scale = net.header.scale as f64;
     net.header.meta = TrainMeta {
         seed: cfg.seed,
         epochs: cfg.epochs as u32,
@@ -102,7 +124,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         fit: Some(FitCheck {
             dtwd_mean: (mean * scale) as f32,
             dtwd_max: (max * scale) as f32,
-            tolerance: tolerance as f32,
+            tolerance: (cfg.fit_tolerance * scale) as f32,
             trainings: trainings.min(u8::MAX as usize) as u8,
         }),
     };
@@ -111,6 +133,16 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         params,
         seconds: start.elapsed().as_secs_f64(),
     }
+}
+
+/// The best training so far: its network (header with its ε), loss,
+/// rollout fit `(mean, max)` in model units and parameters.
+struct Kept {
+    net: Net,
+    loss: f64,
+    mean: f64,
+    max: f64,
+    params: Vec<f64>,
 }
 
 /// A bar over `epochs` epochs, or a hidden one without `cfg.progress`.

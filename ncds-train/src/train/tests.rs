@@ -39,7 +39,17 @@ fn small_spec() -> ModelSpec {
 /// Candidate `k` alone, `epochs` epochs on `cfg`'s schedule: its
 /// last-epoch loss and the parameters `train` would keep from it.
 fn candidate_alone(k: usize, epochs: usize, cfg: &TrainConfig) -> (f64, Vec<f64>) {
-    let su = TrainingSet::new(&small_spec(), &spirals(), cfg);
+    candidate_alone_with(&small_spec(), k, epochs, cfg)
+}
+
+/// [`candidate_alone`] for another spec.
+fn candidate_alone_with(
+    spec: &ModelSpec,
+    k: usize,
+    epochs: usize,
+    cfg: &TrainConfig,
+) -> (f64, Vec<f64>) {
+    let su = TrainingSet::new(spec, &spirals(), cfg);
     let pb = su.objective(cfg);
     let mut run = Candidate::new(&su.net, su.x.nrows(), candidate_rng(cfg.seed, k));
     for _ in 0..epochs {
@@ -317,6 +327,7 @@ fn the_fit_check_stores_the_kept_models_rollout_fit_and_retrains_above_its_bound
     let strict = TrainConfig {
         fit_tolerance: 0.0,
         fit_retries: 2,
+        fit_eps_factor: 1.0,
         ..base.clone()
     };
     let got = train(&small_spec(), &ds, &strict);
@@ -353,4 +364,33 @@ fn the_fit_check_stores_the_kept_models_rollout_fit_and_retrains_above_its_bound
     };
     let retried = train(&small_spec(), &ds, &tight);
     assert!(retried.net.header.meta.fit.unwrap().trainings >= 2);
+
+    // With a factor on ε, retry k trains at ε·factor^k: the kept model is
+    // the best of the three, and its header carries its own ε.
+    let relaxed = TrainConfig {
+        fit_eps_factor: 0.5,
+        ..strict.clone()
+    };
+    let got = train(&small_spec(), &ds, &relaxed);
+    let eps: Vec<f32> = (0..3).map(|k| small_spec().eps * 0.5f32.powi(k)).collect();
+    // Retry k is candidate k (stream k) trained alone at ε_k.
+    let runs: Vec<(f64, Vec<f64>)> = (0..3)
+        .map(|k| {
+            let mut spec = small_spec();
+            spec.eps = eps[k];
+            let p = candidate_alone_with(&spec, k, base.epochs, &base).1;
+            let ts = TrainingSet::new(&spec, &ds, &base);
+            (ts.objective(&base).rollout_dtwd(&p).0, p)
+        })
+        .collect();
+    let best = (0..3)
+        .min_by(|&a, &b| runs[a].0.total_cmp(&runs[b].0))
+        .unwrap();
+    assert_eq!(got.net.header.eps, eps[best]);
+    assert_eq!(got.params, runs[best].1);
+    assert_eq!(runs[0].1, alone[0]);
+    assert_ne!(
+        runs[1].1, alone[1],
+        "a different ε trains a different model"
+    );
 }
