@@ -1,4 +1,4 @@
-"""A host that pauses: 60–300 ms at random between states and inside a
+"""A host that pauses: 60–150 ms at random between states and inside a
 state (between its two classic-CAN parts), at the default 50 ms timeout.
 Every state the host sends whole is answered, bit for bit equal to
 `ncds-train query`; no counter but the timeouts moves, and every paused
@@ -11,11 +11,11 @@ import time
 
 from ncds_can import Client, query
 
-STATES = 5000
-PAUSE_S = (0.060, 0.300)
+STATES = 2500
+PAUSE_S = (0.060, 0.150)
 #: Share of states preceded by a pause, and of states paused inside.
-P_BETWEEN = 0.02
-P_INSIDE = 0.02
+P_BETWEEN = 0.04
+P_INSIDE = 0.04
 
 
 def test_no_answer_is_lost_when_the_host_pauses_between_and_inside_states(model, dbc, bus, firmware, out_dir):

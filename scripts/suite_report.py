@@ -1,0 +1,97 @@
+#!/usr/bin/env python3
+"""Writes the 30-motion tables of docs/results.md from a suite's summary.csv.
+
+Usage: python3 scripts/suite_report.py DIR [--out docs/results.md]
+DIR is an `ncds-train suite` folder (its summary.csv). The tables replace
+what stands between the BEGIN/END suite_report.py markers of --out.
+Per kind: mean, median and worst over all jobs (motions × seeds); per
+motion: the mean over seeds, and the default kind's ratio to `ncds` on the
+same motion and seed (the worst over seeds).
+"""
+import argparse, csv, os, statistics, sys
+from collections import defaultdict
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BEGIN = "<!-- BEGIN suite_report.py -->"
+END = "<!-- END suite_report.py -->"
+METRICS = [("dtwd_point_mean", "DTWD per point (mm)", max), ("rmse", "RMSE (mm)", max),
+           ("frechet", "Fréchet (mm)", max), ("dist_3t_max", "3T (mm)", max),
+           ("reach_frac", "reach", min), ("ood_reach_frac", "OOD reach", min),
+           ("ood_excursion_max", "OOD excursion (mm)", max), ("train_s", "train (s)", max)]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("dir")
+    ap.add_argument("--out", default=os.path.join(ROOT, "docs", "results.md"))
+    a = ap.parse_args()
+    rows = list(csv.DictReader(open(os.path.join(a.dir, "summary.csv"))))
+    for r in rows:
+        for k, _, _ in METRICS:
+            r[k] = float(r[k])
+    kinds = list(dict.fromkeys(r["kind"] for r in rows))
+    motions = list(dict.fromkeys(r["motion"] for r in rows))
+    seeds = sorted({int(r["seed"]) for r in rows})
+    out = [BEGIN, f"Produced by `python3 scripts/suite_report.py DIR` from `ncds-train suite --lasa all "
+           f"--kinds {','.join(kinds)} --seeds {len(seeds)} -o DIR` ({len(rows)} jobs).", ""]
+    out.append("| kind | jobs | statistic | " + " | ".join(h for _, h, _ in METRICS) + " |")
+    out.append("|---" * (3 + len(METRICS)) + "|")
+    for k in kinds:
+        rs = [r for r in rows if r["kind"] == k]
+        for name, f in [("mean", statistics.mean), ("median", statistics.median), ("worst", None)]:
+            cells = []
+            for m, _, worst in METRICS:
+                vals = [r[m] for r in rs]
+                v = worst(vals) if f is None else f(vals)
+                cells.append(f"{v:.3f}" if m.endswith("frac") else f"{v:.2f}")
+            out.append(f"| {k} | {len(rs)} | {name} | " + " | ".join(cells) + " |")
+    by = defaultdict(dict)
+    for r in rows:
+        by[(r["motion"], int(r["seed"]))][r["kind"]] = r
+    ratios = []
+    if "metric" in kinds and "ncds" in kinds:
+        for (mo, s), d in by.items():
+            if "metric" in d and "ncds" in d:
+                ratios.append((d["metric"]["dtwd_point_mean"] / d["ncds"]["dtwd_point_mean"], mo, s))
+        ratios.sort()
+        w = ratios[-1]
+        med_m = statistics.median(r["dtwd_point_mean"] for r in rows if r["kind"] == "metric")
+        med_n = statistics.median(r["dtwd_point_mean"] for r in rows if r["kind"] == "ncds")
+        out += ["", f"Default (`metric`) against `ncds` on the same motion and seed: per-point DTWD ratio "
+                f"median {statistics.median(x[0] for x in ratios):.2f}, worst {w[0]:.2f} ({w[1]}, seed {w[2]}); "
+                f"{sum(1 for x in ratios if x[0] <= 1.5)} of {len(ratios)} jobs within 1.5×; medians "
+                f"{med_m:.2f} against {med_n:.2f} mm."]
+    out += ["", "| motion | " + " | ".join(f"`{k}` DTWD/pt (mm)" for k in kinds)
+            + (" | `metric` / `ncds` (worst seed)" if ratios else "")
+            + " | " + " | ".join(f"`{k}` 3T (mm)" for k in kinds) + " |",
+            "|---" * (1 + 2 * len(kinds) + (1 if ratios else 0)) + "|"]
+    for mo in motions:
+        cells = []
+        for k in kinds:
+            v = [by[(mo, s)][k]["dtwd_point_mean"] for s in seeds if k in by[(mo, s)]]
+            cells.append(f"{statistics.mean(v):.2f}" if v else "")
+        if ratios:
+            rr = [x[0] for x in ratios if x[1] == mo]
+            cells.append(f"{max(rr):.2f}" if rr else "")
+        for k in kinds:
+            v = [by[(mo, s)][k]["dist_3t_max"] for s in seeds if k in by[(mo, s)]]
+            cells.append(f"{max(v):.4f}" if v else "")
+        out.append(f"| {mo} | " + " | ".join(cells) + " |")
+    out.append(END)
+    block = "\n".join(out)
+    text = open(a.out).read() if os.path.exists(a.out) else ""
+    if BEGIN in text and END in text:
+        text = text[:text.index(BEGIN)] + block + text[text.index(END) + len(END):]
+    else:
+        text = block + "\n"
+    tmp = a.out + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, a.out)
+    print(block)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
