@@ -328,7 +328,8 @@ pub fn jobs(motions: &[String], kinds: &[Method], seeds: u64) -> Vec<Job> {
 }
 
 /// Trains and evaluates one job at the kind's defaults (`epochs`
-/// overrides the epoch count), writing its blob to `model`.
+/// overrides the epoch count), writing its blob to `model`. The paper's
+/// `ncds` trains as the paper does, without the fit check's retries.
 pub fn run_job(
     job: &Job,
     lasa_dir: &Path,
@@ -342,6 +343,12 @@ pub fn run_job(
         seed: job.seed,
         progress: false,
         epochs: epochs.unwrap_or(train::default_epochs(job.kind.kind())),
+        // The baseline trains as its paper does: no fit check.
+        fit_retries: if job.kind == Method::Ncds {
+            0
+        } else {
+            train::DEFAULT_FIT_RETRIES
+        },
         ..TrainConfig::for_kind(job.kind.kind())
     };
     let t0 = Instant::now();

@@ -200,8 +200,13 @@ fn write_summary(out: &Path, m: &Manifest, lasa_dir: &Path) -> Result<()> {
         }
     }
     for kind in kinds {
-        let png = suite::write_grid(out, &out.join("models"), &motions, kind, 0, lasa_dir)?;
-        eprintln!("wrote {}", png.display());
+        // A grid needs every seed-0 model; a folder merged from job
+        // results alone (or from blobs of another format version) gets
+        // its summary without that kind's grid, and says why.
+        match suite::write_grid(out, &out.join("models"), &motions, kind, 0, lasa_dir) {
+            Ok(png) => eprintln!("wrote {}", png.display()),
+            Err(e) => eprintln!("no grid for {}: {e:#}", kind.name()),
+        }
     }
     eprintln!("wrote {}", out.join("summary.md").display());
     Ok(())
