@@ -64,11 +64,8 @@ pub struct Trained {
 pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     let start = Instant::now();
     let streams = cfg.restarts.max(1);
-    let per_training = {
-        let ts = TrainingSet::new(spec, ds, cfg);
-        let ob = ts.objective(cfg);
-        cfg.epochs + (streams - 1) * restart::warm_up_epochs(&ob)
-    };
+    let warm = restart::warm_up_epochs(cfg);
+    let per_training = cfg.epochs + (streams - 1) * warm;
     let bar = progress_bar(cfg, per_training);
     let mut kept: Option<Kept> = None;
     let mut trainings = 0;
@@ -82,7 +79,6 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         spec_r.eps = (spec.eps as f64 * cfg.fit_eps_factor.powi(retry as i32)) as f32;
         let ts = TrainingSet::new(&spec_r, ds, cfg);
         let ob = ts.objective(cfg);
-        let warm = restart::warm_up_epochs(&ob);
         let mut run = restart::search(&ts, &ob, &bar, retry * streams);
         for _ in warm..cfg.epochs {
             run.epoch(&ob);

@@ -2,14 +2,15 @@
 //! schedule, the best-ranked one continues.
 
 use super::candidate::{candidate_rng, Candidate};
+use super::config::TrainConfig;
 use super::objective::{Objective, TrainingSet};
 use indicatif::ProgressBar;
 
 /// Warm-up epochs of each candidate: `cfg.restart_epochs` (at most the
 /// whole schedule) with a search, none without one.
-pub fn warm_up_epochs(ob: &Objective) -> usize {
-    if ob.cfg.restarts > 1 {
-        ob.cfg.restart_epochs.min(ob.cfg.epochs)
+pub fn warm_up_epochs(cfg: &TrainConfig) -> usize {
+    if cfg.restarts > 1 {
+        cfg.restart_epochs.min(cfg.epochs)
     } else {
         0
     }
@@ -26,7 +27,7 @@ pub fn search(
     first_stream: usize,
 ) -> Candidate {
     let restarts = ob.cfg.restarts.max(1);
-    let warm = warm_up_epochs(ob);
+    let warm = warm_up_epochs(ob.cfg);
     (first_stream..first_stream + restarts)
         .map(|k| {
             let mut c = Candidate::new(&ts.net, ts.x.nrows(), candidate_rng(ob.cfg.seed, k));
