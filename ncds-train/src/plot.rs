@@ -82,6 +82,7 @@ pub fn plot(m: &Deployed, ds: &Dataset, overlay: Option<Overlay>, out: &Path) ->
             caption_size: 22,
             stroke: 1,
             demo: 3,
+            axes: true,
         };
         draw_panel(&root, m, ds, overlay, &caption, style)?;
         root.present()?;
@@ -127,9 +128,10 @@ pub fn plot_grid(panels: &[Panel], cols: usize, out: &Path) -> Result<()> {
             caption_size: 16,
             stroke: 1,
             demo: 2,
+            axes: false,
         };
         for (cell, p) in cells.iter().zip(panels) {
-            draw_panel_bare(cell, p.model, p.data, &p.title, style)?;
+            draw_panel(cell, p.model, p.data, None, &p.title, style)?;
         }
         root.present()?;
     }
@@ -144,6 +146,9 @@ struct PanelStyle {
     /// Streamline width; demos are `demo` wide, rollouts one wider than streamlines.
     stroke: u32,
     demo: u32,
+    /// Axes, labels and legend ([`plot`]), or title and content alone
+    /// (a [`plot_grid`] panel).
+    axes: bool,
 }
 
 fn check_2d(m: &Deployed, ds: &Dataset) -> Result<()> {
@@ -191,26 +196,8 @@ fn view(ds: &Dataset) -> (f64, f64, f64, f64, f64) {
     )
 }
 
-/// A grid panel: title, field, demos, rollouts; no axes, no legend.
-fn draw_panel_bare(
-    area: &Area,
-    m: &Deployed,
-    ds: &Dataset,
-    title: &str,
-    style: PanelStyle,
-) -> Result<()> {
-    let (x0, x1, y0, y1, _) = view(ds);
-    let mut builder = ChartBuilder::on(area);
-    builder.margin(4);
-    if style.labels {
-        builder.caption(title, ("sans-serif", style.caption_size));
-    }
-    let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1)?;
-    draw_content(&mut chart, m, ds, None, style)?;
-    Ok(())
-}
-
-/// The [`plot`] figure on `area`: axes, field, demos, rollouts, overlay, legend.
+/// One figure on `area`: the title, then with `style.axes` the axes and
+/// legend of [`plot`], around the field, demos, rollouts and overlay.
 fn draw_panel(
     area: &Area,
     m: &Deployed,
@@ -220,16 +207,17 @@ fn draw_panel(
     style: PanelStyle,
 ) -> Result<()> {
     let (x0, x1, y0, y1, _) = view(ds);
+    let framed = style.labels && style.axes;
     let mut builder = ChartBuilder::on(area);
-    builder.margin(12);
+    builder.margin(if style.axes { 12 } else { 4 });
     if style.labels {
-        builder
-            .caption(caption, ("sans-serif", style.caption_size))
-            .x_label_area_size(36)
-            .y_label_area_size(48);
+        builder.caption(caption, ("sans-serif", style.caption_size));
+    }
+    if framed {
+        builder.x_label_area_size(36).y_label_area_size(48);
     }
     let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1)?;
-    if style.labels {
+    if framed {
         chart
             .configure_mesh()
             .x_desc(format!("x1 [{}]", ds.unit))
@@ -238,7 +226,7 @@ fn draw_panel(
             .draw()?;
     }
     draw_content(&mut chart, m, ds, overlay, style)?;
-    if style.labels {
+    if framed {
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.85))
@@ -266,7 +254,8 @@ fn draw_content(
     style: PanelStyle,
 ) -> Result<()> {
     let (x0, x1, y0, y1, span) = view(ds);
-    let labels = style.labels;
+    // Legend entries only where a legend is drawn.
+    let labels = style.labels && style.axes;
     let stream = RGBColor(170, 190, 215);
     for i in 0..SEEDS {
         for j in 0..SEEDS {
