@@ -8,6 +8,8 @@ rest of the page is kept); a file without the markers is written whole.
 """
 import argparse, json, os, subprocess, sys, time, tempfile
 
+from page_block import replace_block
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.join(ROOT, "target", "release", "ncds-train")
 BEGIN = "<!-- BEGIN eval_table.py -->"
@@ -63,19 +65,7 @@ def main():
             lines.append(f"| **mean** | {kind} | | {m:.2f} | | max {worst:.4f} | | | | |")
     lines.append(END)
     table = "\n".join(lines)
-    page = open(a.out).read() if os.path.exists(a.out) else ""
-    if BEGIN in page and END in page:
-        head, rest = page.split(BEGIN, 1)
-        page = head + table + rest.split(END, 1)[1]
-    else:
-        page = "# Results\n\n" + table + "\n"
-    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-    tmp = a.out + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(page)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, a.out)
+    replace_block(a.out, BEGIN, END, table, new_page_head="# Results\n\n")
 
 if __name__ == "__main__":
     main()

@@ -11,6 +11,8 @@ same motion and seed (the worst over seeds).
 import argparse, csv, os, statistics, sys
 from collections import defaultdict
 
+from page_block import replace_block
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BEGIN = "<!-- BEGIN suite_report.py -->"
 END = "<!-- END suite_report.py -->"
@@ -79,17 +81,7 @@ def main():
         out.append(f"| {mo} | " + " | ".join(cells) + " |")
     out.append(END)
     block = "\n".join(out)
-    text = open(a.out).read() if os.path.exists(a.out) else ""
-    if BEGIN in text and END in text:
-        text = text[:text.index(BEGIN)] + block + text[text.index(END) + len(END):]
-    else:
-        text = block + "\n"
-    tmp = a.out + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, a.out)
+    replace_block(a.out, BEGIN, END, block)
     print(block)
 
 
