@@ -36,6 +36,18 @@ fn small_spec() -> ModelSpec {
     spec
 }
 
+/// Six epochs in minibatches of 16, one training (no fit-check retries):
+/// the schedule the search and fit-check tests compare runs on.
+fn short_run() -> TrainConfig {
+    TrainConfig {
+        epochs: 6,
+        batch: 16,
+        progress: false,
+        fit_retries: 0,
+        ..Default::default()
+    }
+}
+
 /// Candidate `k` alone, `epochs` epochs on `cfg`'s schedule: its
 /// last-epoch loss and the parameters `train` would keep from it.
 fn candidate_alone(k: usize, epochs: usize, cfg: &TrainConfig) -> (f64, Vec<f64>) {
@@ -187,13 +199,7 @@ fn corrective_noise_teaches_the_field_to_return_to_the_demos() {
 
 #[test]
 fn the_search_keeps_the_lowest_loss_candidate_and_one_candidate_is_no_search() {
-    let base = TrainConfig {
-        epochs: 6,
-        batch: 16,
-        progress: false,
-        fit_retries: 0,
-        ..Default::default()
-    };
+    let base = short_run();
     let ds = spirals();
     let plain = train(&small_spec(), &ds, &base);
     // Candidate 0 is the seed's own stream: with the search switched
@@ -256,14 +262,10 @@ fn windows_train_at_the_cost_of_one_step_epochs_and_lower_their_loss() {
 #[test]
 fn the_rollout_ranked_search_keeps_the_candidate_whose_rollouts_fit_best() {
     let cfg = TrainConfig {
-        epochs: 6,
-        batch: 16,
-        progress: false,
         restarts: 3,
         restart_epochs: 3,
         restart_by: RestartScore::Rollout,
-        fit_retries: 0,
-        ..Default::default()
+        ..short_run()
     };
     let scores: Vec<f64> = (0..3).map(|k| candidate_alone(k, 3, &cfg).0).collect();
     let losses: Vec<f64> = (0..3)
@@ -293,13 +295,7 @@ fn the_rollout_ranked_search_keeps_the_candidate_whose_rollouts_fit_best() {
 
 #[test]
 fn the_fit_check_stores_the_kept_models_rollout_fit_and_retrains_above_its_bound() {
-    let base = TrainConfig {
-        epochs: 6,
-        batch: 16,
-        progress: false,
-        fit_retries: 0,
-        ..Default::default()
-    };
+    let base = short_run();
     let ds = spirals();
     let one = train(&small_spec(), &ds, &base);
     let fit = one.net.header.meta.fit.expect("train measures the fit");
