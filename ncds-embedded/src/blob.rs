@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 /// The four magic bytes at offset 0.
 pub const MAGIC: [u8; 4] = *b"NCDS";
 /// The format version this build writes and reads.
-pub const FORMAT_VERSION: u16 = 2;
+pub const FORMAT_VERSION: u16 = 3;
 /// Size of the fixed prefix before the header.
 pub const PREFIX_LEN: usize = 16;
 /// The payload offset is a multiple of this.
@@ -71,6 +71,18 @@ pub struct FlowSpec {
     pub max_log_scale: f32,
 }
 
+/// The latent option of kind `Metric`: `ψ(x) = (z, n)` with `z` the first
+/// `dim` coordinates. The contractive field drives `z` and `n` decays,
+/// `ṅ = −decay (n − n*)`; velocities are pulled back through `J_ψ⁻¹`, so
+/// on the manifold `n = n*` they are the decoder Jacobian's `J_μ(z) ż`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LatentSpec {
+    /// Latent dimension `d` (`1 ≤ d < D`): the field's dimension.
+    pub dim: u16,
+    /// Decay rate `k` of the off-manifold coordinates (1/s, `> 0`).
+    pub decay: f32,
+}
+
 /// Information about how the blob was made; not used for inference. It holds
 /// nothing that varies between runs (no wall time), so a seed fixes the blob.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
@@ -86,6 +98,9 @@ pub struct TrainMeta {
     /// What `train` measured of the model's rollouts at the end (`None`
     /// for a blob not made by `train`).
     pub fit: Option<FitCheck>,
+    /// Latent models: the final manifold term, the mean of `‖n(x) − n*‖²`
+    /// over the training demos' samples (model coordinates).
+    pub manifold_loss: Option<f32>,
 }
 
 /// How closely a trained model's rollouts follow its training
@@ -129,6 +144,8 @@ pub struct Header {
     pub quadrature: u8,
     /// Coupling flow (kind `Metric`).
     pub flow: Option<FlowSpec>,
+    /// The latent option (kind `Metric` only).
+    pub latent: Option<LatentSpec>,
     /// Isotropic normalization: `x_model = (x − shift) / scale`.
     pub scale: f32,
     /// Normalization shift; equal to the target `x*` (physical units).
@@ -157,6 +174,11 @@ impl Header {
         }
     }
 
+    /// The dimension the field acts in: the latent `d`, else `D`.
+    pub fn field_dim(&self) -> usize {
+        self.latent.map_or(self.dim as usize, |l| l.dim as usize)
+    }
+
     /// The widest hidden layer of any network in the model (field or flow).
     pub fn max_hidden(&self) -> usize {
         if self.kind == ModelKind::Seds {
@@ -170,12 +192,13 @@ impl Header {
     /// `(field, kind extras, flow)`.
     pub fn section_lens(&self) -> (usize, usize, usize) {
         let d = self.dim as usize;
-        let outs = self.form().outputs(d);
+        let df = self.field_dim();
+        let outs = self.form().outputs(df);
         if self.kind == ModelKind::Seds {
             return (gmr_param_count(d, self.hidden as usize, &self.form()), 0, 0);
         }
         let field = match self.field {
-            FieldKind::Network => mlp_param_count(d, self.hidden as usize, outs),
+            FieldKind::Network => mlp_param_count(df, self.hidden as usize, outs),
             FieldKind::Linear => outs,
         };
         let extras = match self.kind {
@@ -307,6 +330,17 @@ impl Header {
         }
         if self.kind == ModelKind::Ncds && self.field == FieldKind::Linear {
             return bad("field");
+        }
+        if let Some(l) = self.latent {
+            if self.kind != ModelKind::Metric {
+                return bad("latent");
+            }
+            if l.dim == 0 || l.dim as usize >= d {
+                return bad("latent.dim");
+            }
+            if !l.decay.is_finite() || l.decay <= 0.0 {
+                return bad("latent.decay");
+            }
         }
         Ok(())
     }

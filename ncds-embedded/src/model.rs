@@ -57,6 +57,7 @@ impl<'a> Model<'a> {
         let blob = Blob::parse(bytes)?;
         let h = &blob.header;
         let d = h.dim as usize;
+        let d_field = h.field_dim();
         let (n_field, n_extra, _) = h.section_lens();
         let mut w = blob.weights;
         let form = h.form();
@@ -71,8 +72,14 @@ impl<'a> Model<'a> {
         let source = match h.field {
             _ if gmr.is_some() => JacobianSource::Constant(&[]),
             FieldKind::Network => JacobianSource::Network(
-                MlpView::from_slice(raw, d, h.hidden as usize, form.outputs(d), h.activation)
-                    .ok_or(BlobError::InvalidField { field: "hidden" })?,
+                MlpView::from_slice(
+                    raw,
+                    d_field,
+                    h.hidden as usize,
+                    form.outputs(d_field),
+                    h.activation,
+                )
+                .ok_or(BlobError::InvalidField { field: "hidden" })?,
             ),
             FieldKind::Linear => JacobianSource::Constant(raw),
         };
@@ -204,7 +211,7 @@ impl<'a> Model<'a> {
         common
             + FlowTrace::<f32>::len(layers, d)
             + padded(d)
-            + flow.max(self.field.scratch_len(d, lanes))
+            + flow.max(self.field.scratch_len(self.header.field_dim(), lanes))
     }
 
     /// The node batch width an evaluation in `T` uses with `available`
@@ -295,7 +302,16 @@ impl<'a> Model<'a> {
             Some(flow) => flow.forward_traced(x, y, &mut trace, rest),
             None => y.copy_from_slice(x),
         }
-        self.field.eval(c, y, out, lanes, rest);
+        // The latent option: the field drives the first `d` coordinates of
+        // `ψ(x)`, the rest decay to the target's (`ṅ = −k (n − n*)`).
+        let df = self.header.field_dim();
+        self.field
+            .eval(&c[..df], &y[..df], &mut out[..df], lanes, rest);
+        if let Some(l) = &self.header.latent {
+            for k in df..d {
+                out[k] = (y[k] - c[k]).scale(-l.decay);
+            }
+        }
         match core::hint::black_box(&self.flow) {
             Some(flow) => flow.pullback(&trace, out, rest),
             None => {

@@ -3,7 +3,7 @@
 //! place, and every defect its own error, never a panic.
 
 use ncds_embedded::blob::{
-    encode, AlignedBytes, Blob, FieldKind, Header, ModelKind, CRC32, PREFIX_LEN,
+    encode, AlignedBytes, Blob, FieldKind, Header, LatentSpec, ModelKind, CRC32, PREFIX_LEN,
 };
 use ncds_embedded::{BlobError, EvalError, Model};
 
@@ -151,6 +151,35 @@ fn every_defect_has_its_own_error() {
     assert!(field("scale")(&boot(&with(|h| h.scale = 0.0)).unwrap_err()));
     let equal_bounds = with(|h| h.bounds_lo[0] = h.bounds_hi[0]);
     assert!(field("bounds_hi")(&boot(&equal_bounds).unwrap_err()));
+    // The latent option: 1 ≤ d < D, a finite positive decay, metric only.
+    fn latent(dim: u16, decay: f32) -> Option<LatentSpec> {
+        Some(LatentSpec { dim, decay })
+    }
+    assert!(field("latent.dim")(
+        &boot(&with(|h| h.latent = latent(0, 2.0))).unwrap_err()
+    ));
+    assert!(field("latent.dim")(
+        &boot(&with(|h| h.latent = latent(2, 2.0))).unwrap_err()
+    ));
+    for bad in [
+        |h: &mut Header| h.latent = latent(1, 0.0),
+        |h: &mut Header| h.latent = latent(1, f32::NAN),
+        |h: &mut Header| h.latent = latent(1, -1.0),
+    ] {
+        assert!(field("latent.decay")(&boot(&with(bad)).unwrap_err()));
+    }
+    let anchored = with(|h| {
+        h.kind = ModelKind::Anchored;
+        h.flow = None;
+        h.latent = latent(1, 2.0);
+    });
+    assert!(field("latent")(&boot(&anchored).unwrap_err()));
+    // A valid latent header sizes the field for d inputs: the example's
+    // D-input field weights no longer match.
+    let one = with(|h| h.latent = latent(1, 2.0));
+    assert!(
+        matches!(boot(&one), Err(BlobError::PayloadLength { expected, found }) if expected < found)
+    );
     // Past the format's maxima.
     assert!(matches!(
         boot(&with(|h| h.hidden = 513)),

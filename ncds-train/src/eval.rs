@@ -138,6 +138,9 @@ pub struct Report {
     /// For metric and seds models: largest `V̇/V` on the margin-box grid and
     /// the demo samples (see [`lyapunov_rate_max`]); the theorem says ≤ −2ε.
     pub v_rate_max: Option<f64>,
+    /// The theorem's bound on `v_rate_max`: `−2ε`, or `−2 min(ε, k)` for a
+    /// latent model ([`rate_bound`]).
+    pub v_rate_bound: f64,
     /// Contraction on the demonstrations' samples.
     pub contraction_demos: Contraction,
     /// For metric and seds models: largest step increase of `V = ‖ψ(x) − ψ(x*)‖²`
@@ -308,12 +311,20 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         ood,
         f_at_target: f_t,
         v_rate_max: has_v.then(|| lyapunov_rate_max(m, &grid).max(lyapunov_rate_max(m, &demo_pts))),
+        v_rate_bound: rate_bound(m.header()),
         contraction_box: contraction(m, &grid),
         contraction_demos: contraction(m, &demo_pts),
         v_max_increase: v_inc,
         nearby_mean_dist: nearby.0,
         nearby_monotone: nearby.1,
     }
+}
+
+/// The theorem's bound on `V̇/V` (docs/method.md): `−2ε`, and for a latent
+/// model, whose off-manifold coordinates decay at `k`, `−2 min(ε, k)`.
+pub fn rate_bound(h: &ncds_embedded::blob::Header) -> f64 {
+    let rate = h.latent.map_or(h.eps, |l| h.eps.min(l.decay));
+    -2.0 * rate as f64
 }
 
 /// `V(x) = ‖ψ(x) − ψ(x*)‖²` (model coordinates) of the deployed model.

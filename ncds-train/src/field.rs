@@ -106,7 +106,7 @@ pub struct Field {
 impl Field {
     /// The field described by a header.
     pub fn new(h: &Header) -> Self {
-        let d = h.dim as usize;
+        let d = h.field_dim();
         let form = h.form();
         Self {
             form,

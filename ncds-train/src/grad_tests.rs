@@ -21,6 +21,18 @@ fn spec(kind: ModelKind, dim: usize) -> ModelSpec {
         flow_layers: 3,
         flow_hidden: 5,
         max_log_scale: 1.5,
+        latent: None,
+    }
+}
+
+/// The default kind with the latent option: field on `d` of `dim` coordinates.
+fn latent(dim: usize, d: usize) -> ModelSpec {
+    ModelSpec {
+        latent: Some(ncds_embedded::blob::LatentSpec {
+            dim: d as u16,
+            decay: 1.7,
+        }),
+        ..spec(ModelKind::Metric, dim)
     }
 }
 
@@ -161,4 +173,64 @@ fn window_loss_gradient_matches_finite_differences() {
         skew: true,
         ..spec(ModelKind::Anchored, 3)
     });
+}
+
+#[test]
+fn latent_gradient_matches_finite_differences() {
+    check(latent(3, 1));
+    check(latent(5, 2));
+    check(ModelSpec {
+        skew: true,
+        ..latent(4, 3)
+    });
+    check(ModelSpec {
+        field: FieldKind::Linear,
+        ..latent(4, 2)
+    });
+    check_window(latent(4, 2));
+}
+
+/// The manifold term `(1/N) Σ ‖n(x) − n*‖²` and its gradient (through
+/// `ψ(x)` and `ψ(x*)`) against central finite differences; it vanishes for
+/// models without the latent option.
+#[test]
+fn manifold_term_gradient_matches_finite_differences() {
+    for (dim, d) in [(3, 1), (5, 2), (8, 6)] {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let net = Net::new(latent(dim, d).header());
+        let mut p = net.init(&mut rng);
+        for x in p.iter_mut() {
+            *x += rng.gen_range(-0.3..0.3);
+        }
+        let x = Array2::from_shape_fn((6, dim), |_| rng.gen_range(-1.0..1.0));
+        let mut grad = vec![0.0; p.len()];
+        let l0 = net.manifold_loss_and_grad(&p, x.view(), 1.0, &mut grad);
+        assert!(
+            l0 > 1e-3,
+            "D {dim} d {d}: a perturbed flow leaves the rows off the manifold"
+        );
+        let loss =
+            |p: &[f64]| net.manifold_loss_and_grad(p, x.view(), 0.0, &mut vec![0.0; p.len()]);
+        assert_matches_central_differences(&p, &grad, loss, &format!("manifold D {dim} d {d}"));
+        // By hand: the mean over rows of the squared last D − d coordinates of ψ(x) − ψ(0).
+        let flow = net.flow.as_ref().unwrap();
+        let (y, _) = flow.forward(&p, x.view());
+        let (y0, _) = flow.forward(&p, Array2::zeros((1, dim)).view());
+        let by_hand: f64 = (0..6)
+            .map(|r| {
+                (d..dim)
+                    .map(|k| (y[[r, k]] - y0[[0, k]]).powi(2))
+                    .sum::<f64>()
+            })
+            .sum::<f64>()
+            / 6.0;
+        assert!((l0 - by_hand).abs() < 1e-12, "{l0} vs {by_hand}");
+    }
+    let plain = Net::new(spec(ModelKind::Metric, 3).header());
+    let p = plain.init(&mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+    let x = Array2::from_elem((2, 3), 0.5);
+    assert_eq!(
+        plain.manifold_loss_and_grad(&p, x.view(), 1.0, &mut vec![0.0; p.len()]),
+        0.0
+    );
 }

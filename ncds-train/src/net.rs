@@ -105,10 +105,94 @@ impl Net {
                 let d = self.dim();
                 let (ystar, _) = flow.forward(p, Array2::zeros((1, d)).view());
                 let (y, tape) = flow.forward(p, x);
-                let (g, _) = self.field.forward(fp, ystar.row(0), y.view());
+                let (g, _) = self.latent_field(fp, ystar.row(0), y.view());
                 flow.pullback(p, &tape, g.view()).0
             }
         }
+    }
+
+    /// The field in the flow's coordinates, anchored at `c = ψ(x*)`: the
+    /// contractive field on all of `y`, or with the latent option on its
+    /// first `d` coordinates, the rest decaying as `−k (y_n − c_n)`.
+    fn latent_field(
+        &self,
+        fp: &[f64],
+        c: ndarray::ArrayView1<f64>,
+        y: ArrayView2<f64>,
+    ) -> (Array2<f64>, FieldCache) {
+        let Some(l) = self.header.latent else {
+            return self.field.forward(fp, c, y);
+        };
+        let df = l.dim as usize;
+        let k = l.decay as f64;
+        let (gz, cache) = self.field.forward(
+            fp,
+            c.slice(ndarray::s![..df]),
+            y.slice(ndarray::s![.., ..df]),
+        );
+        let mut g = Array2::zeros(y.dim());
+        g.slice_mut(ndarray::s![.., ..df]).assign(&gz);
+        let n = &y.slice(ndarray::s![.., df..]) - &c.slice(ndarray::s![df..]);
+        g.slice_mut(ndarray::s![.., df..]).assign(&(n * -k));
+        (g, cache)
+    }
+
+    /// Reverse pass of [`Self::latent_field`]: adds the field's parameter
+    /// gradient into `grad`, returns `(ȳ, c̄)`.
+    fn latent_field_backward(
+        &self,
+        fp: &[f64],
+        cache: &FieldCache,
+        gbar: ArrayView2<f64>,
+        grad: &mut [f64],
+    ) -> (Array2<f64>, Array1<f64>) {
+        let Some(l) = self.header.latent else {
+            return self.field.backward(fp, cache, gbar, grad);
+        };
+        let df = l.dim as usize;
+        let k = l.decay as f64;
+        let (yz, cz) = self
+            .field
+            .backward(fp, cache, gbar.slice(ndarray::s![.., ..df]), grad);
+        let gn = gbar.slice(ndarray::s![.., df..]);
+        let mut ybar = Array2::zeros(gbar.dim());
+        ybar.slice_mut(ndarray::s![.., ..df]).assign(&yz);
+        ybar.slice_mut(ndarray::s![.., df..]).assign(&(&gn * -k));
+        let mut cbar = Array1::zeros(gbar.ncols());
+        cbar.slice_mut(ndarray::s![..df]).assign(&cz);
+        cbar.slice_mut(ndarray::s![df..])
+            .assign(&(gn.sum_axis(Axis(0)) * k));
+        (ybar, cbar)
+    }
+
+    /// The manifold term of a latent model, `(1/N) Σ ‖n(x_r) − n*‖²` over
+    /// the rows of `x` (`n` the last `D − d` coordinates of `ψ`), and its
+    /// gradient added into `grad` scaled by `weight`; 0 for other models.
+    pub fn manifold_loss_and_grad(
+        &self,
+        p: &[f64],
+        x: ArrayView2<f64>,
+        weight: f64,
+        grad: &mut [f64],
+    ) -> f64 {
+        let (Some(l), Some(flow)) = (self.header.latent, &self.flow) else {
+            return 0.0;
+        };
+        if x.nrows() == 0 {
+            return 0.0;
+        }
+        let (d, df) = (self.dim(), l.dim as usize);
+        let n = x.nrows() as f64;
+        let (ystar, star) = flow.forward(p, Array2::zeros((1, d)).view());
+        let (y, fwd) = flow.forward(p, x);
+        let mut r = &y - &ystar.row(0);
+        r.slice_mut(ndarray::s![.., ..df]).fill(0.0);
+        let loss = r.mapv(|e| e * e).sum() / n;
+        let ybar = r * (2.0 * weight / n);
+        flow.backward_forward_only(p, &fwd, ybar.view(), grad);
+        let sbar = -ybar.sum_axis(Axis(0)).insert_axis(Axis(0));
+        flow.backward_forward_only(p, &star, sbar.view(), grad);
+        loss
     }
 
     /// Velocities `f(x)` for the rows of `x`, keeping what
@@ -126,7 +210,7 @@ impl Net {
                 let zero = Array2::zeros((1, d));
                 let (ystar, star) = flow.forward(p, zero.view());
                 let (y, fwd) = flow.forward(p, x);
-                let (g, fcache) = self.field.forward(fp, ystar.row(0), y.view());
+                let (g, fcache) = self.latent_field(fp, ystar.row(0), y.view());
                 let (u, pull) = flow.pullback(p, &fwd, g.view());
                 (
                     u,
@@ -178,7 +262,6 @@ impl Net {
             ) => {
                 let mut field_grad = vec![0.0; fr.len()];
                 let mut cbar_total = Array1::<f64>::zeros(d);
-                let field = &self.field;
                 let fp = &p[fr.clone()];
                 let xbar = flow.backward(
                     p,
@@ -186,7 +269,8 @@ impl Net {
                     pull,
                     ubar,
                     |gbar| {
-                        let (ybar, cbar) = field.backward(fp, fcache, gbar, &mut field_grad);
+                        let (ybar, cbar) =
+                            self.latent_field_backward(fp, fcache, gbar, &mut field_grad);
                         cbar_total += &cbar;
                         ybar
                     },

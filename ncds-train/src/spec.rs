@@ -1,6 +1,6 @@
 //! Model specifications: what `--kind`, `--hidden`, … turn into a header.
 
-use ncds_embedded::blob::{FieldKind, FlowSpec, Header, ModelKind, TrainMeta};
+use ncds_embedded::blob::{FieldKind, FlowSpec, Header, LatentSpec, ModelKind, TrainMeta};
 use ncds_embedded::Activation;
 
 /// Default hidden width of the Jacobian network of the `ncds` and
@@ -29,6 +29,13 @@ pub const DEFAULT_MAX_LOG_SCALE: f32 = 1.0;
 /// Default ε (1/s) for the kinds with a guarantee; `ncds` uses 1e-3 as the paper's setting.
 pub const DEFAULT_EPS: f32 = 1.0;
 
+/// Default decay rate k (1/s) of a latent model's off-manifold
+/// coordinates: the return rate the default corrective noise teaches
+/// within the manifold (`train::DEFAULT_AUGMENT`'s gain), so a push is
+/// undone at the same pace in every direction; `min(ε, k)` = ε at the
+/// default ε, so the guaranteed rate is the full model's.
+pub const DEFAULT_LATENT_DECAY: f32 = 2.0;
+
 /// Everything that fixes a model's structure.
 #[derive(Clone, Debug)]
 pub struct ModelSpec {
@@ -56,6 +63,8 @@ pub struct ModelSpec {
     pub flow_hidden: usize,
     /// Log-scale bound.
     pub max_log_scale: f32,
+    /// The latent option (metric kind): field dimension and decay rate.
+    pub latent: Option<LatentSpec>,
 }
 
 impl ModelSpec {
@@ -81,6 +90,7 @@ impl ModelSpec {
                 hidden: self.flow_hidden as u16,
                 max_log_scale: self.max_log_scale,
             }),
+            latent: self.latent.filter(|_| self.kind == ModelKind::Metric),
             scale: 1.0,
             shift: (0..d).map(|_| 0.0).collect(),
             bounds_lo: (0..d).map(|_| -1e3).collect(),
@@ -113,6 +123,7 @@ impl ModelSpec {
             flow_layers: DEFAULT_FLOW_LAYERS,
             flow_hidden: DEFAULT_FLOW_HIDDEN,
             max_log_scale: DEFAULT_MAX_LOG_SCALE,
+            latent: None,
         }
     }
 }

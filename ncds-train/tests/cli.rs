@@ -764,3 +764,83 @@ fn a_planned_suite_runs_job_by_job_in_two_folders_and_merges_to_the_plain_runs_s
         std::fs::read(c.join("models/Worm-ncds-s0.ncds")).unwrap()
     );
 }
+
+/// The spirals of [`demo_csv`] lifted into 3-D: `x3 = 0.4 x1 − 0.2 x2 + 1`,
+/// a plane, so a latent model of d = 2 can hold them on its manifold.
+fn demo_csv_3d() -> String {
+    let mut s = String::from("demo,t,x1,x2,x3\n");
+    for line in demo_csv().lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let (x1, x2): (f64, f64) = (f[2].parse().unwrap(), f[3].parse().unwrap());
+        s += &format!("{line},{}\n", 0.4 * x1 - 0.2 * x2 + 1.0);
+    }
+    s
+}
+
+#[test]
+fn latent_models_train_deterministically_report_both_terms_and_keep_their_rate() {
+    let csv = tmp("latent.csv");
+    write(&csv, &demo_csv_3d());
+    let (a, b) = (tmp("latent-a.ncds"), tmp("latent-b.ncds"));
+    let mut stderr = String::new();
+    for out in [&a, &b] {
+        let o = train_csv(&csv, out)
+            .args(["--epochs", "3", "--hidden", "16", "--quiet"])
+            .args(["--flow-layers", "2", "--flow-hidden", "8"])
+            .args(["--latent", "2", "--decay", "0.5"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    }
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert!(
+        stderr.contains("loss ") && stderr.contains("latent d = 2 of D = 3: manifold term"),
+        "{stderr}"
+    );
+    let report = run_ok(bin().arg("inspect").arg(&a));
+    assert!(
+        report.contains(
+            "latent          d = 2 of D = 3: field on psi_1..2, the other 1 decay at k = 0.5 1/s"
+        ) && report.contains("manifold term   mean |n - n*|^2 on the demos")
+            && report.contains("rate >= min(eps, k)"),
+        "{report}"
+    );
+    let json = tmp("latent-eval.json");
+    let table = run_ok(
+        bin()
+            .arg("eval")
+            .arg(&a)
+            .arg("--csv")
+            .arg(&csv)
+            .arg("--json")
+            .arg(&json),
+    );
+    assert!(
+        table.contains("(theorem: <= -1.000, -2 min(eps, k))"),
+        "{table}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(r["v_rate_bound"].as_f64().unwrap(), -1.0);
+    let rate = r["v_rate_max"].as_f64().expect("latent models report V̇/V");
+    assert!(rate <= -1.0 * (1.0 - 1e-3), "V̇/V {rate}");
+    assert!(r["v_max_increase"].as_f64().unwrap() <= 0.0);
+    // d must be 1 to D − 1, the decay positive, the kind the default one.
+    for (flags, name) in [
+        (&["--latent", "3"][..], "1 to D - 1 = 2"),
+        (&["--latent", "0"][..], "1 to D - 1 = 2"),
+        (&["--latent", "2", "--decay", "0"][..], "--decay"),
+        (
+            &["--latent", "2", "--kind", "ncds"][..],
+            "--latent is an option of --kind metric",
+        ),
+        (
+            &["--latent", "2", "--manifold-weight=-1"][..],
+            "--manifold-weight",
+        ),
+    ] {
+        let e = run_err(train_csv(&csv, &tmp("latent-bad.ncds")).args(flags));
+        assert!(e.contains(name), "{flags:?}: {e}");
+    }
+}

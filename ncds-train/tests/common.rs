@@ -23,6 +23,19 @@ pub fn spec(kind: ModelKind, dim: usize) -> ModelSpec {
         flow_layers: 4,
         flow_hidden: 8,
         max_log_scale: 1.0,
+        latent: None,
+    }
+}
+
+/// A small default-kind spec in dimension `dim` with the latent option:
+/// the field on `latent` coordinates, the rest decaying at `decay`.
+pub fn latent_spec(dim: usize, latent: usize, decay: f32) -> ModelSpec {
+    ModelSpec {
+        latent: Some(ncds_embedded::blob::LatentSpec {
+            dim: latent as u16,
+            decay,
+        }),
+        ..spec(ModelKind::Metric, dim)
     }
 }
 

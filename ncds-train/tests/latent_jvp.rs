@@ -49,3 +49,33 @@ fn exact_lyapunov_rate_obeys_the_theorem() {
         assert!(rate <= 0.99 * bound, "seed {seed}: {rate} vs {bound}");
     }
 }
+
+/// The latent option: `V = ‖z − z*‖² + ‖n − n*‖² = ‖ψ(x) − ψ(x*)‖²` falls at
+/// `V̇ ≤ −2 min(ε, k) V` (docs/method.md), with the decay k below ε (the
+/// bound is k's) and above it (ε's), measured exactly as for the default kind.
+#[test]
+fn latent_models_obey_the_min_eps_k_rate() {
+    for (dim, d, decay, seed) in [
+        (3, 1, 0.2f32, 0),
+        (7, 2, 2.0, 1),
+        (8, 5, 0.3, 2),
+        (5, 2, 6.0, 3),
+    ] {
+        let spec = common::latent_spec(dim, d, decay);
+        let t = common::random_model(&spec, seed);
+        let m = load_bytes(&t.to_blob(), "latent").unwrap();
+        let rate = lyapunov_rate_max(&m, &common::points(dim, 200, seed + 50));
+        let bound = ncds_train::eval::rate_bound(m.header());
+        assert_eq!(bound, -2.0 * spec.eps.min(decay) as f64);
+        assert!(
+            rate <= 0.99 * bound,
+            "D {dim} d {d} k {decay}: {rate} vs {bound}"
+        );
+        // Not vacuous: the rate is attained within a factor, so a wrong k
+        // (or the field acting on n) would show.
+        assert!(
+            rate >= 20.0 * bound,
+            "D {dim} d {d} k {decay}: {rate} vs {bound}"
+        );
+    }
+}

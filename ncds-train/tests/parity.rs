@@ -49,6 +49,18 @@ fn all_specs() -> Vec<ncds_train::spec::ModelSpec> {
         field: FieldKind::Linear,
         ..spec(ModelKind::Metric, 2)
     });
+    // The latent option: the field on d of D coordinates.
+    for (dim, d) in [(2, 1), (3, 1), (4, 2), (7, 2), (8, 2), (8, 5)] {
+        v.push(latent_spec(dim, d, 2.0));
+    }
+    v.push(ncds_train::spec::ModelSpec {
+        skew: true,
+        ..latent_spec(5, 3, 0.7)
+    });
+    v.push(ncds_train::spec::ModelSpec {
+        field: FieldKind::Linear,
+        ..latent_spec(4, 2, 3.0)
+    });
     v
 }
 
@@ -129,6 +141,15 @@ fn anchored_and_metric_stop_exactly_on_target() {
         let m = deployed::load_bytes(&t.to_blob(), "fixture").unwrap();
         let target: Vec<f32> = t.net.header.shift.iter().copied().collect();
         assert!(m.velocity(&target).iter().all(|v| *v == 0.0), "{kind:?}");
+    }
+    for (dim, d) in [(3, 1), (7, 2)] {
+        let t = random_model(&latent_spec(dim, d, 2.0), 1);
+        let m = deployed::load_bytes(&t.to_blob(), "fixture").unwrap();
+        let target: Vec<f32> = t.net.header.shift.iter().copied().collect();
+        assert!(
+            m.velocity(&target).iter().all(|v| *v == 0.0),
+            "latent {d} of {dim}"
+        );
     }
 }
 

@@ -21,7 +21,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let m = deployed::load(&a.model)?;
     let ds = a.demos.load(m.dim())?;
     let r = eval::evaluate(&m, &ds);
-    print!("{}", eval_table(&r, &ds.unit));
+    print!("{}", eval_table(&r, &ds.unit, m.header().latent.is_some()));
     if let Some(p) = &a.json {
         ncds_output::write_atomic(p, serde_json::to_string_pretty(&r)?.as_bytes())?;
     }
@@ -29,7 +29,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
 }
 
 /// The metrics as the terminal shows them.
-fn eval_table(r: &eval::Report, unit: &str) -> String {
+fn eval_table(r: &eval::Report, unit: &str, latent: bool) -> String {
     // ` mm` for LASA; nothing for a CSV's unitless coordinates.
     let u = if unit.is_empty() {
         String::new()
@@ -112,7 +112,9 @@ fn eval_table(r: &eval::Report, unit: &str) -> String {
     if let Some(v) = r.v_rate_max {
         let _ = writeln!(
             s,
-            "dV/dt / V                      max {v:+.3} 1/s on grid and demos (theorem: <= -2 eps)"
+            "dV/dt / V                      max {v:+.3} 1/s on grid and demos (theorem: <= {:+.3}{})",
+            r.v_rate_bound,
+            if latent { ", -2 min(eps, k)" } else { ", -2 eps" }
         );
     }
     if let Some(v) = r.v_max_increase {

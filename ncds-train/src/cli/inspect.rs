@@ -67,6 +67,23 @@ pub fn report(
         )?,
         None => writeln!(s, "flow            none")?,
     }
+    if let Some(l) = h.latent {
+        writeln!(
+            s,
+            "latent          d = {} of D = {}: field on psi_1..{}, the other {} decay at k = {} 1/s",
+            l.dim,
+            h.dim,
+            l.dim,
+            h.dim - l.dim,
+            l.decay
+        )?;
+        if let Some(m) = h.meta.manifold_loss {
+            writeln!(
+                s,
+                "manifold term   mean |n - n*|^2 on the demos {m:.4e} (model units)"
+            )?;
+        }
+    }
     writeln!(
         s,
         "normalization   x_model = (x - {:?}) / {}",
@@ -121,6 +138,9 @@ fn guarantee(h: &Header) -> &'static str {
         (ModelKind::Anchored, _, _) => "global exponential convergence to the target at rate eps",
         (ModelKind::Metric, FieldKind::Linear, _) => {
             "contraction in the metric J_psi^T J_psi, convergence to the target"
+        }
+        (ModelKind::Metric, _, _) if h.latent.is_some() => {
+            "global exponential convergence to the target: |psi(x) - psi(x*)| falls at rate >= min(eps, k); off the manifold n returns to n* at rate k"
         }
         (ModelKind::Metric, _, _) => {
             "global convergence to the target: |psi(x) - psi(x*)| strictly decreasing"

@@ -8,7 +8,7 @@ use crate::spec::{self, ModelSpec};
 use crate::train::{self, Augment, Loss, RestartScore, TrainConfig};
 use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
-use ncds_embedded::blob::{FieldKind, ModelKind};
+use ncds_embedded::blob::{FieldKind, LatentSpec, ModelKind};
 use ncds_embedded::Activation;
 use std::path::PathBuf;
 
@@ -145,6 +145,18 @@ pub struct TrainArgs {
     /// Each fit-check retry multiplies ε by this (1 = retry at the same ε).
     #[arg(long, default_value_t = train::DEFAULT_FIT_EPS_FACTOR)]
     fit_eps_factor: f64,
+    /// The latent option of the metric kind: the contractive field acts on
+    /// the first d coordinates of the flow ψ, the other D − d decay to the
+    /// target's at --decay (1 ≤ d < D).
+    #[arg(long, value_name = "d")]
+    latent: Option<usize>,
+    /// Decay rate k of a latent model's off-manifold coordinates, 1/s.
+    #[arg(long, default_value_t = spec::DEFAULT_LATENT_DECAY)]
+    decay: f32,
+    /// Weight of a latent model's manifold term (mean ‖n − n*‖² over the
+    /// demonstrations) beside the velocity loss.
+    #[arg(long, default_value_t = train::DEFAULT_MANIFOLD_WEIGHT)]
+    manifold_weight: f64,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -214,6 +226,15 @@ impl TrainArgs {
                 ncds_embedded::gmr::MAX_COMPONENTS
             );
         }
+        if self.latent.is_some() && !matches!(self.kind, KindArg::Metric) {
+            bail!("--latent is an option of --kind metric");
+        }
+        if !(self.decay.is_finite() && self.decay > 0.0) {
+            bail!("--decay must be positive");
+        }
+        if !(self.manifold_weight.is_finite() && self.manifold_weight >= 0.0) {
+            bail!("--manifold-weight must be non-negative");
+        }
         if matches!(self.field, FieldArg::Linear) && matches!(self.kind, KindArg::Ncds) {
             bail!("--field linear needs --kind metric or anchored");
         }
@@ -249,6 +270,10 @@ impl TrainArgs {
             flow_layers: self.flow_layers,
             flow_hidden: self.flow_hidden,
             max_log_scale: self.max_log_scale,
+            latent: self.latent.map(|d| LatentSpec {
+                dim: d.min(u16::MAX as usize) as u16,
+                decay: self.decay,
+            }),
         }
     }
 
@@ -275,6 +300,7 @@ impl TrainArgs {
             fit_tolerance: self.fit_tolerance,
             fit_retries: self.fit_retries,
             fit_eps_factor: self.fit_eps_factor,
+            manifold_weight: self.manifold_weight,
             augment: (copies > 0).then_some(Augment {
                 copies,
                 sigma: self.augment_sigma,
@@ -305,6 +331,15 @@ pub fn run(a: TrainArgs) -> Result<()> {
         return run_seds(&a, &ds);
     }
     let spec = a.spec(ds.dim());
+    if let Some(d) = a.latent {
+        if d == 0 || d >= ds.dim() {
+            bail!(
+                "--latent {d}: the latent dimension must be 1 to D - 1 = {} for {}-dimensional data",
+                ds.dim() - 1,
+                ds.dim()
+            );
+        }
+    }
     spec.header().validate().context("invalid model settings")?;
     let trained = train::train(&spec, &ds, &a.config());
     let blob = trained.to_blob();
@@ -321,6 +356,13 @@ pub fn run(a: TrainArgs) -> Result<()> {
         a.output.display(),
         blob.len()
     );
+    if let (Some(l), Some(m)) = (spec.latent, trained.net.header.meta.manifold_loss) {
+        eprintln!(
+            "latent d = {} of D = {}: manifold term (mean ‖n − n*‖² on the demos, model units) {m:.3e}",
+            l.dim,
+            spec.dim
+        );
+    }
     report_fit(
         &trained.net.header,
         "more --epochs or a larger --fit-retries may help",

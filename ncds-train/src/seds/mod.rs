@@ -78,6 +78,7 @@ impl Default for SedsConfig {
 /// The model structure of a SEDS fit in dimension `dim`.
 pub fn spec(dim: usize, cfg: &SedsConfig) -> ModelSpec {
     ModelSpec {
+        latent: None,
         kind: ModelKind::Seds,
         dim,
         hidden: cfg.components,
@@ -156,6 +157,7 @@ pub fn train(ds: &Dataset, cfg: &SedsConfig) -> Trained {
     let (loss, params) = best;
     let (mean, max) = rollout_dtwd(&mix, &params, ds, scale, &shift);
     header.meta = TrainMeta {
+        manifold_loss: None,
         seed: cfg.seed,
         epochs: cfg.iterations as u32,
         loss: loss as f32,

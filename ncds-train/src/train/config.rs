@@ -26,6 +26,9 @@ pub const DEFAULT_FIT_EPS_FACTOR: f64 = 0.5;
 /// Default downsampling factor.
 pub const DEFAULT_DOWNSAMPLE: usize = 4;
 
+/// Default weight of the manifold term of a latent model.
+pub const DEFAULT_MANIFOLD_WEIGHT: f64 = 1.0;
+
 /// Training settings.
 #[derive(Clone, Debug)]
 pub struct TrainConfig {
@@ -67,6 +70,10 @@ pub struct TrainConfig {
     /// [`Augment`]); `None` trains on the demonstrations alone. Not used
     /// with rollout windows (`horizon` above 1).
     pub augment: Option<Augment>,
+    /// Weight of a latent model's manifold term, the mean of
+    /// `‖n(x) − n*‖²` over the demonstrations' samples, beside the velocity
+    /// loss ([`Net::manifold_loss_and_grad`](crate::net::Net::manifold_loss_and_grad)).
+    pub manifold_weight: f64,
 }
 
 /// Corrective noise: `copies` extra copies of every training pair `(x, v)`,
@@ -165,6 +172,7 @@ impl Default for TrainConfig {
             fit_tolerance: DEFAULT_FIT_TOLERANCE,
             fit_retries: DEFAULT_FIT_RETRIES,
             fit_eps_factor: DEFAULT_FIT_EPS_FACTOR,
+            manifold_weight: DEFAULT_MANIFOLD_WEIGHT,
         }
     }
 }

@@ -21,7 +21,7 @@ mod tests;
 pub use config::{
     default_augment, default_epochs, Augment, Loss, RestartScore, TrainConfig, DEFAULT_AUGMENT,
     DEFAULT_AUGMENT_SIGMA_OF_SCALE, DEFAULT_DOWNSAMPLE, DEFAULT_EPOCHS, DEFAULT_FIT_EPS_FACTOR,
-    DEFAULT_FIT_RETRIES, DEFAULT_FIT_TOLERANCE, DEFAULT_METRIC_EPOCHS,
+    DEFAULT_FIT_RETRIES, DEFAULT_FIT_TOLERANCE, DEFAULT_MANIFOLD_WEIGHT, DEFAULT_METRIC_EPOCHS,
 };
 pub use export::dataset_header;
 pub use objective::rollout_fit;
@@ -89,6 +89,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
             bar.inc(1);
         }
         let (loss, params) = run.into_kept(&ob);
+        let manifold = ts.net.header.latent.map(|_| ob.terms(&params).1);
         let (mean, max) = ob.rollout_dtwd(&params);
         trainings += 1;
         let fits = mean <= cfg.fit_tolerance;
@@ -97,6 +98,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
             kept = Some(Kept {
                 net,
                 loss,
+                manifold,
                 mean,
                 max,
                 params,
@@ -110,6 +112,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     let Kept {
         mut net,
         loss,
+        manifold,
         mean,
         max,
         params,
@@ -120,6 +123,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         epochs: cfg.epochs as u32,
         loss: loss as f32,
         source: net.header.meta.source.clone(),
+        manifold_loss: manifold.map(|m| m as f32),
         fit: Some(FitCheck {
             dtwd_mean: (mean * scale) as f32,
             dtwd_max: (max * scale) as f32,
@@ -135,10 +139,13 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
 }
 
 /// The best training so far: its network (header with its ε), loss,
+/// manifold term (latent models),
 /// rollout fit `(mean, max)` in model units and parameters.
 struct Kept {
     net: Net,
     loss: f64,
+    /// The manifold term of a latent model (model coordinates).
+    manifold: Option<f64>,
     mean: f64,
     max: f64,
     params: Vec<f64>,

@@ -25,6 +25,9 @@ pub struct Objective<'a> {
     pub per_epoch: usize,
     /// Rows per minibatch.
     pub batch: usize,
+    /// The rows of `x` that are demonstration samples (the noisy copies
+    /// follow them): the rows a latent model's manifold term is taken on.
+    demo_rows: usize,
     /// Optimizer steps of the whole schedule.
     pub total_steps: usize,
     /// The settings.
@@ -56,14 +59,74 @@ impl<'a> Objective<'a> {
             demos,
             per_epoch,
             batch,
+            demo_rows: rows_per_epoch,
             total_steps: (cfg.epochs * per_epoch.div_ceil(batch)).max(1),
             cfg,
         }
     }
 
     /// The loss of `p` on the rows `idx` (all rows if `None`), its gradient
-    /// scaled by `weight` added into `grad`.
+    /// scaled by `weight` added into `grad`: the velocity loss plus, for a
+    /// latent model, `manifold_weight` times the manifold term on the
+    /// demonstration samples among the rows.
     pub fn loss_and_grad(
+        &self,
+        p: &[f64],
+        idx: Option<&[usize]>,
+        weight: f64,
+        grad: &mut [f64],
+    ) -> f64 {
+        let velocity = self.velocity_loss_and_grad(p, idx, weight, grad);
+        if self.net.header.latent.is_none() {
+            return velocity;
+        }
+        let lambda = self.cfg.manifold_weight;
+        velocity + lambda * self.manifold_loss_and_grad(p, idx, lambda * weight, grad)
+    }
+
+    /// `(velocity loss, manifold term)` of `p` on all the data (the
+    /// manifold term is 0 for models without the latent option).
+    pub fn terms(&self, p: &[f64]) -> (f64, f64) {
+        let mut g = vec![0.0; p.len()];
+        let velocity = self.velocity_loss_and_grad(p, None, 0.0, &mut g);
+        (velocity, self.manifold_loss_and_grad(p, None, 0.0, &mut g))
+    }
+
+    /// The manifold term on the demonstration samples among `idx`.
+    fn manifold_loss_and_grad(
+        &self,
+        p: &[f64],
+        idx: Option<&[usize]>,
+        weight: f64,
+        grad: &mut [f64],
+    ) -> f64 {
+        let ax = ndarray::Axis(0);
+        let rows: Vec<usize> = match (self.windows, idx) {
+            (Some(_), Some(idx)) => idx.to_vec(),
+            (None, Some(idx)) => idx
+                .iter()
+                .copied()
+                .filter(|&r| r < self.demo_rows)
+                .collect(),
+            (_, None) => (0..self.demo_rows).collect(),
+        };
+        let x = match self.windows {
+            Some(w) => w.x0.select(ax, &rows),
+            None => self.x.select(ax, &rows),
+        };
+        // Weighted by the share of the rows it is taken on, so that the
+        // two halves of a minibatch add up to the whole's mean.
+        let share = match idx {
+            Some(idx) if !idx.is_empty() => rows.len() as f64 / idx.len() as f64,
+            _ => 1.0,
+        };
+        self.net
+            .manifold_loss_and_grad(p, x.view(), weight * share, grad)
+            * share
+    }
+
+    /// The velocity loss of `p` on the rows `idx`, gradient as above.
+    fn velocity_loss_and_grad(
         &self,
         p: &[f64],
         idx: Option<&[usize]>,
