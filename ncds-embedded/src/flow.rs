@@ -136,6 +136,26 @@ impl CouplingFlow<'_> {
         }
     }
 
+    /// `x = ψ⁻¹(z)` (both `D` long), exact up to rounding: the layers in
+    /// reverse, each `b = (b' − t(a)) ⊙ e^{−s(a)}` with `a` unchanged by the
+    /// layer; `scratch` as for [`Self::forward`].
+    pub fn inverse<T: Real>(&self, z: &[T], x: &mut [T], scratch: &mut [T]) {
+        let d = z.len();
+        x.copy_from_slice(z);
+        let mut rest = scratch;
+        let a = take(&mut rest, d);
+        let o = take(&mut rest, 2 * d);
+        for (k, net) in self.layers.iter().enumerate().rev() {
+            let na = gather(x, k, a);
+            let nb = d - na;
+            net.eval(&a[..na], &mut o[..2 * nb], rest);
+            for (j, i) in transformed(k, d).enumerate() {
+                let s = self.log_scale(o[j]);
+                x[i] = (x[i] - o[nb + j]) * (-s).exp();
+            }
+        }
+    }
+
     /// `z = ψ(x)`, keeping in `trace` what [`Self::pullback`] needs at `x`.
     /// Same `z` as [`Self::forward`], bit for bit.
     #[cfg_attr(target_arch = "x86_64", inline(always))]

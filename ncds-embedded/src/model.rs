@@ -391,6 +391,24 @@ impl<'a> Model<'a> {
         Ok(())
     }
 
+    /// `x = ψ⁻¹(y)` for a metric model, `x = y` otherwise (model
+    /// coordinates, both `D` long); `scratch` as for [`Self::velocity`].
+    /// With the latent option, `ψ⁻¹(z, n*)` is the decoder `μ(z)`.
+    pub fn from_latent<T: Real>(
+        &self,
+        y: &[T],
+        x: &mut [T],
+        scratch: &mut [T],
+    ) -> Result<(), EvalError> {
+        self.check_dims(&[y.len(), x.len()])?;
+        self.lanes_for::<T>(scratch.len())?;
+        match &self.flow {
+            Some(flow) => flow.inverse(y, x, scratch),
+            None => x.copy_from_slice(y),
+        }
+        Ok(())
+    }
+
     /// Physical → model coordinates: `z = (x − x*) / scale`, both `D` long.
     #[inline(always)]
     pub fn normalize<T: Real>(&self, x: &[T], z: &mut [T]) {

@@ -101,6 +101,28 @@ impl Deployed {
         y
     }
 
+    /// For a latent model, the point of the learned manifold `x` decodes
+    /// to, `μ(z(x)) = ψ⁻¹(z(x), n*)` (physical units): `x` itself on the
+    /// manifold; `None` for other models.
+    pub fn manifold_point(&self, x: &[f32]) -> Option<Vec<f32>> {
+        let l = self.header().latent?;
+        let mut y = self.latent(x);
+        let d = l.dim as usize;
+        y[d..].copy_from_slice(&self.model.anchor()[d..]);
+        let mut z = vec![0.0f32; self.dim()];
+        let n = self.model.scratch_len::<f32>();
+        with_scratch(&SCRATCH_F32, n, |s| {
+            sized(self.model.from_latent(&y, &mut z, s))
+        });
+        let h = self.header();
+        Some(
+            z.iter()
+                .zip(h.shift.iter())
+                .map(|(v, s)| v * h.scale + s)
+                .collect(),
+        )
+    }
+
     /// Anchor of the field in latent coordinates.
     pub fn latent_target(&self) -> Vec<f32> {
         self.model.anchor().to_vec()

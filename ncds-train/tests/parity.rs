@@ -191,3 +191,65 @@ fn dispatched_path_equals_the_portable_core_bit_for_bit() {
         }
     }
 }
+
+/// `ψ⁻¹(ψ(x)) = x` through the deployed core (f32 and f64), and the
+/// decoder of a latent model: a point it decodes to is on the manifold
+/// (decodes to itself), one pushed off it along n is not.
+#[test]
+fn the_flow_inverts_and_the_decoder_projects_onto_the_manifold() {
+    use ncds_embedded::blob::AlignedBytes;
+    use ncds_embedded::Model;
+    for s in all_specs()
+        .into_iter()
+        .filter(|s| s.kind == ModelKind::Metric)
+    {
+        let t = random_model(&s, 3);
+        let blob = t.to_blob();
+        let aligned = AlignedBytes::new(&blob);
+        let core = Model::from_blob(aligned.as_bytes()).unwrap();
+        let d = s.dim;
+        let mut s32 = vec![0.0f32; core.scratch_len::<f32>()];
+        let mut s64 = vec![0.0f64; core.scratch_len::<f64>()];
+        for x in points(d, 50, 6) {
+            let z: Vec<f64> = x.iter().map(|v| v / 50.0).collect();
+            let (mut y, mut back) = (vec![0.0; d], vec![0.0; d]);
+            core.to_latent(&z, &mut y, &mut s64).unwrap();
+            core.from_latent(&y, &mut back, &mut s64).unwrap();
+            let z32: Vec<f32> = z.iter().map(|&v| v as f32).collect();
+            let (mut y32, mut back32) = (vec![0.0f32; d], vec![0.0f32; d]);
+            core.to_latent(&z32, &mut y32, &mut s32).unwrap();
+            core.from_latent(&y32, &mut back32, &mut s32).unwrap();
+            for k in 0..d {
+                assert!(
+                    (back[k] - z[k]).abs() <= 1e-12 * (1.0 + z[k].abs()),
+                    "{s:?} f64 {x:?}"
+                );
+                assert!(
+                    (back32[k] - z32[k]).abs() <= 2e-5 * (1.0 + z32[k].abs()),
+                    "{s:?} f32 {x:?}"
+                );
+            }
+        }
+        let m = deployed::load_bytes(&blob, "fixture").unwrap();
+        let Some(l) = s.latent else {
+            assert!(m.manifold_point(&[0.0; 8][..d]).is_none());
+            continue;
+        };
+        for x in points(d, 20, 8) {
+            let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+            let mu = m.manifold_point(&xf).unwrap();
+            let again = m.manifold_point(&mu).unwrap();
+            let y = m.latent(&mu);
+            let star = m.latent_target();
+            for k in 0..d {
+                assert!(
+                    (again[k] - mu[k]).abs() <= 1e-3 * (1.0 + mu[k].abs()),
+                    "{s:?}"
+                );
+            }
+            for k in l.dim as usize..d {
+                assert!((y[k] - star[k]).abs() <= 1e-5, "{s:?}: n of μ(z) is n*");
+            }
+        }
+    }
+}

@@ -53,6 +53,12 @@ def model_5d() -> Path:
 
 
 @pytest.fixture(scope="session")
+def model_latent7() -> Path:
+    """A latent 7-DoF model (d = 2) on Panda joint-space demos."""
+    return env_file("NCDS_HIL_MODEL_LATENT7")
+
+
+@pytest.fixture(scope="session")
 def shape() -> str:
     return os.environ.get("NCDS_HIL_SHAPE", "Sshape")
 

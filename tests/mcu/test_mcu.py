@@ -96,16 +96,18 @@ def _velocities(log: Path, dim: int, parts: int, fd: bool):
 
 
 def _assert_answers_equal_query(model, mcu, states, out, name, count):
-    """The `count` 2-D velocities the MCU answered (classic CAN, in order)
-    equal `ncds-train query` on `states` (the trace's states as CSV text)
-    bit for bit."""
+    """The `count` D-dimensional velocities the MCU answered (classic CAN,
+    one frame per coordinate, in order) equal `ncds-train query` on
+    `states` (the trace's states as CSV text) bit for bit."""
+    dim = len(states[0])
     pts = out / f"{name}-points.csv"
-    pts.write_text("x1,x2\n" + "\n".join(",".join(x) for x in states) + "\n")
+    cols = [f"x{k + 1}" for k in range(dim)]
+    pts.write_text(",".join(cols) + "\n" + "\n".join(",".join(x) for x in states) + "\n")
     q = out / f"{name}-query.csv"
     run(BIN / "ncds-train", "query", model, pts, "-o", q)
     with open(q) as f:
-        expected = [[float(r["v1"]), float(r["v2"])] for r in csv.DictReader(f)]
-    got = _velocities(mcu, 2, 2, fd=False)
+        expected = [[float(r[f"v{k + 1}"]) for k in range(dim)] for r in csv.DictReader(f)]
+    got = _velocities(mcu, dim, dim, fd=False)
     assert len(states) == len(got) == len(expected) == count
     for k, ((seq, v), e) in enumerate(zip(got, expected)):
         assert seq == k % 256 and v == e, (k, v, e)
@@ -161,6 +163,20 @@ def test_seds_model_on_the_same_image(out):
     with open(out / "seds-rollout.csv") as f:
         states = [[r["x1"], r["x2"]] for r in csv.DictReader(f)][:150]
     _assert_answers_equal_query(model, mcu, states, out, "seds", 150)
+
+
+def test_latent_7dof_model_on_the_same_image(out):
+    # The latent option is a header field, not a build: the image reads d
+    # and k from the blob and decodes the 7 joint velocities.
+    model = HIL / "fixture-latent7.ncds"
+    trace = make_trace(model, "", out, "latent7", faults=False, starts=1, starts_csv=HIL / "starts-panda.csv")
+    r_sim, r_mcu, sim, mcu = both(model, trace, out, "latent7")
+    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
+    assert "dim 7" in r_mcu.stdout
+    assert sim.read_bytes() == mcu.read_bytes()
+    with open(out / "latent7-rollout.csv") as f:
+        states = [[r[f"x{k + 1}"] for k in range(7)] for r in csv.DictReader(f)][:150]
+    _assert_answers_equal_query(model, mcu, states, out, "latent7", 150)
 
 
 @pytest.mark.parametrize("defect", ["payload-crc", "missing"])
