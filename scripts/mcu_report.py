@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Footprint and cost of the Cortex-M4F image for 2-D models (H = 32, 64,
 100; Q = 4, 8) on Sshape, the default kind at its defaults, the SEDS
-baseline, and a direct LASA-8D model, measured with
+baseline, a direct LASA-8D model, and the latent option (d = 2) against
+the direct default kind on Panda joint-space V demos
+(scripts/make_panda_demos.py, seed 0), measured with
 scripts/mcu-image (QEMU mps2-an386, -icount), with each model's DTWD from
 `ncds-train eval`. Trains what is missing into out/mcu/. Prints Markdown.
 usage: scripts/mcu_report.py"""
@@ -21,7 +23,10 @@ CPI = 1.5  # assumed cycles per instruction on a 168 MHz M4F (FPU code, flash wa
 # 8 × 32 flow at 300 epochs; smaller flows; the flow-free anchored kind;
 # the default kind at its defaults (H = 64, Q = 8, 8 × 32, 120 epochs,
 # fit check); the SEDS baseline (H: its 8 Gaussians, Q: none); and a
-# direct LASA-8D model.
+# direct LASA-8D model; on the 7-DoF Panda V set (made here from seed 0),
+# the direct default kind, the latent default (d = 2) and the latent
+# `--preset m4f-1khz` (H = 32, Q = 4, 8 couplings × 16, spelled out here),
+# on Sshape and, with the latent option, on the Panda set.
 WIDE = ["--flow-hidden", "64", "--epochs", "200", "--fit-retries", "0"]
 CONFIGS = (
     [("Sshape", h, q, WIDE, "") for h in (32, 64, 100) for q in (4, 8)]
@@ -32,18 +37,35 @@ CONFIGS = (
     + [("Sshape", 64, 8, [], "-default")]
     + [("Sshape", None, None, ["--kind", "seds"], "-seds")]
     + [("Angle,Line,Sine,JShape", 100, 8, WIDE, "")]
+    + [("csv:panda-v", 64, 8, [], "-default")]
+    + [("csv:panda-v", 64, 8, ["--latent", "2"], "-latent2")]
+    + [("Sshape", 32, 4, ["--flow-hidden", "16"], "-m4f-1khz")]
+    + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16"], "-latent2-m4f-1khz")]
 )
 
 
+def source(shape):
+    """The train/eval flags naming `shape`: a LASA name list or `csv:NAME`
+    (OUT/NAME.csv, made by scripts/make_panda_demos.py when missing)."""
+    if not shape.startswith("csv:"):
+        return ["--lasa", shape]
+    csv = OUT / f"{shape[4:]}.csv"
+    if not csv.exists():
+        subprocess.run(["python3", REPO / "scripts/make_panda_demos.py", "--shape", "V", "--seed", "0", "-o", csv],
+                       check=True, stdout=subprocess.DEVNULL)
+    return ["--csv", csv]
+
+
 def ensure(shape, h, q, extra, suffix):
-    name = "LASA8D" if "," in shape else (f"{shape}{suffix}" if h is None else f"{shape}-H{h}-Q{q}{suffix}")
+    label = shape[4:] if shape.startswith("csv:") else shape
+    name = "LASA8D" if "," in shape else (f"{label}{suffix}" if h is None else f"{label}-H{h}-Q{q}{suffix}")
     model = OUT / f"{name}.ncds"
     if not model.exists():
         dims = [] if h is None else ["--hidden", str(h), "--quadrature", str(q)]
-        subprocess.run([BIN, "train", "--lasa", shape, *dims, *extra, "--quiet", "-o", model], check=True)
+        subprocess.run([BIN, "train", *source(shape), *dims, *extra, "--quiet", "-o", model], check=True)
     ev = OUT / f"{name}-eval.json"
     if not ev.exists():
-        subprocess.run([BIN, "eval", model, "--lasa", shape, "--json", ev], check=True, stdout=subprocess.DEVNULL)
+        subprocess.run([BIN, "eval", model, *source(shape), "--json", ev], check=True, stdout=subprocess.DEVNULL)
     fp = OUT / f"{name}-mcu.json"
     subprocess.run([REPO / "scripts/mcu-image", model, "-o", OUT / f"{name}.bin", "--json", fp], check=True, stdout=subprocess.DEVNULL)
     return name, json.loads(ev.read_text()), json.loads(fp.read_text())
@@ -62,7 +84,7 @@ def main():
         print(
             f"| {name} | {fp['dim']} | {'K = 8' if h is None else h} | {'–' if q is None else q} | {s['.text']} | {s['.rodata']} | {s['.data']} | {s['.bss']} | "
             f"{fp['blob_bytes']} | {fp['stack_high_water_bytes']} ({fp['f_stack_bytes']}) | {fp['f_instructions']:,} | "
-            f"{fp['step_instructions']:,} | {us:.0f} µs | {fits} | {ev['dtwd_point_mean']:.2f} mm |"
+            f"{fp['step_instructions']:,} | {us:.0f} µs | {fits} | {ev['dtwd_point_mean']:.{3 if 'panda' in name else 2}f} {'rad' if 'panda' in name else 'mm'} |"
         )
 
 

@@ -844,3 +844,33 @@ fn latent_models_train_deterministically_report_both_terms_and_keep_their_rate()
         assert!(e.contains(name), "{flags:?}: {e}");
     }
 }
+
+#[test]
+fn the_m4f_preset_sets_the_structure_and_refuses_the_flags_it_replaces() {
+    let csv = tmp("preset.csv");
+    write(&csv, &demo_csv());
+    let out = tmp("preset.ncds");
+    run_ok(train_csv(&csv, &out).args(["--preset", "m4f-1khz", "--epochs", "1", "--quiet"]));
+    let report = run_ok(bin().arg("inspect").arg(&out));
+    for line in [
+        "field           Network, hidden 32, activation tanh",
+        "quadrature      Gauss-Legendre, 4 nodes",
+        "flow            8 affine couplings, hidden 16,",
+    ] {
+        assert!(report.contains(line), "{line}: {report}");
+    }
+    for (flags, name) in [
+        (&["--preset", "m4f-1khz", "--hidden", "8"][..], "--hidden"),
+        (
+            &["--preset", "m4f-1khz", "--flow-hidden", "8"][..],
+            "--flow-hidden",
+        ),
+        (
+            &["--preset", "m4f-1khz", "--kind", "ncds"][..],
+            "--kind metric",
+        ),
+    ] {
+        let e = run_err(train_csv(&csv, &tmp("preset-bad.ncds")).args(flags));
+        assert!(e.contains(name), "{flags:?}: {e}");
+    }
+}

@@ -46,6 +46,19 @@ enum FieldArg {
     Linear,
 }
 
+/// `--preset` values: named structures for a deployment target.
+#[derive(Clone, Copy, ValueEnum)]
+pub(super) enum PresetArg {
+    /// A 1 kHz control loop on a 168 MHz Cortex-M4F: the default kind with
+    /// H = 32, Q = 4 and 8 couplings × 16 (docs/mcu.md).
+    #[value(name = "m4f-1khz")]
+    M4f1khz,
+}
+
+/// The structure `--preset m4f-1khz` names: `(hidden, quadrature, flow
+/// layers, flow hidden)`.
+pub const M4F_1KHZ: (usize, usize, usize, usize) = (32, 4, 8, 16);
+
 /// The arguments of `train`.
 #[derive(clap::Args)]
 pub struct TrainArgs {
@@ -60,6 +73,12 @@ pub struct TrainArgs {
     /// for ncds and anchored].
     #[arg(long)]
     hidden: Option<usize>,
+    /// A named structure for a deployment target: `m4f-1khz`, the default
+    /// kind sized for a 1 kHz loop on a 168 MHz Cortex-M4F (H = 32, Q = 4,
+    /// 8 couplings × 16; docs/mcu.md). Replaces --hidden, --quadrature,
+    /// --flow-layers and --flow-hidden.
+    #[arg(long, value_enum, conflicts_with_all = ["hidden", "quadrature", "flow_layers", "flow_hidden"])]
+    preset: Option<PresetArg>,
     /// Gauss–Legendre nodes.
     #[arg(long, default_value_t = spec::DEFAULT_QUADRATURE)]
     quadrature: usize,
@@ -226,6 +245,9 @@ impl TrainArgs {
                 ncds_embedded::gmr::MAX_COMPONENTS
             );
         }
+        if self.preset.is_some() && !matches!(self.kind, KindArg::Metric) {
+            bail!("--preset m4f-1khz sizes the default kind (--kind metric)");
+        }
         if self.latent.is_some() && !matches!(self.kind, KindArg::Metric) {
             bail!("--latent is an option of --kind metric");
         }
@@ -248,6 +270,24 @@ impl TrainArgs {
     /// The model's structure for data of dimension `dim`.
     fn spec(&self, dim: usize) -> ModelSpec {
         let kind = self.kind();
+        let spec = self.spec_flags(dim, kind);
+        match self.preset {
+            Some(PresetArg::M4f1khz) => {
+                let (hidden, quadrature, flow_layers, flow_hidden) = M4F_1KHZ;
+                ModelSpec {
+                    hidden,
+                    quadrature,
+                    flow_layers,
+                    flow_hidden,
+                    ..spec
+                }
+            }
+            None => spec,
+        }
+    }
+
+    /// The structure the individual flags give.
+    fn spec_flags(&self, dim: usize, kind: ModelKind) -> ModelSpec {
         ModelSpec {
             kind,
             dim,
