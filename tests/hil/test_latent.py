@@ -2,7 +2,9 @@
 runs the closed loop over vcan, classic CAN and FD, bit for bit equal to
 `ncds-train rollout`, ends on the target, keeps the Panda's joint and
 joint-speed limits, and after a push off the learned manifold returns to
-it (distance to the decoded point `μ(z)`, from `ncds-train query --latent`)."""
+it (distance to the decoded point `μ(z)`, from `ncds-train query --latent`).
+The CAN-driven trajectories land in target/hil/latent7-*-can.csv
+(`scripts/plot_panda_ee.py` draws their end-effector path)."""
 
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ import subprocess
 
 import pytest
 
-from ncds_can import Client, closed_loop, read_rollout
+from ncds_can import Client, closed_loop, read_rollout, write_trajectories
 
 # The Panda's published limits (rad, rad/s), as scripts/make_panda_demos.py has them.
 Q_MIN = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
@@ -64,6 +66,8 @@ def test_latent_7dof_closed_loop_matches_rollout_keeps_limits_and_returns_after_
                                 push=(PUSH_STEP, lambda x: [a + b for a, b in zip(x, PUSH)]))
         status = client.status()
         assert "dim 7" in fw.stderr()
+    # The CAN-driven joint trajectories, for scripts/plot_panda_ee.py.
+    write_trajectories(out_dir / f"{name}-can.csv", {0: traj, 1: pushed}, DT)
     assert pushed[:PUSH_STEP + 1] == ref[:PUSH_STEP + 1]
     x_push = [a + b for a, b in zip(ref[PUSH_STEP], PUSH)]
     after = out_dir / f"{name}-after-push.csv"
