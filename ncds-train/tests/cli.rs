@@ -824,7 +824,7 @@ fn latent_models_train_deterministically_report_both_terms_and_keep_their_rate()
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(r["v_rate_bound"].as_f64().unwrap(), -1.0);
     let rate = r["v_rate_max"].as_f64().expect("latent models report V̇/V");
-    assert!(rate <= -1.0 * (1.0 - 1e-3), "V̇/V {rate}");
+    assert!(rate <= -(1.0 - 1e-3), "V̇/V {rate}");
     assert!(r["v_max_increase"].as_f64().unwrap() <= 0.0);
     // d must be 1 to D − 1, the decay positive, the kind the default one.
     for (flags, name) in [
