@@ -38,6 +38,7 @@ pub mod model;
 pub mod quadrature;
 pub mod real;
 pub mod scratch;
+pub mod so3;
 pub mod spline;
 
 pub use activation::Activation;
