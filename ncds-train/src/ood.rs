@@ -50,15 +50,7 @@ pub fn ood_starts(ds: &Dataset, seed: u64) -> Vec<Vec<f64>> {
     let scale = data_scale(ds);
     let d = target.len();
     let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let unit = |r: &mut rand_chacha::ChaCha8Rng| -> Vec<f64> {
-        loop {
-            let v: Vec<f64> = (0..d).map(|_| r.gen_range(-1.0..=1.0)).collect();
-            let n = v.iter().map(|c| c * c).sum::<f64>().sqrt();
-            if n > 1e-3 && n <= 1.0 {
-                return v.into_iter().map(|c| c / n).collect();
-            }
-        }
-    };
+    let unit = |r: &mut rand_chacha::ChaCha8Rng| unit_direction(r, d);
     let mut out = Vec::with_capacity(PERTURBED + RING + RANDOM);
     for k in 0..PERTURBED {
         let s = &ds.demos[k % ds.demos.len()].x[0];
@@ -85,6 +77,35 @@ pub fn ood_starts(ds: &Dataset, seed: u64) -> Vec<Vec<f64>> {
         out.push((0..d).map(|k| r.gen_range(lo[k]..=hi[k])).collect());
     }
     out
+}
+
+/// Up to this dimension [`unit_direction`] draws by rejection from the
+/// cube, which accepts 1 draw in 63 at D = 8 (and 1 in 10²⁵ at D = 44).
+const CUBE_REJECTION_MAX_DIM: usize = 8;
+
+/// A uniformly distributed unit vector of `R^d`: up to
+/// [`CUBE_REJECTION_MAX_DIM`] a point of the cube `[−1, 1]^d` inside the
+/// unit ball, normalized (the draws the published results were made with);
+/// above it a normalized standard Gaussian (Box–Muller), which is uniform
+/// on the sphere in any dimension and costs `d` normals.
+fn unit_direction(r: &mut rand_chacha::ChaCha8Rng, d: usize) -> Vec<f64> {
+    loop {
+        let v: Vec<f64> = if d <= CUBE_REJECTION_MAX_DIM {
+            (0..d).map(|_| r.gen_range(-1.0..=1.0)).collect()
+        } else {
+            (0..d)
+                .map(|_| {
+                    let u1: f64 = 1.0 - r.gen_range(0.0..1.0);
+                    let u2: f64 = r.gen_range(0.0..1.0);
+                    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+                })
+                .collect()
+        };
+        let n = v.iter().map(|c| c * c).sum::<f64>().sqrt();
+        if n > 1e-3 && (n <= 1.0 || d > CUBE_REJECTION_MAX_DIM) {
+            return v.into_iter().map(|c| c / n).collect();
+        }
+    }
 }
 
 /// The largest coordinate distance of a demo sample from the target.
@@ -218,5 +239,45 @@ mod tests {
                 .zip(lo.iter().zip(&hi))
                 .all(|(c, (l, h))| l <= c && c <= h));
         }
+    }
+
+    /// In 44 dimensions (where the cube rejects all but 1 draw in 10²⁵) the
+    /// starts come as quickly, at the same distances; the directions are
+    /// unit vectors whose mean is near 0 (uniform on the sphere).
+    #[test]
+    fn the_starts_are_drawn_in_any_dimension() {
+        let d = 44;
+        let demo = |s: f64| Demo {
+            t: vec![0.0, 1.0],
+            x: vec![
+                (0..d).map(|k| s * (k as f64 + 1.0) / d as f64).collect(),
+                vec![0.0; d],
+            ],
+        };
+        let ds = Dataset {
+            source: "t".into(),
+            unit: String::new(),
+            demos: vec![demo(10.0), demo(-10.0)],
+        };
+        let s = ood_starts(&ds, 3);
+        assert_eq!(s.len(), PERTURBED + RING + RANDOM);
+        let scale = data_scale(&ds);
+        for (k, p) in s[..PERTURBED].iter().enumerate() {
+            let dd = dist(p, &ds.demos[k % 2].x[0]);
+            assert!((dd - 0.1 * scale).abs() < 1e-9, "perturbed start {k}: {dd}");
+        }
+        let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut mean = vec![0.0; d];
+        let n = 4000;
+        for _ in 0..n {
+            let u = unit_direction(&mut r, d);
+            assert!((u.iter().map(|c| c * c).sum::<f64>() - 1.0).abs() < 1e-12);
+            for (m, c) in mean.iter_mut().zip(&u) {
+                *m += c / n as f64;
+            }
+        }
+        // Each coordinate of a uniform unit vector has deviation 1/√d, so
+        // the mean of 4 000 has 0.0024: 0.012 is five deviations.
+        assert!(mean.iter().all(|m| m.abs() < 0.012), "{mean:?}");
     }
 }
