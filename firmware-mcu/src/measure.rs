@@ -134,6 +134,9 @@ fn report(what: &str, samples: &mut [u32], ipt: f32) {
     );
 }
 
+/// Bytes of the frames of one state in [`control_step`]: any layout's.
+const STATE_FRAMES_BYTES: usize = 512;
+
 /// Measures `f(x)` and a whole control step (frames in → answer frames
 /// queued) at states spread over the model's bounds. Never inlined: its
 /// frame (states sized for the largest dimension, a second controller) would
@@ -180,22 +183,29 @@ pub fn control_step<P: Policy>(
     let mut clock = ManualClock::default();
     let id = Message::State.id(cfg.base) as u32;
     let mut step_ticks = [0u32; N];
+    // Every part of a state, encoded before the clock starts: classic CAN
+    // carries one coordinate per frame (64 × 8 bytes at the largest D), FD
+    // up to 15 (5 × 64 bytes), so 512 bytes hold any layout.
+    let (parts, len) = (layout.parts(), layout.frame_len());
+    if parts * len > STATE_FRAMES_BYTES {
+        println!("firmware: control step not measured: {parts} frames of {len} bytes per state");
+        return;
+    }
     for (i, x) in states.iter().enumerate() {
-        let mut frames = [[0u8; MAX_FRAME_LEN]; 16];
-        let parts = layout.parts().min(16);
-        for (p, frame) in frames.iter_mut().enumerate().take(parts) {
+        let mut frames = [0u8; STATE_FRAMES_BYTES];
+        for (p, frame) in frames.chunks_exact_mut(len).enumerate().take(parts) {
             let mut buf = [0u8; MAX_FRAME_LEN];
             if let Some(data) = layout.encode(i as u8, p, &x[..d], &mut buf) {
                 frame[..data.len()].copy_from_slice(data);
             }
         }
         let t0 = ticks.now();
-        for f in frames.iter().take(parts) {
+        for f in frames.chunks_exact(len).take(parts) {
             let rx = RxFrame {
                 id,
                 extended: false,
                 remote: false,
-                data: &f[..layout.frame_len()],
+                data: f,
             };
             ctl.on_frame(&mut clock, rx);
         }
