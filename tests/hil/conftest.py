@@ -59,6 +59,12 @@ def model_latent7() -> Path:
 
 
 @pytest.fixture(scope="session")
+def model_latent44() -> Path:
+    """A latent 44-D model (d = 2) on the 44-D lift of Sshape."""
+    return env_file("NCDS_HIL_MODEL_LATENT44")
+
+
+@pytest.fixture(scope="session")
 def shape() -> str:
     return os.environ.get("NCDS_HIL_SHAPE", "Sshape")
 

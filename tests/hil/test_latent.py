@@ -96,3 +96,29 @@ def test_latent_7dof_closed_loop_matches_rollout_keeps_limits_and_returns_after_
     assert status.state == "running"
     status.counters.pop("deadline_misses")
     assert all(v == 0 for v in status.counters.values()), status.counters
+
+
+def test_latent_44d_over_fd_matches_rollout_and_reaches_target(model_latent44, bus, firmware, out_dir):
+    """A 44-D latent model (the lift of Sshape, d = 2) over CAN FD: 3 frames
+    per state and per velocity (15 coordinates each), the same firmware
+    build, bit for bit equal to `ncds-train rollout`, ending on the target
+    (the origin)."""
+    starts = os.environ["NCDS_HIL_STARTS_44D"]
+    ref_path = out_dir / "latent44-rollout.csv"
+    dt, steps = 0.02, 600  # 12 s: two demo durations and more
+    run("ncds-train", "rollout", model_latent44, "--starts", starts, "--dt", dt, "--steps", steps, "-o", ref_path)
+    trajs, _ = read_rollout(ref_path)
+    dbc = out_dir / "latent44-fd.dbc"
+    run("firmware-sim", "dbc", "--image", model_latent44, "--base-id", hex(0x120), "--fd", "-o", dbc)
+    client = Client(bus, str(dbc))
+    with firmware(model_latent44, client, fd=True, timeout_ms=1000) as fw:
+        ref = trajs[sorted(trajs)[0]]
+        traj, _ = closed_loop(client, ref[0], dt, len(ref) - 1)
+        status = client.status()
+        assert "dim 44" in fw.stderr()
+    assert len(traj[0]) == 44
+    assert traj == ref, "the CAN FD loop differs from ncds-train rollout"
+    end = math.dist(traj[-1], [0.0] * 44)
+    assert end <= 0.01, f"ends {end:.2e} from the target"
+    status.counters.pop("deadline_misses")
+    assert all(v == 0 for v in status.counters.values()), status.counters

@@ -179,6 +179,18 @@ def test_latent_7dof_model_on_the_same_image(out):
     _assert_answers_equal_query(model, mcu, states, out, "latent7", 150)
 
 
+def test_latent_44d_model_over_fd_on_the_same_image(out):
+    # 44 coordinates over CAN FD (3 frames per vector) from a 44-D latent blob.
+    model = HIL / "fixture-latent44.ncds"
+    trace = make_trace(model, "", out, "latent44", faults=False, fd=True, starts=1,
+                       starts_csv=HIL / "starts-44d.csv")
+    r_sim, r_mcu, sim, mcu = both(model, trace, out, "latent44", fd=True)
+    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
+    assert "dim 44" in r_mcu.stdout
+    assert sim.read_bytes() == mcu.read_bytes()
+    assert len(_velocities(mcu, 44, 3, fd=True)) == 150
+
+
 @pytest.mark.parametrize("defect", ["payload-crc", "missing"])
 def test_bad_image_is_reported_and_held(out, defect):
     model = HIL / "fixture-Sshape.ncds"
