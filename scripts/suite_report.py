@@ -11,7 +11,7 @@ D > 2: the paper's Table 1 columns) go between the BEGIN/END
 suite_report.py stacked markers: per motion and kind, the mean and worst
 over seeds.
 """
-import argparse, csv, os, statistics, sys
+import argparse, csv, json, os, statistics, sys
 from collections import defaultdict
 
 from page_block import replace_block
@@ -32,15 +32,20 @@ def main():
     ap.add_argument("dirs", nargs="+", metavar="DIR")
     ap.add_argument("--out", default=os.path.join(ROOT, "docs", "results.md"))
     a = ap.parse_args()
-    rows = []
+    rows, dims = [], {}
     for d in a.dirs:
         with open(os.path.join(d, "summary.csv")) as f:
             rows += list(csv.DictReader(f))
+        dims.update(csv_dims(d))
     for r in rows:
         for k, _, _ in METRICS:
             r[k] = float(r[k])
-    stacked = [r for r in rows if "+" in r["motion"]]
-    rows = [r for r in rows if "+" not in r["motion"]]
+    # Table 1's columns: stacked LASA motions and the users' own CSV
+    # motions (e.g. the 7-DoF Panda sets), with their dimension.
+    for r in rows:
+        r["dim"] = dims.get(r["motion"], 2 * (r["motion"].count("+") + 1))
+    stacked = [r for r in rows if "+" in r["motion"] or r["motion"] in dims]
+    rows = [r for r in rows if r not in stacked]
     if stacked:
         block = stacked_block(stacked)
         replace_block(a.out, BEGIN_STACKED, END_STACKED, block)
@@ -101,15 +106,36 @@ def main():
     print(block)
 
 
+def csv_dims(folder):
+    """The dimension of each CSV motion of a suite's plan (manifest.json,
+    `csv:PATH` motions), from the file's `x1..xD` header, by label (stem)."""
+    path = os.path.join(folder, "manifest.json")
+    if not os.path.exists(path):
+        return {}
+    with open(path) as f:
+        jobs = json.load(f)["jobs"]
+    dims = {}
+    for j in jobs:
+        if j["motion"].startswith("csv:"):
+            src = j["motion"][4:]
+            with open(src) as f:
+                header = f.readline().strip().split(",")
+            dims[os.path.splitext(os.path.basename(src))[0]] = sum(1 for c in header if c.startswith("x"))
+    return dims
+
+
 def stacked_block(rows):
     """Per stacked motion and kind: mean and worst over seeds."""
     kinds = list(dict.fromkeys(r["kind"] for r in rows))
     motions = list(dict.fromkeys(r["motion"] for r in rows))
     seeds = sorted({int(r["seed"]) for r in rows})
-    out = [BEGIN_STACKED, f"Produced by `python3 scripts/suite_report.py DIR` from `ncds-train suite --lasa "
-           f"{','.join(motions)} --kinds {','.join(kinds)} --seeds {len(seeds)} -o DIR` ({len(rows)} jobs); "
-           "mean over seeds, worst seed in brackets.", "",
-           "| motion | D | kind | DTWD per point (mm) | RMSE (mm) | Fréchet (mm) | 3T (mm) | reach | OOD reach | train (s) |",
+    lasa = [m for m in motions if "+" in m]
+    own = [m for m in motions if "+" not in m]
+    source = (f"--lasa {','.join(lasa)}" if lasa else "") + (" --csv " + ",".join(f"{m}.csv" for m in own) if own else "")
+    out = [BEGIN_STACKED, f"Produced by `python3 scripts/suite_report.py DIR` from `ncds-train suite {source.strip()} "
+           f"--kinds {','.join(kinds)} --seeds {len(seeds)} -o DIR` ({len(rows)} jobs); "
+           "mean over seeds, worst seed in brackets; data units (mm for LASA, rad for joint data).", "",
+           "| motion | D | kind | DTWD per point | RMSE | Fréchet | 3T | reach | OOD reach | train (s) |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for mo in motions:
         for k in kinds:
@@ -121,9 +147,9 @@ def stacked_block(rows):
                 if m == "ood_excursion_max":
                     continue
                 vals = [r[m] for r in rs]
-                fmt = "{:.3f}" if m.endswith("frac") else "{:.2f}"
+                fmt = "{:.3f}" if m.endswith("frac") or max(vals) < 1 else "{:.2f}"
                 cells.append(f"{fmt.format(statistics.mean(vals))} ({fmt.format(worst(vals))})")
-            out.append(f"| {mo} | {2 * (mo.count('+') + 1)} | {k} | " + " | ".join(cells) + " |")
+            out.append(f"| {mo} | {rs[0]['dim']} | {k} | " + " | ".join(cells) + " |")
     out.append(END_STACKED)
     return "\n".join(out)
 

@@ -31,22 +31,30 @@ pub enum Method {
     /// SEDS (Khansari-Zadeh & Billard 2011): Gaussian mixture regression
     /// with stable linear components (`train --kind seds`).
     Seds,
+    /// The default kind's latent option, `train --latent d` with
+    /// d = [`SUITE_LATENT_DIM`] (D − 1 for smaller D) and the default decay.
+    Latent,
 }
+
+/// The latent dimension of the suite's `latent` method: the paper's 2.
+pub const SUITE_LATENT_DIM: usize = 2;
 
 impl Method {
     /// Every method, in `--kinds` order.
-    pub const ALL: [Method; 5] = [
+    pub const ALL: [Method; 6] = [
         Method::Metric,
         Method::Ncds,
         Method::Anchored,
         Method::Eflow,
         Method::Seds,
+        Method::Latent,
     ];
 
     /// Its name in `--kinds`, job names and the summary.
     pub fn name(self) -> &'static str {
         match self {
             Method::Eflow => "eflow",
+            Method::Latent => "latent",
             k => k.kind().name(),
         }
     }
@@ -54,7 +62,7 @@ impl Method {
     /// The model kind it trains.
     pub fn kind(self) -> ModelKind {
         match self {
-            Method::Metric | Method::Eflow => ModelKind::Metric,
+            Method::Metric | Method::Eflow | Method::Latent => ModelKind::Metric,
             Method::Ncds => ModelKind::Ncds,
             Method::Anchored => ModelKind::Anchored,
             Method::Seds => ModelKind::Seds,
@@ -69,6 +77,12 @@ impl Method {
         let mut spec = ModelSpec::defaults(self.kind(), dim);
         if self == Method::Eflow {
             spec.field = ncds_embedded::blob::FieldKind::Linear;
+        }
+        if self == Method::Latent {
+            spec.latent = Some(ncds_embedded::blob::LatentSpec {
+                dim: SUITE_LATENT_DIM.min(dim - 1) as u16,
+                decay: crate::spec::DEFAULT_LATENT_DECAY,
+            });
         }
         spec
     }
@@ -665,6 +679,17 @@ mod tests {
         );
         let m = Manifest::new(&e, None);
         assert_eq!(m.jobs[0].job().unwrap(), e[0]);
+        // The latent option: d = 2, or D − 1 below 3-D; a plan names it.
+        let l = jobs(&motions("Angle+Sine").unwrap(), &[Method::Latent], 1);
+        assert_eq!(l[0].name(), "Angle+Sine-latent-s0");
+        let latent = |d| Method::Latent.spec(d).latent.map(|l| l.dim);
+        assert_eq!(
+            (latent(2), latent(4), latent(8)),
+            (Some(1), Some(2), Some(2))
+        );
+        assert_eq!(Method::Metric.spec(4).latent, None);
+        let m = Manifest::new(&l, None);
+        assert_eq!(m.jobs[0].job().unwrap(), l[0]);
     }
 
     #[test]

@@ -874,3 +874,32 @@ fn the_m4f_preset_sets_the_structure_and_refuses_the_flags_it_replaces() {
         assert!(e.contains(name), "{flags:?}: {e}");
     }
 }
+
+#[test]
+fn suite_trains_the_latent_option_on_a_users_csv() {
+    let csv = tmp("latent-suite.csv");
+    write(&csv, &demo_csv_3d());
+    let out = tmp("suite-latent");
+    let _ = std::fs::remove_dir_all(&out);
+    let o = bin()
+        .arg("suite")
+        .arg("--csv")
+        .arg(&csv)
+        .args(["--kinds", "latent", "--seeds", "1", "--epochs", "3", "-o"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert!(
+        summary
+            .lines()
+            .nth(1)
+            .unwrap()
+            .starts_with("latent-suite,latent,0,"),
+        "{summary}"
+    );
+    let m = ncds_train::deployed::load(&out.join("models/latent-suite-latent-s0.ncds")).unwrap();
+    let l = m.header().latent.expect("the latent option");
+    assert_eq!((m.dim(), l.dim), (3, 2));
+}

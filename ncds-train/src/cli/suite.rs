@@ -27,7 +27,8 @@ pub struct SuiteArgs {
     csv: Option<String>,
     /// What to train, a comma list: the kinds metric, ncds, anchored, and
     /// the baselines eflow (Euclideanizing flows: metric with a linear
-    /// field) and seds (stable Gaussian mixture regression).
+    /// field) and seds (stable Gaussian mixture regression), and latent
+    /// (metric with --latent 2, or D − 1 for 2-D motions).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "metric,ncds")]
     kinds: Vec<Method>,
     /// Seeds per motion and kind (0..N).
@@ -80,9 +81,10 @@ pub fn run(a: SuiteArgs) -> Result<()> {
         return match run_planned(out, planned, m.epochs, &dir)? {
             Some(r) => {
                 eprintln!(
-                    "{}: DTWD {:.2} mm, reach {:.0} %, trained in {:.1} s",
+                    "{}: DTWD {:.2}{}, reach {:.0} %, trained in {:.1} s",
                     planned.name,
                     r.dtwd_point_mean,
+                    lasa_unit(&planned.motion),
                     100.0 * r.reach_frac,
                     r.train_s
                 );
@@ -160,11 +162,12 @@ fn run_all(out: &Path, m: &Manifest, dir: &Path, parallel: Option<usize>) -> Res
             let ran = done.fetch_add(1, Ordering::SeqCst) + 1;
             let left = t0.elapsed().as_secs_f64() / ran as f64 * (pending.len() - ran) as f64;
             eprintln!(
-                "[{}/{}] {}: DTWD {:.2} mm, reach {:.0} %, OOD reach {:.0} %, trained in {:.1} s; ≈ {:.0} s left",
+                "[{}/{}] {}: DTWD {:.2}{}, reach {:.0} %, OOD reach {:.0} %, trained in {:.1} s; ≈ {:.0} s left",
                 before + ran,
                 m.jobs.len(),
                 j.name,
                 r.dtwd_point_mean,
+                lasa_unit(&j.motion),
                 100.0 * r.reach_frac,
                 100.0 * r.ood_reach_frac,
                 r.train_s,
@@ -240,4 +243,14 @@ fn write_summary(out: &Path, m: &Manifest, lasa_dir: &Path) -> Result<()> {
     }
     eprintln!("wrote {}", out.join("summary.md").display());
     Ok(())
+}
+
+/// ` mm` after a LASA motion's figures; nothing for a CSV motion, whose
+/// figures are in its data's own units.
+fn lasa_unit(motion: &str) -> &'static str {
+    if suite::csv_path(motion).is_some() {
+        ""
+    } else {
+        " mm"
+    }
 }
