@@ -147,7 +147,8 @@ def stacked_block(rows):
                 if m == "ood_excursion_max":
                     continue
                 vals = [r[m] for r in rs]
-                fmt = "{:.3f}" if m.endswith("frac") or max(vals) < 1 else "{:.2f}"
+                fmt = ("{:.3f}" if m.endswith("frac") or max(vals) < 1
+                       else "{:.1e}" if max(vals) >= 1e4 else "{:.2f}")
                 cells.append(f"{fmt.format(statistics.mean(vals))} ({fmt.format(worst(vals))})")
             out.append(f"| {mo} | {rs[0]['dim']} | {k} | " + " | ".join(cells) + " |")
     out.append(END_STACKED)
