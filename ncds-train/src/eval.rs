@@ -153,6 +153,20 @@ pub struct Report {
     pub nearby_mean_dist: Vec<(f64, f64)>,
     /// Whether that mean distance decreased at every 20 ms step.
     pub nearby_monotone: bool,
+    /// How far apart each nearby pair starts ([`nearby_delta`], data units).
+    pub nearby_delta: f64,
+}
+
+/// The start separation of [`nearby_rollouts`] in `eval`: 1 mm for data in
+/// millimetres (LASA, the paper's figure), else 1 % of the data's scale
+/// ([`crate::ood::data_scale`]), so that joint-space data in radians gets
+/// pairs 0.01 rad apart rather than 1 rad.
+pub fn nearby_delta(ds: &Dataset) -> f64 {
+    if ds.unit == "mm" {
+        1.0
+    } else {
+        0.01 * crate::ood::data_scale(ds)
+    }
 }
 
 /// Rollouts from 20 seeded random starts in the 50 % margin box, each with a
@@ -293,7 +307,8 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         .collect();
     let (dm, dsd) = mean_std(&sums);
     let (pm, psd) = mean_std(&means);
-    let nearby = nearby_rollouts(m, ds, 1.0);
+    let delta = nearby_delta(ds);
+    let nearby = nearby_rollouts(m, ds, delta);
     Report {
         kind: m.header().kind.name().to_string(),
         source: ds.source.clone(),
@@ -317,6 +332,7 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         v_max_increase: v_inc,
         nearby_mean_dist: nearby.0,
         nearby_monotone: nearby.1,
+        nearby_delta: delta,
     }
 }
 

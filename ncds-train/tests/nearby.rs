@@ -51,3 +51,30 @@ fn an_unconstrained_field_is_not_reported_as_contracting() {
     });
     assert!(seen);
 }
+
+/// `eval`'s pairs start 1 mm apart on millimetre data and 1 % of the
+/// data's scale apart otherwise (0.8 here: the largest coordinate
+/// distance from the target is 80), and `evaluate` reports the separation.
+#[test]
+fn the_pairs_start_1_mm_apart_or_one_percent_of_the_scale() {
+    use ncds_train::eval::{evaluate, nearby_delta};
+    let mm = dataset();
+    assert_eq!(nearby_delta(&mm), 1.0);
+    let rad = Dataset {
+        unit: String::new(),
+        ..dataset()
+    };
+    assert!((nearby_delta(&rad) - 0.8).abs() < 1e-12);
+    let m = load_bytes(
+        &common::random_model(&common::spec(ModelKind::Metric, 2), 1).to_blob(),
+        "m",
+    )
+    .unwrap();
+    let r = evaluate(&m, &rad);
+    assert!((r.nearby_delta - 0.8).abs() < 1e-12);
+    assert!(
+        (r.nearby_mean_dist[0].1 - 0.8).abs() < 1e-9,
+        "{:?}",
+        r.nearby_mean_dist
+    );
+}

@@ -126,11 +126,22 @@ fn eval_table(r: &eval::Report, unit: &str, latent: bool) -> String {
     let marks: Vec<String> = r
         .nearby_mean_dist
         .iter()
-        .map(|(t, d)| format!("{d:.3} @ {t:.1} s"))
+        .map(|(t, d)| {
+            if r.nearby_delta >= 0.1 {
+                format!("{d:.3} @ {t:.1} s")
+            } else {
+                format!("{d:.3e} @ {t:.1} s")
+            }
+        })
         .collect();
     let _ = writeln!(
         s,
-        "nearby rollouts (1{u} apart)   mean distance {}; decreasing at every step: {}",
+        "nearby rollouts ({}{u} apart)   mean distance {}; decreasing at every step: {}",
+        if r.nearby_delta == 1.0 {
+            "1".to_string()
+        } else {
+            format!("{:.3e}", r.nearby_delta)
+        },
         marks.join(", "),
         if r.nearby_monotone { "yes" } else { "no" }
     );
