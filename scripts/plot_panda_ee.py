@@ -50,7 +50,7 @@ def main() -> int:
     target = next(iter(demos.values()))[-1]
     height = max(float(np.abs(p[:, 2] - target[2]).max()) for p in list(demos.values()) + list(rolls.values()))
     end = max(float(np.linalg.norm(p[-1, :2] - target[:2])) for p in rolls.values())
-    fig, ax = plt.subplots(figsize=(6, 6), dpi=120)
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
     for i, p in enumerate(demos.values()):
         ax.plot(p[:, 0], p[:, 1], color="0.6", lw=3, label="demonstrations" if i == 0 else None)
     for i, p in enumerate(rolls.values()):
@@ -60,7 +60,7 @@ def main() -> int:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
-    ax.legend(loc="best")
+    ax.legend(loc="lower right", fontsize=8)
     ax.set_title(f"end effector on the table (height within {1000 * height:.1f} mm of the plane)")
     fig.tight_layout()
     fig.savefig(a.out)
