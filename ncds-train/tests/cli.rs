@@ -64,6 +64,15 @@ fn run_err(c: &mut Command) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// `train --csv CSV` with each case's flags fails, and its message
+/// contains the case's text.
+fn assert_train_refuses(csv: &Path, cases: &[(&[&str], &str)]) {
+    for (flags, text) in cases {
+        let e = run_err(train_csv(csv, &tmp("refused.ncds")).args(*flags));
+        assert!(e.contains(text), "{flags:?}: {e}");
+    }
+}
+
 #[test]
 fn train_is_deterministic_and_tools_agree() {
     let csv = tmp("demos.csv");
@@ -263,13 +272,13 @@ fn rollout_windows_and_ranked_restarts_train_deterministically_and_bad_horizons_
     let bytes = |p: &Path| std::fs::read(p).unwrap();
     assert!(bytes(&a) == bytes(&b), "same seed, different blob");
     assert!(bytes(&a) != bytes(&one), "the windows changed nothing");
-    for bad in [
-        &["--horizon", "0"][..],
-        &["--horizon", "3", "--loss", "velocity"],
-    ] {
-        let err = run_err(train_csv(&csv, &tmp("h-bad.ncds")).args(bad));
-        assert!(err.contains("--horizon"), "{err}");
-    }
+    assert_train_refuses(
+        &csv,
+        &[
+            (&["--horizon", "0"], "--horizon"),
+            (&["--horizon", "3", "--loss", "velocity"], "--horizon"),
+        ],
+    );
 }
 
 #[test]
@@ -304,27 +313,27 @@ fn corrective_noise_trains_deterministically_and_bad_settings_are_errors() {
         "the default is not one noisy copy"
     );
     assert!(bytes(&default) != bytes(&plain), "no noise by default");
-    for (bad, names) in [
-        (
-            &["--augment-copies", "1", "--horizon", "2"][..],
-            "--augment-copies",
-        ),
-        (
-            &["--augment-copies", "1", "--augment-sigma", "0"],
-            "--augment-sigma",
-        ),
-        (
-            &["--augment-copies", "1", "--augment-gain=-1"],
-            "--augment-gain",
-        ),
-        (
-            &["--augment-copies", "1", "--augment-sigma", "nan"],
-            "--augment-sigma",
-        ),
-    ] {
-        let err = run_err(train_csv(&csv, &tmp("aug-bad.ncds")).args(bad));
-        assert!(err.contains(names), "{bad:?}: {err}");
-    }
+    assert_train_refuses(
+        &csv,
+        &[
+            (
+                &["--augment-copies", "1", "--horizon", "2"],
+                "--augment-copies",
+            ),
+            (
+                &["--augment-copies", "1", "--augment-sigma", "0"],
+                "--augment-sigma",
+            ),
+            (
+                &["--augment-copies", "1", "--augment-gain=-1"],
+                "--augment-gain",
+            ),
+            (
+                &["--augment-copies", "1", "--augment-sigma", "nan"],
+                "--augment-sigma",
+            ),
+        ],
+    );
 }
 
 #[test]
@@ -479,22 +488,16 @@ fn seds_trains_deterministically_deploys_and_keeps_its_rate_bound() {
     let rate = r["v_rate_max"].as_f64().expect("seds reports V̇/V");
     assert!(rate <= -2.0 * 0.02 * (1.0 - 1e-3), "V̇/V {rate}");
     assert!(r["v_max_increase"].as_f64().unwrap() <= 0.0);
-    let e = run_err(train_csv(&csv, &tmp("seds-bad.ncds")).args([
-        "--kind",
-        "seds",
-        "--components",
-        "0",
-    ]));
-    assert!(e.contains("--components"), "{e}");
-    // Flags of the other kinds are refused, not ignored.
-    for (flags, name) in [
-        (&["--kind", "seds", "--hidden", "16"][..], "--hidden"),
-        (&["--kind", "seds", "--quadrature", "4"][..], "--quadrature"),
-        (&["--components", "4"][..], "--components"),
-    ] {
-        let e = run_err(train_csv(&csv, &tmp("seds-bad.ncds")).args(flags));
-        assert!(e.contains(name), "{flags:?}: {e}");
-    }
+    // A bad mixture size, and flags of the other kinds (refused, not ignored).
+    assert_train_refuses(
+        &csv,
+        &[
+            (&["--kind", "seds", "--components", "0"], "--components"),
+            (&["--kind", "seds", "--hidden", "16"], "--hidden"),
+            (&["--kind", "seds", "--quadrature", "4"], "--quadrature"),
+            (&["--components", "4"], "--components"),
+        ],
+    );
     let e = run_err(bin().arg("quadrature").arg(&a).arg("--csv").arg(&csv));
     assert!(e.contains("no quadrature"), "{e}");
 }
@@ -827,22 +830,22 @@ fn latent_models_train_deterministically_report_both_terms_and_keep_their_rate()
     assert!(rate <= -(1.0 - 1e-3), "V̇/V {rate}");
     assert!(r["v_max_increase"].as_f64().unwrap() <= 0.0);
     // d must be 1 to D − 1, the decay positive, the kind the default one.
-    for (flags, name) in [
-        (&["--latent", "3"][..], "1 to D - 1 = 2"),
-        (&["--latent", "0"][..], "1 to D - 1 = 2"),
-        (&["--latent", "2", "--decay", "0"][..], "--decay"),
-        (
-            &["--latent", "2", "--kind", "ncds"][..],
-            "--latent is an option of --kind metric",
-        ),
-        (
-            &["--latent", "2", "--manifold-weight=-1"][..],
-            "--manifold-weight",
-        ),
-    ] {
-        let e = run_err(train_csv(&csv, &tmp("latent-bad.ncds")).args(flags));
-        assert!(e.contains(name), "{flags:?}: {e}");
-    }
+    assert_train_refuses(
+        &csv,
+        &[
+            (&["--latent", "3"], "1 to D - 1 = 2"),
+            (&["--latent", "0"], "1 to D - 1 = 2"),
+            (&["--latent", "2", "--decay", "0"], "--decay"),
+            (
+                &["--latent", "2", "--kind", "ncds"],
+                "--latent is an option of --kind metric",
+            ),
+            (
+                &["--latent", "2", "--manifold-weight=-1"],
+                "--manifold-weight",
+            ),
+        ],
+    );
 }
 
 #[test]
@@ -859,20 +862,17 @@ fn the_m4f_preset_sets_the_structure_and_refuses_the_flags_it_replaces() {
     ] {
         assert!(report.contains(line), "{line}: {report}");
     }
-    for (flags, name) in [
-        (&["--preset", "m4f-1khz", "--hidden", "8"][..], "--hidden"),
-        (
-            &["--preset", "m4f-1khz", "--flow-hidden", "8"][..],
-            "--flow-hidden",
-        ),
-        (
-            &["--preset", "m4f-1khz", "--kind", "ncds"][..],
-            "--kind metric",
-        ),
-    ] {
-        let e = run_err(train_csv(&csv, &tmp("preset-bad.ncds")).args(flags));
-        assert!(e.contains(name), "{flags:?}: {e}");
-    }
+    assert_train_refuses(
+        &csv,
+        &[
+            (&["--preset", "m4f-1khz", "--hidden", "8"], "--hidden"),
+            (
+                &["--preset", "m4f-1khz", "--flow-hidden", "8"],
+                "--flow-hidden",
+            ),
+            (&["--preset", "m4f-1khz", "--kind", "ncds"], "--kind metric"),
+        ],
+    );
 }
 
 #[test]
