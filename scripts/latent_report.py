@@ -9,10 +9,11 @@ the worst distance to the target after 3 durations over the demo, random
 and corner starts and the share that reach it, the 48 out-of-distribution
 starts' reach, f(x) time (`ncds-train bench`), and for latent models the
 distance to the learned manifold after a push off it (`query --latent`'s
-`manifold_dist`, at 0, 0.5, 1 and 2 s). Writes OUT/report.json and prints
-Markdown.
+`manifold_dist`, at 0, 0.5, 1 and 2 s). Each model is trained with affine
+and with spline couplings (`--couplings`). Writes OUT/report.json and
+prints Markdown.
 
-usage: scripts/latent_report.py [-o OUT] [--sets NAME,...] [--seed N]"""
+usage: scripts/latent_report.py [-o OUT] [--sets NAME,...] [--couplings affine,spline] [--seed N]"""
 
 from __future__ import annotations
 
@@ -129,6 +130,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("-o", dest="out", default=str(REPO / "out" / "latent"))
     ap.add_argument("--sets", default=",".join(SETS))
+    ap.add_argument("--couplings", default="affine,spline")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     out = Path(a.out)
@@ -139,8 +141,13 @@ def main() -> int:
         dim, _, d = SETS[name]
         data = make_csv(name, out, a.seed)
         train_csv, held_csv = split(data)
-        for label, flags in (("direct", []), (f"latent {d}", ["--latent", str(d)])):
-            tag = f"{name}-{label.replace(' ', '')}"
+        models = [
+            (f"{base}{'' if coupling == 'affine' else ', ' + coupling}", flags + ["--coupling", coupling])
+            for coupling in a.couplings.split(",")
+            for base, flags in (("direct", []), (f"latent {d}", ["--latent", str(d)]))
+        ]
+        for label, flags in models:
+            tag = f"{name}-{label.replace(' ', '').replace(',', '-')}"
             model, held_model = out / f"{tag}.ncds", out / f"{tag}-held.ncds"
             seconds = train(data, model, flags, a.seed)
             train(train_csv, held_model, flags, a.seed)
@@ -155,7 +162,7 @@ def main() -> int:
                 "dist_3t_max": ev["dist_after_3t_max"], "reach_frac": ev["reach_frac"],
                 "ood_reach_frac": ev["ood"]["reach_frac"], "f_ns": bench["f_ns_median"],
                 "v_rate_max": ev["v_rate_max"], "v_rate_bound": ev["v_rate_bound"],
-                "push": push_return(model, data, dim, a.seed) if flags else None,
+                "push": push_return(model, data, dim, a.seed) if "--latent" in flags else None,
             }
             results.append(row)
             print(json.dumps(row), file=sys.stderr)

@@ -2,7 +2,8 @@
 //! payload read in place. The byte layout is specified in `docs/blob-format.md`.
 
 use crate::field::MAX_DIM;
-use crate::flow::{split_sizes, MAX_LAYERS};
+pub use crate::flow::Coupling;
+use crate::flow::{split_sizes, MAX_CONDITIONER_OUTPUTS, MAX_LAYERS};
 use crate::gmr::{gmr_param_count, MAX_COMPONENTS};
 use crate::mlp::mlp_param_count;
 use crate::quadrature::MAX_NODES;
@@ -12,7 +13,7 @@ use serde::{Deserialize, Serialize};
 /// The four magic bytes at offset 0.
 pub const MAGIC: [u8; 4] = *b"NCDS";
 /// The format version this build writes and reads.
-pub const FORMAT_VERSION: u16 = 3;
+pub const FORMAT_VERSION: u16 = 4;
 /// Size of the fixed prefix before the header.
 pub const PREFIX_LEN: usize = 16;
 /// The payload offset is a multiple of this.
@@ -67,8 +68,11 @@ pub struct FlowSpec {
     pub layers: u8,
     /// Hidden width of each conditioner.
     pub hidden: u16,
-    /// Bound on each log-scale.
+    /// Bound on each log-scale (affine couplings; written but not used by
+    /// spline couplings).
     pub max_log_scale: f32,
+    /// Each layer's scalar bijection.
+    pub coupling: Coupling,
 }
 
 /// The latent option of kind `Metric`: `ψ(x) = (z, n)` with `z` the first
@@ -209,7 +213,7 @@ impl Header {
             Some(f) => (0..f.layers as usize)
                 .map(|k| {
                     let (na, nb) = split_sizes(k, d);
-                    mlp_param_count(na, f.hidden as usize, 2 * nb)
+                    mlp_param_count(na, f.hidden as usize, f.coupling.raw_per_coordinate() * nb)
                 })
                 .sum(),
             None => 0,
@@ -323,6 +327,22 @@ impl Header {
                 }
                 if !f.max_log_scale.is_finite() || f.max_log_scale <= 0.0 {
                     return bad("flow.max_log_scale");
+                }
+                if let Coupling::Spline { bins, bound } = f.coupling {
+                    if !(2..=crate::spline::MAX_BINS).contains(&(bins as usize)) {
+                        return bad("flow.coupling.bins");
+                    }
+                    if !bound.is_finite() || bound <= 0.0 {
+                        return bad("flow.coupling.bound");
+                    }
+                }
+                let outputs = f.coupling.max_outputs(d);
+                if outputs > MAX_CONDITIONER_OUTPUTS {
+                    return Err(BlobError::TooLarge {
+                        field: "flow.coupling.bins",
+                        value: outputs,
+                        max: MAX_CONDITIONER_OUTPUTS,
+                    });
                 }
             }
             (_, Some(_)) => return bad("flow"),

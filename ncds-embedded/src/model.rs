@@ -23,9 +23,11 @@ pub const JACOBIAN_COLUMNS: usize = 2;
 /// The dual number [`Model::jacobian`] evaluates with.
 pub type JacobianDual = Dual<f32, JACOBIAN_COLUMNS>;
 
-/// Scratch for computing `ψ(x*)` at load: `3 D + 2 H` at the format's maxima
-/// (multiples of [`crate::scratch::PAD`] already).
-const LOAD_SCRATCH: usize = 3 * MAX_DIM + 2 * crate::blob::MAX_HIDDEN;
+/// Scratch for computing `ψ(x*)` at load: `D + P D + 2 H` at the format's
+/// maxima (multiples of [`crate::scratch::PAD`] already; `P D` at most
+/// [`crate::flow::MAX_CONDITIONER_OUTPUTS`]).
+const LOAD_SCRATCH: usize =
+    MAX_DIM + crate::flow::MAX_CONDITIONER_OUTPUTS + 2 * crate::blob::MAX_HIDDEN;
 
 /// A model read in place from a blob, for any dimension and widths up to the
 /// format's maxima ([`crate::blob`]). Holds no working memory: every
@@ -105,12 +107,13 @@ impl<'a> Model<'a> {
                 let mut layers = heapless::Vec::new();
                 for k in 0..spec.layers as usize {
                     let (na, nb) = split_sizes(k, d);
-                    let n = mlp_param_count(na, spec.hidden as usize, 2 * nb);
+                    let outs = spec.coupling.raw_per_coordinate() * nb;
+                    let n = mlp_param_count(na, spec.hidden as usize, outs);
                     let view = MlpView::from_slice(
                         take_weights(&mut w, n),
                         na,
                         spec.hidden as usize,
-                        2 * nb,
+                        outs,
                         Activation::Tanh,
                     )
                     .ok_or(BlobError::InvalidField { field: "flow" })?;
@@ -121,6 +124,7 @@ impl<'a> Model<'a> {
                 Some(CouplingFlow {
                     layers,
                     max_log_scale: spec.max_log_scale,
+                    coupling: spec.coupling,
                 })
             }
             None => None,

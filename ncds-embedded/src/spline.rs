@@ -28,12 +28,17 @@ pub const fn raw_len(bins: usize) -> usize {
     3 * bins - 1
 }
 
-/// The knots of one spline, computed from its raw outputs.
+/// Knots a spline of [`MAX_BINS`] bins has.
+pub const MAX_KNOTS: usize = MAX_BINS + 1;
+
+/// The knots of one spline, computed from its raw outputs; room for
+/// `N − 1` bins (a caller that knows it needs fewer, such as the trainer's
+/// wide dual numbers, picks a smaller `N`).
 #[derive(Clone, Copy, Debug)]
-pub struct Spline<T> {
-    xs: [T; MAX_BINS + 1],
-    ys: [T; MAX_BINS + 1],
-    ds: [T; MAX_BINS + 1],
+pub struct Spline<T, const N: usize = MAX_KNOTS> {
+    xs: [T; N],
+    ys: [T; N],
+    ds: [T; N],
     bins: usize,
     bound: f32,
 }
@@ -63,22 +68,22 @@ fn knots_from<T: Real>(raw: &[T], lo: f32, hi: f32, out: &mut [T]) {
     out[k] = T::from_f32(hi);
 }
 
-impl<T: Real> Spline<T> {
+impl<T: Real, const N: usize> Spline<T, N> {
     /// The spline with `bins` bins on `[−bound, bound]` from `raw`
     /// ([`raw_len`] long). `None` for 1 bin or fewer, more than
-    /// [`MAX_BINS`], a raw length that does not match, or a bound that is
-    /// not positive and finite.
+    /// [`MAX_BINS`] or `N − 1`, a raw length that does not match, or a
+    /// bound that is not positive and finite.
     pub fn new(raw: &[T], bins: usize, bound: f32) -> Option<Self> {
-        if !(2..=MAX_BINS).contains(&bins)
+        if !(2..=MAX_BINS.min(N.saturating_sub(1))).contains(&bins)
             || raw.len() != raw_len(bins)
             || !(bound.is_finite() && bound > 0.0)
         {
             return None;
         }
         let mut s = Self {
-            xs: [T::zero(); MAX_BINS + 1],
-            ys: [T::zero(); MAX_BINS + 1],
-            ds: [T::from_f32(1.0); MAX_BINS + 1],
+            xs: [T::zero(); N],
+            ys: [T::zero(); N],
+            ds: [T::from_f32(1.0); N],
             bins,
             bound,
         };
@@ -175,7 +180,7 @@ mod tests {
 
     #[test]
     fn zero_outputs_are_the_identity() {
-        let s = Spline::new(&[0.0f64; raw_len(8)], 8, 3.0).unwrap();
+        let s = Spline::<_>::new(&[0.0f64; raw_len(8)], 8, 3.0).unwrap();
         for i in 0..=60 {
             let x = -4.0 + i as f64 * (8.0 / 60.0);
             let (y, d) = s.forward(x);
@@ -192,7 +197,7 @@ mod tests {
         for seed in 0..20u32 {
             let bins = 2 + seed as usize % 9;
             let r: std::vec::Vec<f64> = raw(bins, seed, 3.0).iter().map(|&v| v as f64).collect();
-            let s = Spline::new(&r, bins, 2.5).unwrap();
+            let s = Spline::<_>::new(&r, bins, 2.5).unwrap();
             let mut last = f64::NEG_INFINITY;
             for i in 0..=2000 {
                 let x = -3.0 + i as f64 * (6.0 / 2000.0);
@@ -225,7 +230,7 @@ mod tests {
         let mut worst = 0.0f32;
         for seed in 0..50u32 {
             let bins = 2 + seed as usize % 15;
-            let s = Spline::new(&raw(bins, seed, 4.0), bins, 2.0f32).unwrap();
+            let s = Spline::<_>::new(&raw(bins, seed, 4.0), bins, 2.0f32).unwrap();
             for i in 0..=4000 {
                 let x = -3.0f32 + i as f32 * (6.0 / 4000.0);
                 let (y, d) = s.forward(x);
@@ -245,7 +250,7 @@ mod tests {
         for &x0 in &[-1.7f64, -0.3, 0.4, 1.9] {
             // In x: the dual derivative equals forward's own derivative.
             let rd: std::vec::Vec<Dual<f64, 1>> = r.iter().map(|&v| Dual::constant(v)).collect();
-            let s = Spline::new(&rd, bins, 2.5).unwrap();
+            let s = Spline::<_>::new(&rd, bins, 2.5).unwrap();
             let (y, d) = s.forward(Dual::variable(x0, 0));
             assert!((y.d[0] - d.v).abs() < 1e-10, "{} vs {}", y.d[0], d.v);
             // In every raw output, forward and inverse: against differences.
@@ -253,14 +258,14 @@ mod tests {
                 let mut rd: std::vec::Vec<Dual<f64, 1>> =
                     r.iter().map(|&v| Dual::constant(v)).collect();
                 rd[j] = Dual::variable(r[j], 0);
-                let s = Spline::new(&rd, bins, 2.5).unwrap();
+                let s = Spline::<_>::new(&rd, bins, 2.5).unwrap();
                 let got = s.forward(Dual::constant(x0)).0.d[0];
                 let got_inv = s.inverse(Dual::constant(x0)).d[0];
                 let h = 1e-6;
                 let at = |dj: f64| {
                     let mut q = r.clone();
                     q[j] += dj;
-                    let s = Spline::new(&q, bins, 2.5).unwrap();
+                    let s = Spline::<_>::new(&q, bins, 2.5).unwrap();
                     (s.forward(x0).0, s.inverse(x0))
                 };
                 let (up, dn) = (at(h), at(-h));
@@ -277,10 +282,12 @@ mod tests {
 
     #[test]
     fn bad_settings_are_refused() {
-        assert!(Spline::new(&[0.0f32; 2], 1, 1.0).is_none());
-        assert!(Spline::new(&[0.0f32; raw_len(4)], 4, 0.0).is_none());
-        assert!(Spline::new(&[0.0f32; raw_len(4) - 1], 4, 1.0).is_none());
-        assert!(Spline::new(&[0.0f32; raw_len(MAX_BINS + 1)], MAX_BINS + 1, 1.0).is_none());
+        assert!(Spline::<_>::new(&[0.0f32; 2], 1, 1.0).is_none());
+        assert!(Spline::<_>::new(&[0.0f32; raw_len(4)], 4, 0.0).is_none());
+        assert!(Spline::<_>::new(&[0.0f32; raw_len(4) - 1], 4, 1.0).is_none());
+        assert!(Spline::<f32>::new(&[0.0f32; raw_len(MAX_BINS + 1)], MAX_BINS + 1, 1.0).is_none());
+        assert!(Spline::<f32, 5>::new(&[0.0f32; raw_len(5)], 5, 1.0).is_none());
+        assert!(Spline::<f32, 5>::new(&[0.0f32; raw_len(4)], 4, 1.0).is_some());
     }
 
     #[test]
@@ -290,7 +297,7 @@ mod tests {
         r[2] = 80.0;
         r[5 + 1] = -80.0;
         r[10] = 50.0;
-        let s = Spline::new(&r, 5, 1.0).unwrap();
+        let s = Spline::<_>::new(&r, 5, 1.0).unwrap();
         for i in 0..=1000 {
             let x = -1.2f32 + i as f32 * (2.4 / 1000.0);
             let (y, d) = s.forward(x);

@@ -3,7 +3,8 @@
 //! place, and every defect its own error, never a panic.
 
 use ncds_embedded::blob::{
-    encode, AlignedBytes, Blob, FieldKind, Header, LatentSpec, ModelKind, CRC32, PREFIX_LEN,
+    encode, AlignedBytes, Blob, Coupling, FieldKind, Header, LatentSpec, ModelKind, CRC32,
+    PREFIX_LEN,
 };
 use ncds_embedded::{BlobError, EvalError, Model};
 
@@ -180,6 +181,53 @@ fn every_defect_has_its_own_error() {
     assert!(
         matches!(boot(&one), Err(BlobError::PayloadLength { expected, found }) if expected < found)
     );
+    // Spline couplings: 2 … 32 bins, a finite positive bound, and a payload
+    // sized for 3K − 1 outputs per transformed coordinate.
+    fn spline(bins: u8, bound: f32) -> impl Fn(&mut Header) {
+        move |h: &mut Header| {
+            if let Some(f) = h.flow.as_mut() {
+                f.coupling = Coupling::Spline { bins, bound };
+            }
+        }
+    }
+    let with_spline = |bins: u8, bound: f32| {
+        let mut h = h.clone();
+        spline(bins, bound)(&mut h);
+        encode(h, &w).unwrap()
+    };
+    for bins in [0, 1, 33] {
+        assert!(field("flow.coupling.bins")(
+            &boot(&with_spline(bins, 2.0)).unwrap_err()
+        ));
+    }
+    for bound in [0.0, -1.0, f32::INFINITY, f32::NAN] {
+        assert!(field("flow.coupling.bound")(
+            &boot(&with_spline(8, bound)).unwrap_err()
+        ));
+    }
+    assert!(
+        matches!(boot(&with_spline(8, 2.0)), Err(BlobError::PayloadLength { expected, found }) if expected > found)
+    );
+    // 32 bins at D = 64: 95 · 32 conditioner outputs, past the maximum.
+    let mut wide = h.clone();
+    wide.dim = 64;
+    for v in [&mut wide.shift, &mut wide.bounds_lo, &mut wide.bounds_hi] {
+        let fill = v[0];
+        v.clear();
+        v.extend(std::iter::repeat_n(fill, 64));
+    }
+    wide.bounds_hi.iter_mut().for_each(|b| *b = 1e3);
+    wide.bounds_lo.iter_mut().for_each(|b| *b = -1e3);
+    wide.shift.iter_mut().for_each(|b| *b = 0.0);
+    spline(32, 2.0)(&mut wide);
+    assert!(matches!(
+        wide.validate(),
+        Err(BlobError::TooLarge {
+            field: "flow.coupling.bins",
+            value: 3040,
+            max: 1024
+        })
+    ));
     // Past the format's maxima.
     assert!(matches!(
         boot(&with(|h| h.hidden = 513)),
@@ -343,6 +391,7 @@ fn a_seds_blob_loads_and_its_fields_are_checked() {
                 layers: 1,
                 hidden: 4,
                 max_log_scale: 1.0,
+                coupling: ncds_embedded::blob::Coupling::Affine,
             })
         }),
     );

@@ -2,7 +2,7 @@
 
 use crate::net::Net;
 use crate::spec::ModelSpec;
-use ncds_embedded::blob::{FieldKind, ModelKind};
+use ncds_embedded::blob::{Coupling, FieldKind, ModelKind};
 use ncds_embedded::Activation;
 use ndarray::Array2;
 use rand::{Rng, SeedableRng};
@@ -21,7 +21,16 @@ fn spec(kind: ModelKind, dim: usize) -> ModelSpec {
         flow_layers: 3,
         flow_hidden: 5,
         max_log_scale: 1.5,
+        coupling: Coupling::Affine,
         latent: None,
+    }
+}
+
+/// `spec` with spline couplings of `bins` bins on `[−bound, bound]`.
+fn with_splines(spec: ModelSpec, bins: u8, bound: f32) -> ModelSpec {
+    ModelSpec {
+        coupling: Coupling::Spline { bins, bound },
+        ..spec
     }
 }
 
@@ -188,6 +197,24 @@ fn latent_gradient_matches_finite_differences() {
         ..latent(4, 2)
     });
     check_window(latent(4, 2));
+}
+
+/// Spline couplings: through the splines' knots and, with a bound inside
+/// the rows' range, their identity tails.
+#[test]
+fn spline_coupling_gradient_matches_finite_differences() {
+    check(with_splines(spec(ModelKind::Metric, 2), 4, 1.5));
+    check(with_splines(spec(ModelKind::Metric, 3), 3, 0.6));
+    check(with_splines(
+        ModelSpec {
+            skew: true,
+            ..spec(ModelKind::Metric, 4)
+        },
+        5,
+        2.0,
+    ));
+    check(with_splines(latent(5, 2), 4, 1.5));
+    check_window(with_splines(spec(ModelKind::Metric, 2), 4, 1.5));
 }
 
 /// The manifold term `(1/N) Σ ‖n(x) − n*‖²` and its gradient (through

@@ -22,6 +22,7 @@ pub mod plot;
 pub mod quadrature;
 pub mod seds;
 pub mod spec;
+pub mod spline_coupling;
 pub mod suite;
 pub mod train;
 pub mod trajectory_metrics;

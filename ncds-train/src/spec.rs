@@ -1,6 +1,8 @@
 //! Model specifications: what `--kind`, `--hidden`, … turn into a header.
 
-use ncds_embedded::blob::{FieldKind, FlowSpec, Header, LatentSpec, ModelKind, TrainMeta};
+use ncds_embedded::blob::{
+    Coupling, FieldKind, FlowSpec, Header, LatentSpec, ModelKind, TrainMeta,
+};
 use ncds_embedded::Activation;
 
 /// Default hidden width of the Jacobian network of the `ncds` and
@@ -26,6 +28,12 @@ pub const DEFAULT_FLOW_LAYERS: usize = 8;
 pub const DEFAULT_FLOW_HIDDEN: usize = 32;
 /// Default log-scale bound.
 pub const DEFAULT_MAX_LOG_SCALE: f32 = 1.0;
+/// Default bins of a spline coupling (`--coupling spline`).
+pub const DEFAULT_SPLINE_BINS: u8 = 8;
+/// Default half-width of a spline coupling's interval (model coordinates,
+/// where the data span `[−1, 1]`): room for rollouts around the data,
+/// the identity beyond.
+pub const DEFAULT_SPLINE_BOUND: f32 = 3.0;
 /// Default ε (1/s) for the kinds with a guarantee; `ncds` uses 1e-3 as the paper's setting.
 pub const DEFAULT_EPS: f32 = 1.0;
 
@@ -63,6 +71,8 @@ pub struct ModelSpec {
     pub flow_hidden: usize,
     /// Log-scale bound.
     pub max_log_scale: f32,
+    /// The coupling layers' scalar bijection.
+    pub coupling: Coupling,
     /// The latent option (metric kind): field dimension and decay rate.
     pub latent: Option<LatentSpec>,
 }
@@ -89,6 +99,7 @@ impl ModelSpec {
                 layers: self.flow_layers as u8,
                 hidden: self.flow_hidden as u16,
                 max_log_scale: self.max_log_scale,
+                coupling: self.coupling,
             }),
             latent: self.latent.filter(|_| self.kind == ModelKind::Metric),
             scale: 1.0,
@@ -123,6 +134,7 @@ impl ModelSpec {
             flow_layers: DEFAULT_FLOW_LAYERS,
             flow_hidden: DEFAULT_FLOW_HIDDEN,
             max_log_scale: DEFAULT_MAX_LOG_SCALE,
+            coupling: Coupling::Affine,
             latent: None,
         }
     }

@@ -34,6 +34,11 @@ pub enum Method {
     /// The default kind's latent option, `train --latent d` with
     /// d = [`SUITE_LATENT_DIM`] (D − 1 for smaller D) and the default decay.
     Latent,
+    /// The default kind with spline couplings (`train --coupling spline`,
+    /// default bins and bound).
+    Spline,
+    /// The latent option with spline couplings, the paper's decoder.
+    LatentSpline,
 }
 
 /// The latent dimension of the suite's `latent` method: the paper's 2.
@@ -41,13 +46,15 @@ pub const SUITE_LATENT_DIM: usize = 2;
 
 impl Method {
     /// Every method, in `--kinds` order.
-    pub const ALL: [Method; 6] = [
+    pub const ALL: [Method; 8] = [
         Method::Metric,
         Method::Ncds,
         Method::Anchored,
         Method::Eflow,
         Method::Seds,
         Method::Latent,
+        Method::Spline,
+        Method::LatentSpline,
     ];
 
     /// Its name in `--kinds`, job names and the summary.
@@ -55,6 +62,8 @@ impl Method {
         match self {
             Method::Eflow => "eflow",
             Method::Latent => "latent",
+            Method::Spline => "spline",
+            Method::LatentSpline => "latent-spline",
             k => k.kind().name(),
         }
     }
@@ -62,7 +71,11 @@ impl Method {
     /// The model kind it trains.
     pub fn kind(self) -> ModelKind {
         match self {
-            Method::Metric | Method::Eflow | Method::Latent => ModelKind::Metric,
+            Method::Metric
+            | Method::Eflow
+            | Method::Latent
+            | Method::Spline
+            | Method::LatentSpline => ModelKind::Metric,
             Method::Ncds => ModelKind::Ncds,
             Method::Anchored => ModelKind::Anchored,
             Method::Seds => ModelKind::Seds,
@@ -78,7 +91,13 @@ impl Method {
         if self == Method::Eflow {
             spec.field = ncds_embedded::blob::FieldKind::Linear;
         }
-        if self == Method::Latent {
+        if matches!(self, Method::Spline | Method::LatentSpline) {
+            spec.coupling = ncds_embedded::blob::Coupling::Spline {
+                bins: crate::spec::DEFAULT_SPLINE_BINS,
+                bound: crate::spec::DEFAULT_SPLINE_BOUND,
+            };
+        }
+        if matches!(self, Method::Latent | Method::LatentSpline) {
             spec.latent = Some(ncds_embedded::blob::LatentSpec {
                 dim: SUITE_LATENT_DIM.min(dim - 1) as u16,
                 decay: crate::spec::DEFAULT_LATENT_DECAY,
@@ -690,6 +709,29 @@ mod tests {
         assert_eq!(Method::Metric.spec(4).latent, None);
         let m = Manifest::new(&l, None);
         assert_eq!(m.jobs[0].job().unwrap(), l[0]);
+        // Spline couplings, direct and latent: their own names, the
+        // default kind's structure otherwise.
+        let sp = jobs(
+            &motions("Angle+Sine").unwrap(),
+            &[Method::Spline, Method::LatentSpline],
+            1,
+        );
+        assert_eq!(sp[0].name(), "Angle+Sine-spline-s0");
+        assert_eq!(sp[1].name(), "Angle+Sine-latent-spline-s0");
+        let m = Manifest::new(&sp, None);
+        assert_eq!(m.jobs[1].job().unwrap(), sp[1]);
+        let spline = ncds_embedded::blob::Coupling::Spline {
+            bins: crate::spec::DEFAULT_SPLINE_BINS,
+            bound: crate::spec::DEFAULT_SPLINE_BOUND,
+        };
+        assert_eq!(Method::Spline.spec(4).coupling, spline);
+        assert_eq!(Method::Spline.spec(4).latent, None);
+        assert_eq!(Method::LatentSpline.spec(4).coupling, spline);
+        assert_eq!(Method::LatentSpline.spec(4).latent.map(|l| l.dim), Some(2));
+        assert_eq!(
+            Method::Latent.spec(4).coupling,
+            ncds_embedded::blob::Coupling::Affine
+        );
     }
 
     #[test]

@@ -849,6 +849,84 @@ fn latent_models_train_deterministically_report_both_terms_and_keep_their_rate()
 }
 
 #[test]
+fn spline_couplings_train_deterministically_deploy_and_keep_the_rate() {
+    let csv = tmp("spline.csv");
+    write(&csv, &demo_csv());
+    let (a, b) = (tmp("spline-a.ncds"), tmp("spline-b.ncds"));
+    let flags = [
+        "--coupling",
+        "spline",
+        "--spline-bins",
+        "5",
+        "--spline-bound",
+        "2",
+    ];
+    train_tiny(&csv, &a, &flags);
+    train_tiny(&csv, &b, &flags);
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    let report = run_ok(bin().arg("inspect").arg(&a));
+    assert!(
+        report.contains(
+            "flow            2 spline couplings, hidden 8, 5 rational-quadratic bins on [-2, 2]"
+        ),
+        "{report}"
+    );
+    // The deployed model keeps the default kind's theorem.
+    let json = tmp("spline-eval.json");
+    run_ok(
+        bin()
+            .arg("eval")
+            .arg(&a)
+            .arg("--csv")
+            .arg(&csv)
+            .arg("--json")
+            .arg(&json),
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let bound = r["v_rate_bound"].as_f64().unwrap();
+    let rate = r["v_rate_max"].as_f64().expect("metric models report V̇/V");
+    assert!(rate <= bound * (1.0 - 1e-3), "V̇/V {rate} vs {bound}");
+    // Velocities, Jacobians and flow coordinates of the deployed model.
+    let (pts, q) = (tmp("spline-pts.csv"), tmp("spline-q.csv"));
+    write(&pts, "x1,x2\n10,-5\n-30,20\n");
+    run_ok(
+        bin()
+            .arg("query")
+            .arg(&a)
+            .arg(&pts)
+            .args(["--jacobian", "--latent", "-o"])
+            .arg(&q),
+    );
+    let text = std::fs::read_to_string(&q).unwrap();
+    assert_eq!(text.lines().count(), 3, "{text}");
+    assert!(
+        text.lines()
+            .skip(1)
+            .all(|l| l.split(',').all(|v| v.parse::<f64>().unwrap().is_finite())),
+        "{text}"
+    );
+    assert_train_refuses(
+        &csv,
+        &[
+            (&["--coupling", "spline", "--kind", "ncds"], "--kind metric"),
+            (
+                &["--coupling", "spline", "--spline-bins", "1"],
+                "--spline-bins must be 2 to 32",
+            ),
+            (
+                &["--coupling", "spline", "--spline-bins", "33"],
+                "--spline-bins must be 2 to 32",
+            ),
+            (
+                &["--coupling", "spline", "--spline-bound", "0"],
+                "--spline-bound",
+            ),
+        ],
+    );
+}
+
+#[test]
 fn the_m4f_preset_sets_the_structure_and_refuses_the_flags_it_replaces() {
     let csv = tmp("preset.csv");
     write(&csv, &demo_csv());

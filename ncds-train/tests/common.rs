@@ -1,7 +1,7 @@
 //! Shared fixtures: small random (untrained) models of every kind.
 #![allow(dead_code)]
 
-use ncds_embedded::blob::{FieldKind, ModelKind};
+use ncds_embedded::blob::{Coupling, FieldKind, ModelKind};
 use ncds_embedded::Activation;
 use ncds_train::net::Net;
 use ncds_train::spec::ModelSpec;
@@ -23,7 +23,16 @@ pub fn spec(kind: ModelKind, dim: usize) -> ModelSpec {
         flow_layers: 4,
         flow_hidden: 8,
         max_log_scale: 1.0,
+        coupling: Coupling::Affine,
         latent: None,
+    }
+}
+
+/// `spec` with spline couplings of `bins` bins on `[−bound, bound]`.
+pub fn with_splines(spec: ModelSpec, bins: u8, bound: f32) -> ModelSpec {
+    ModelSpec {
+        coupling: Coupling::Spline { bins, bound },
+        ..spec
     }
 }
 

@@ -61,6 +61,20 @@ fn all_specs() -> Vec<ncds_train::spec::ModelSpec> {
         field: FieldKind::Linear,
         ..latent_spec(4, 2, 3.0)
     });
+    // Spline couplings: bounds inside the sampled range put points in the
+    // identity tails too.
+    v.push(with_splines(spec(ModelKind::Metric, 2), 8, 1.0));
+    v.push(with_splines(spec(ModelKind::Metric, 3), 5, 0.5));
+    v.push(with_splines(spec(ModelKind::Metric, 7), 8, 3.0));
+    v.push(with_splines(
+        ncds_train::spec::ModelSpec {
+            skew: true,
+            ..spec(ModelKind::Metric, 4)
+        },
+        16,
+        2.0,
+    ));
+    v.push(with_splines(latent_spec(7, 2, 2.0), 8, 1.0));
     v
 }
 

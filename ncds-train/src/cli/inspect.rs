@@ -2,7 +2,7 @@
 
 use crate::deployed;
 use anyhow::{Context, Result};
-use ncds_embedded::blob::{Blob, FieldKind, Header, ModelKind, FORMAT_VERSION};
+use ncds_embedded::blob::{Blob, Coupling, FieldKind, Header, ModelKind, FORMAT_VERSION};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -60,11 +60,18 @@ pub fn report(
         writeln!(s, "quadrature      Gauss-Legendre, {} nodes", h.quadrature)?;
     }
     match h.flow {
-        Some(f) => writeln!(
-            s,
-            "flow            {} affine couplings, hidden {}, |log-scale| <= {}",
-            f.layers, f.hidden, f.max_log_scale
-        )?,
+        Some(f) => match f.coupling {
+            Coupling::Affine => writeln!(
+                s,
+                "flow            {} affine couplings, hidden {}, |log-scale| <= {}",
+                f.layers, f.hidden, f.max_log_scale
+            )?,
+            Coupling::Spline { bins, bound } => writeln!(
+                s,
+                "flow            {} spline couplings, hidden {}, {bins} rational-quadratic bins on [-{bound}, {bound}]",
+                f.layers, f.hidden
+            )?,
+        },
         None => writeln!(s, "flow            none")?,
     }
     if let Some(l) = h.latent {

@@ -27,8 +27,9 @@ pub struct SuiteArgs {
     csv: Option<String>,
     /// What to train, a comma list: the kinds metric, ncds, anchored, and
     /// the baselines eflow (Euclideanizing flows: metric with a linear
-    /// field) and seds (stable Gaussian mixture regression), and latent
-    /// (metric with --latent 2, or D − 1 for 2-D motions).
+    /// field) and seds (stable Gaussian mixture regression), latent
+    /// (metric with --latent 2, or D − 1 for 2-D motions), spline (metric
+    /// with --coupling spline) and latent-spline (both).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "metric,ncds")]
     kinds: Vec<Method>,
     /// Seeds per motion and kind (0..N).

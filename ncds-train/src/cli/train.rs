@@ -8,7 +8,7 @@ use crate::spec::{self, ModelSpec};
 use crate::train::{self, Augment, Loss, RestartScore, TrainConfig};
 use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
-use ncds_embedded::blob::{FieldKind, LatentSpec, ModelKind};
+use ncds_embedded::blob::{Coupling, FieldKind, LatentSpec, ModelKind};
 use ncds_embedded::Activation;
 use std::path::PathBuf;
 
@@ -44,6 +44,15 @@ enum ActivationArg {
 enum FieldArg {
     Network,
     Linear,
+}
+
+/// `--coupling` values: the flow's scalar bijection.
+#[derive(Clone, Copy, ValueEnum)]
+enum CouplingArg {
+    /// `b ↦ b e^s + t`.
+    Affine,
+    /// Monotone rational-quadratic splines (Durkan et al. 2019).
+    Spline,
 }
 
 /// `--preset` values: named structures for a deployment target.
@@ -114,9 +123,20 @@ pub struct TrainArgs {
     /// Width of each coupling conditioner.
     #[arg(long, default_value_t = spec::DEFAULT_FLOW_HIDDEN)]
     flow_hidden: usize,
-    /// Bound on each coupling log-scale.
+    /// Bound on each coupling log-scale (affine couplings).
     #[arg(long, default_value_t = spec::DEFAULT_MAX_LOG_SCALE)]
     max_log_scale: f32,
+    /// The coupling layers' bijection: affine, or monotone
+    /// rational-quadratic splines (docs/method.md).
+    #[arg(long, value_enum, default_value = "affine")]
+    coupling: CouplingArg,
+    /// Bins of each spline (--coupling spline), 2 to 32.
+    #[arg(long, default_value_t = spec::DEFAULT_SPLINE_BINS)]
+    spline_bins: u8,
+    /// Half-width of the interval each spline reshapes, in model
+    /// coordinates (the data span [-1, 1]); the identity outside.
+    #[arg(long, default_value_t = spec::DEFAULT_SPLINE_BOUND)]
+    spline_bound: f32,
     #[arg(long, default_value_t = 128)]
     batch: usize,
     /// Peak learning rate [default: 5e-3; 1e-2 for seds].
@@ -257,6 +277,19 @@ impl TrainArgs {
         if !(self.manifold_weight.is_finite() && self.manifold_weight >= 0.0) {
             bail!("--manifold-weight must be non-negative");
         }
+        let spline = matches!(self.coupling, CouplingArg::Spline);
+        if spline && !matches!(self.kind, KindArg::Metric) {
+            bail!("--coupling is the flow's, an option of --kind metric");
+        }
+        if !(2..=ncds_embedded::spline::MAX_BINS).contains(&(self.spline_bins as usize)) {
+            bail!(
+                "--spline-bins must be 2 to {}",
+                ncds_embedded::spline::MAX_BINS
+            );
+        }
+        if !(self.spline_bound.is_finite() && self.spline_bound > 0.0) {
+            bail!("--spline-bound must be positive");
+        }
         if matches!(self.field, FieldArg::Linear) && matches!(self.kind, KindArg::Ncds) {
             bail!("--field linear needs --kind metric or anchored");
         }
@@ -310,6 +343,13 @@ impl TrainArgs {
             flow_layers: self.flow_layers,
             flow_hidden: self.flow_hidden,
             max_log_scale: self.max_log_scale,
+            coupling: match self.coupling {
+                CouplingArg::Affine => Coupling::Affine,
+                CouplingArg::Spline => Coupling::Spline {
+                    bins: self.spline_bins,
+                    bound: self.spline_bound,
+                },
+            },
             latent: self.latent.map(|d| LatentSpec {
                 dim: d.min(u16::MAX as usize) as u16,
                 decay: self.decay,

@@ -91,6 +91,7 @@ pub fn spec(dim: usize, cfg: &SedsConfig) -> ModelSpec {
         flow_layers: 0,
         flow_hidden: 0,
         max_log_scale: 0.0,
+        coupling: ncds_embedded::blob::Coupling::Affine,
     }
 }
 

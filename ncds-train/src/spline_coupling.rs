@@ -1,0 +1,212 @@
+//! One coordinate of a spline coupling layer for training: the map
+//! `b' = g(b; θ)` and the derivatives the flow's forward, pullback and
+//! reverse passes need, computed by the core's own [`Spline`] on dual
+//! numbers (so the trainer differentiates exactly the map the firmware
+//! runs, in `f64`).
+//!
+//! The pullback step of a spline layer solves `g'(b) u + ∂g/∂θ · δθ = w`
+//! for `u`; its reverse pass needs the gradient of `Dg · (u, δθ)` in
+//! `(b, θ)`, a Hessian-vector product: one inner dual direction `(u, δθ)`
+//! under outer dual directions over `(b, θ)`, taken [`CHUNK`] at a time.
+
+use ncds_embedded::spline::{raw_len, Spline, MAX_BINS};
+
+use ncds_embedded::Dual;
+
+/// Outer directions per pass of [`second_order`].
+pub const CHUNK: usize = 8;
+
+/// The spline's settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SplineShape {
+    /// Bins `K`.
+    pub bins: usize,
+    /// Half-width of the reshaped interval.
+    pub bound: f32,
+}
+
+impl SplineShape {
+    /// Raw conditioner outputs per coordinate.
+    pub fn raw_len(&self) -> usize {
+        raw_len(self.bins)
+    }
+}
+
+/// Runs `$body` with `N` (knots) and `R` (raw outputs) the smallest of the
+/// capacities 8, 16 or 32 bins that holds `$shape`'s: the wide dual numbers
+/// of [`second_order`] make the splines' knot arrays the cost.
+macro_rules! with_capacity {
+    ($shape:expr, |$n:ident, $r:ident| $body:expr) => {{
+        let bins = $shape.bins;
+        if bins <= 8 {
+            const $n: usize = 9;
+            const $r: usize = 23;
+            $body
+        } else if bins <= 16 {
+            const $n: usize = 17;
+            const $r: usize = 47;
+            $body
+        } else {
+            const $n: usize = MAX_BINS + 1;
+            const $r: usize = 95;
+            $body
+        }
+    }};
+}
+
+fn spline<T: ncds_embedded::Real, const N: usize>(shape: SplineShape, raw: &[T]) -> Spline<T, N> {
+    Spline::new(raw, shape.bins, shape.bound).expect("spline settings validated by the header")
+}
+
+/// `(g(b), g'(b))`.
+pub fn forward(shape: SplineShape, raw: &[f64], b: f64) -> (f64, f64) {
+    with_capacity!(shape, |N, _R| spline::<f64, N>(shape, raw).forward(b))
+}
+
+/// `g⁻¹(y)`.
+pub fn inverse(shape: SplineShape, raw: &[f64], y: f64) -> f64 {
+    with_capacity!(shape, |N, _R| spline::<f64, N>(shape, raw).inverse(y))
+}
+
+/// `∂g/∂θ · δθ` at `b`.
+pub fn jvp(shape: SplineShape, raw: &[f64], d_raw: &[f64], b: f64) -> f64 {
+    with_capacity!(shape, |N, R| {
+        let mut lifted = [Dual::<f64, 1>::constant(0.0); R];
+        for (l, (&v, &d)) in lifted.iter_mut().zip(raw.iter().zip(d_raw)) {
+            *l = Dual { v, d: [d] };
+        }
+        spline::<_, N>(shape, &lifted[..raw.len()])
+            .forward(Dual::constant(b))
+            .0
+            .d[0]
+    })
+}
+
+/// First and second order at `(b, θ)` along the direction `v = (u, δθ)`:
+/// `grad = [∂g/∂b, ∂g/∂θ_1 …]` and `hv = [∂(Dg·v)/∂b, ∂(Dg·v)/∂θ_1 …]`,
+/// each `1 + P` long.
+pub fn second_order(
+    shape: SplineShape,
+    raw: &[f64],
+    d_raw: &[f64],
+    b: f64,
+    u: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    type Inner = Dual<f64, 1>;
+    type Outer = Dual<Inner, CHUNK>;
+    let n = 1 + raw.len();
+    let mut grad = vec![0.0; n];
+    let mut hv = vec![0.0; n];
+    let lift = |v: f64, dv: f64, var: usize, c0: usize| -> Outer {
+        let mut o = Outer::constant(Inner { v, d: [dv] });
+        if (c0..c0 + CHUNK).contains(&var) {
+            o.d[var - c0] = Inner::constant(1.0);
+        }
+        o
+    };
+    with_capacity!(shape, |N, R| {
+        let mut lifted = [Outer::constant(Inner::constant(0.0)); R];
+        for c0 in (0..n).step_by(CHUNK) {
+            for (m, (&v, &d)) in raw.iter().zip(d_raw).enumerate() {
+                lifted[m] = lift(v, d, 1 + m, c0);
+            }
+            let y = spline::<_, N>(shape, &lifted[..raw.len()])
+                .forward(lift(b, u, 0, c0))
+                .0;
+            for s in 0..CHUNK.min(n - c0) {
+                grad[c0 + s] = y.d[s].v;
+                hv[c0 + s] = y.d[s].d[0];
+            }
+        }
+    });
+    (grad, hv)
+}
+
+/// `[∂g/∂b, ∂g/∂θ_1 …]` (first order only).
+pub fn gradient(shape: SplineShape, raw: &[f64], b: f64) -> Vec<f64> {
+    type D = Dual<f64, CHUNK>;
+    let n = 1 + raw.len();
+    let mut grad = vec![0.0; n];
+    with_capacity!(shape, |N, R| {
+        let mut lifted = [D::constant(0.0); R];
+        for c0 in (0..n).step_by(CHUNK) {
+            for (m, &v) in raw.iter().enumerate() {
+                lifted[m] = D::variable(v, (1 + m).wrapping_sub(c0));
+            }
+            let y = spline::<_, N>(shape, &lifted[..raw.len()])
+                .forward(D::variable(b, 0usize.wrapping_sub(c0)))
+                .0;
+            for s in 0..CHUNK.min(n - c0) {
+                grad[c0 + s] = y.d[s];
+            }
+        }
+    });
+    grad
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn case(seed: u64) -> (SplineShape, Vec<f64>, Vec<f64>) {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let shape = SplineShape {
+            bins: 2 + seed as usize % 7,
+            bound: 2.0,
+        };
+        let raw = (0..shape.raw_len())
+            .map(|_| rng.gen_range(-2.0..2.0))
+            .collect();
+        let d_raw = (0..shape.raw_len())
+            .map(|_| rng.gen_range(-1.0..1.0))
+            .collect();
+        (shape, raw, d_raw)
+    }
+
+    /// `Dg · (u, δθ)` by the plain first-order pass.
+    fn directional(shape: SplineShape, raw: &[f64], d_raw: &[f64], b: f64, u: f64) -> f64 {
+        let (_, gb) = forward(shape, raw, b);
+        gb * u + jvp(shape, raw, d_raw, b)
+    }
+
+    #[test]
+    fn gradients_and_hessian_products_match_central_differences() {
+        for seed in 0..12u64 {
+            let (shape, raw, d_raw) = case(seed);
+            for &b in &[-2.5, -1.3, -0.2, 0.45, 1.7] {
+                let u = 0.7;
+                let (grad, hv) = second_order(shape, &raw, &d_raw, b, u);
+                assert_eq!(grad, gradient(shape, &raw, b), "first-order paths agree");
+                let h = 1e-6;
+                for q in 0..grad.len() {
+                    let at = |dq: f64| {
+                        let (mut r, mut bb) = (raw.clone(), b);
+                        if q == 0 {
+                            bb += dq;
+                        } else {
+                            r[q - 1] += dq;
+                        }
+                        (
+                            forward(shape, &r, bb).0,
+                            directional(shape, &r, &d_raw, bb, u),
+                        )
+                    };
+                    let (up, dn) = (at(h), at(-h));
+                    let fd_g = (up.0 - dn.0) / (2.0 * h);
+                    let fd_hv = (up.1 - dn.1) / (2.0 * h);
+                    assert!(
+                        (grad[q] - fd_g).abs() < 1e-6,
+                        "seed {seed} b {b} q {q}: {} vs {fd_g}",
+                        grad[q]
+                    );
+                    assert!(
+                        (hv[q] - fd_hv).abs() < 1e-5 * (1.0 + fd_hv.abs()),
+                        "seed {seed} b {b} q {q}: {} vs {fd_hv}",
+                        hv[q]
+                    );
+                }
+            }
+        }
+    }
+}
