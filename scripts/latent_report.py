@@ -13,7 +13,8 @@ distance to the learned manifold after a push off it (`query --latent`'s
 and with spline couplings (`--couplings`). Writes OUT/report.json and
 prints Markdown.
 
-usage: scripts/latent_report.py [-o OUT] [--sets NAME,...] [--couplings affine,spline] [--seed N]"""
+usage: scripts/latent_report.py [-o OUT] [--sets NAME,...] [--couplings affine,spline]
+                               [--models direct,latent] [--seed N]"""
 
 from __future__ import annotations
 
@@ -131,6 +132,7 @@ def main() -> int:
     ap.add_argument("-o", dest="out", default=str(REPO / "out" / "latent"))
     ap.add_argument("--sets", default=",".join(SETS))
     ap.add_argument("--couplings", default="affine,spline")
+    ap.add_argument("--models", default="direct,latent", help="which of direct and latent to train")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
     out = Path(a.out)
@@ -145,6 +147,7 @@ def main() -> int:
             (f"{base}{'' if coupling == 'affine' else ', ' + coupling}", flags + ["--coupling", coupling])
             for coupling in a.couplings.split(",")
             for base, flags in (("direct", []), (f"latent {d}", ["--latent", str(d)]))
+            if base.split()[0] in a.models.split(",")
         ]
         for label, flags in models:
             tag = f"{name}-{label.replace(' ', '').replace(',', '-')}"

@@ -25,8 +25,9 @@ CPI = 1.5  # assumed cycles per instruction on a 168 MHz M4F (FPU code, flash wa
 # fit check); the SEDS baseline (H: its 8 Gaussians, Q: none); and a
 # direct LASA-8D model; on the 7-DoF Panda V set (made here from seed 0),
 # the direct default kind, the latent default (d = 2) and the latent
-# `--preset m4f-1khz` (H = 32, Q = 4, 8 couplings × 16, spelled out here),
-# on Sshape and, with the latent option, on the Panda set.
+# `--preset m4f-1khz` (H = 32, Q = 4, 8 couplings × 16, spelled out here:
+# spline couplings of 4 bins in 2-D, affine above), on Sshape and, with the
+# latent option, on the Panda set, each beside the other coupling.
 WIDE = ["--flow-hidden", "64", "--epochs", "200", "--fit-retries", "0"]
 CONFIGS = (
     [("Sshape", h, q, WIDE, "") for h in (32, 64, 100) for q in (4, 8)]
@@ -39,8 +40,11 @@ CONFIGS = (
     + [("Angle,Line,Sine,JShape", 100, 8, WIDE, "")]
     + [("csv:panda-v", 64, 8, [], "-default")]
     + [("csv:panda-v", 64, 8, ["--latent", "2"], "-latent2")]
-    + [("Sshape", 32, 4, ["--flow-hidden", "16"], "-m4f-1khz")]
+    + [("Sshape", 32, 4, ["--flow-hidden", "16", "--coupling", "spline", "--spline-bins", "4"], "-m4f-1khz")]
+    + [("Sshape", 32, 4, ["--flow-hidden", "16"], "-m4f-1khz-affine")]
     + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16"], "-latent2-m4f-1khz")]
+    + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16", "--coupling", "spline", "--spline-bins", "4"],
+        "-latent2-m4f-1khz-spline4")]
 )
 
 

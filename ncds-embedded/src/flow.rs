@@ -156,11 +156,29 @@ fn transformed(k: usize, d: usize) -> impl Iterator<Item = usize> {
     (0..d).filter(move |&i| !in_conditioning_set(k, i, d))
 }
 
-/// The spline of transformed coordinate `j`, from a layer's raw outputs `o`.
-#[inline(always)]
-fn spline_at<T: Real>(o: &[T], j: usize, bins: u8, bound: f32) -> Option<Spline<T>> {
+// The spline steps are kept out of line on the MCU: their knot arrays
+// then take stack only while a spline layer runs, not in every `f(x)`
+// frame (measured: 1.0 KB of stack for an affine model's `f(x)` this way,
+// 3.4 KB with them inlined).
+
+/// `g(b)` for the spline of transformed coordinate `j`, from a layer's raw
+/// outputs `o` (`b` unchanged if the settings are invalid, which
+/// validation rules out).
+#[cfg_attr(target_arch = "x86_64", inline(always))]
+#[cfg_attr(not(target_arch = "x86_64"), inline(never))]
+fn spline_forward<T: Real>(o: &[T], j: usize, bins: u8, bound: f32, b: T) -> T {
     let p = spline::raw_len(bins as usize);
-    Spline::new(&o[j * p..(j + 1) * p], bins as usize, bound)
+    let s: Option<Spline<T>> = Spline::new(&o[j * p..(j + 1) * p], bins as usize, bound);
+    s.map_or(b, |g| g.forward(b).0)
+}
+
+/// `g⁻¹(y)` for the spline of transformed coordinate `j`, as [`spline_forward`].
+#[cfg_attr(target_arch = "x86_64", inline(always))]
+#[cfg_attr(not(target_arch = "x86_64"), inline(never))]
+fn spline_inverse<T: Real>(o: &[T], j: usize, bins: u8, bound: f32, y: T) -> T {
+    let p = spline::raw_len(bins as usize);
+    let s: Option<Spline<T>> = Spline::new(&o[j * p..(j + 1) * p], bins as usize, bound);
+    s.map_or(y, |g| g.inverse(y))
 }
 
 /// `(g(b), g'(b), ∂g/∂θ · δθ)` of the spline of raw outputs `raw` with
@@ -168,7 +186,8 @@ fn spline_at<T: Real>(o: &[T], j: usize, bins: u8, bound: f32) -> Option<Spline<
 /// conditioner's tangent, by one dual-number pass. The first two are the
 /// bits [`Spline::forward`] gives (dual arithmetic repeats the primal's
 /// operations).
-#[inline(always)]
+#[cfg_attr(target_arch = "x86_64", inline(always))]
+#[cfg_attr(not(target_arch = "x86_64"), inline(never))]
 fn spline_jvp<T: Real>(raw: &[T], d_raw: &[T], b: T, bins: u8, bound: f32) -> Option<(T, T, T)> {
     let mut lifted = [Dual::<T, 1>::constant(T::zero()); spline::raw_len(spline::MAX_BINS)];
     for (l, (&v, &dv)) in lifted.iter_mut().zip(raw.iter().zip(d_raw)) {
@@ -224,9 +243,7 @@ impl CouplingFlow<'_> {
                 }
                 Coupling::Spline { bins, bound } => {
                     for (j, i) in transformed(k, d).enumerate() {
-                        if let Some(g) = spline_at(o, j, bins, bound) {
-                            z[i] = g.forward(z[i]).0;
-                        }
+                        z[i] = spline_forward(o, j, bins, bound, z[i]);
                     }
                 }
             }
@@ -257,9 +274,7 @@ impl CouplingFlow<'_> {
                 }
                 Coupling::Spline { bins, bound } => {
                     for (j, i) in transformed(k, d).enumerate() {
-                        if let Some(g) = spline_at(o, j, bins, bound) {
-                            x[i] = g.inverse(x[i]);
-                        }
+                        x[i] = spline_inverse(o, j, bins, bound, x[i]);
                     }
                 }
             }

@@ -936,10 +936,20 @@ fn the_m4f_preset_sets_the_structure_and_refuses_the_flags_it_replaces() {
     for line in [
         "field           Network, hidden 32, activation tanh",
         "quadrature      Gauss-Legendre, 4 nodes",
-        "flow            8 affine couplings, hidden 16,",
+        "flow            8 spline couplings, hidden 16, 4 rational-quadratic bins on [-3, 3]",
     ] {
         assert!(report.contains(line), "{line}: {report}");
     }
+    // Above 2-D the preset keeps affine couplings.
+    let csv3 = tmp("preset3.csv");
+    write(&csv3, &demo_csv_3d());
+    let out3 = tmp("preset3.ncds");
+    run_ok(train_csv(&csv3, &out3).args(["--preset", "m4f-1khz", "--epochs", "1", "--quiet"]));
+    let report = run_ok(bin().arg("inspect").arg(&out3));
+    assert!(
+        report.contains("flow            8 affine couplings, hidden 16,"),
+        "{report}"
+    );
     assert_train_refuses(
         &csv,
         &[
@@ -949,6 +959,10 @@ fn the_m4f_preset_sets_the_structure_and_refuses_the_flags_it_replaces() {
                 "--flow-hidden",
             ),
             (&["--preset", "m4f-1khz", "--kind", "ncds"], "--kind metric"),
+            (
+                &["--preset", "m4f-1khz", "--coupling", "affine"],
+                "--coupling",
+            ),
         ],
     );
 }

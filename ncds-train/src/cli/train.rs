@@ -59,7 +59,8 @@ enum CouplingArg {
 #[derive(Clone, Copy, ValueEnum)]
 pub(super) enum PresetArg {
     /// A 1 kHz control loop on a 168 MHz Cortex-M4F: the default kind with
-    /// H = 32, Q = 4 and 8 couplings × 16 (docs/mcu.md).
+    /// H = 32, Q = 4 and 8 couplings × 16, spline couplings of 4 bins for
+    /// 2-D data and affine ones above (docs/mcu.md).
     #[value(name = "m4f-1khz")]
     M4f1khz,
 }
@@ -67,6 +68,25 @@ pub(super) enum PresetArg {
 /// The structure `--preset m4f-1khz` names: `(hidden, quadrature, flow
 /// layers, flow hidden)`.
 pub const M4F_1KHZ: (usize, usize, usize, usize) = (32, 4, 8, 16);
+
+/// The coupling `--preset m4f-1khz` uses for data of dimension `dim`:
+/// splines of [`M4F_1KHZ_SPLINE_BINS`] bins in 2-D (one spline per layer:
+/// 103 k instructions per control step on Sshape, the ten shapes' mean
+/// DTWD below the host default's), affine couplings above (a 7-DoF latent
+/// model with splines takes 354 k, past the budget; docs/mcu.md).
+pub fn m4f_1khz_coupling(dim: usize) -> Coupling {
+    if dim == 2 {
+        Coupling::Spline {
+            bins: M4F_1KHZ_SPLINE_BINS,
+            bound: spec::DEFAULT_SPLINE_BOUND,
+        }
+    } else {
+        Coupling::Affine
+    }
+}
+
+/// Spline bins of `--preset m4f-1khz` in 2-D.
+pub const M4F_1KHZ_SPLINE_BINS: u8 = 4;
 
 /// The arguments of `train`.
 #[derive(clap::Args)]
@@ -84,9 +104,10 @@ pub struct TrainArgs {
     hidden: Option<usize>,
     /// A named structure for a deployment target: `m4f-1khz`, the default
     /// kind sized for a 1 kHz loop on a 168 MHz Cortex-M4F (H = 32, Q = 4,
-    /// 8 couplings × 16; docs/mcu.md). Replaces --hidden, --quadrature,
-    /// --flow-layers and --flow-hidden.
-    #[arg(long, value_enum, conflicts_with_all = ["hidden", "quadrature", "flow_layers", "flow_hidden"])]
+    /// 8 couplings × 16; spline couplings of 4 bins for 2-D data, affine
+    /// above; docs/mcu.md). Replaces --hidden, --quadrature, --flow-layers,
+    /// --flow-hidden, --coupling and --spline-bins.
+    #[arg(long, value_enum, conflicts_with_all = ["hidden", "quadrature", "flow_layers", "flow_hidden", "coupling", "spline_bins"])]
     preset: Option<PresetArg>,
     /// Gauss–Legendre nodes.
     #[arg(long, default_value_t = spec::DEFAULT_QUADRATURE)]
@@ -312,6 +333,7 @@ impl TrainArgs {
                     quadrature,
                     flow_layers,
                     flow_hidden,
+                    coupling: m4f_1khz_coupling(dim),
                     ..spec
                 }
             }
