@@ -44,6 +44,29 @@ pub const DEFAULT_EPS: f32 = 1.0;
 /// default ε, so the guaranteed rate is the full model's.
 pub const DEFAULT_LATENT_DECAY: f32 = 2.0;
 
+/// The structure `--preset m4f-1khz` names: `(hidden, quadrature, flow
+/// layers, flow hidden)`.
+pub const M4F_1KHZ: (usize, usize, usize, usize) = (32, 4, 8, 16);
+
+/// The coupling `--preset m4f-1khz` uses for data of dimension `dim`:
+/// splines of [`M4F_1KHZ_SPLINE_BINS`] bins in 2-D (one spline per layer:
+/// 103 k instructions per control step on Sshape, the ten shapes' mean
+/// DTWD below the host default's), affine couplings above (a 7-DoF latent
+/// model with splines takes 354 k, past the budget; docs/mcu.md).
+pub fn m4f_1khz_coupling(dim: usize) -> Coupling {
+    if dim == 2 {
+        Coupling::Spline {
+            bins: M4F_1KHZ_SPLINE_BINS,
+            bound: DEFAULT_SPLINE_BOUND,
+        }
+    } else {
+        Coupling::Affine
+    }
+}
+
+/// Spline bins of `--preset m4f-1khz` in 2-D.
+pub const M4F_1KHZ_SPLINE_BINS: u8 = 4;
+
 /// Everything that fixes a model's structure.
 #[derive(Clone, Debug)]
 pub struct ModelSpec {
@@ -115,6 +138,20 @@ impl ModelSpec {
 }
 
 impl ModelSpec {
+    /// This spec with the structure of `train --preset m4f-1khz`
+    /// ([`M4F_1KHZ`], [`m4f_1khz_coupling`]).
+    pub fn m4f_1khz(self) -> Self {
+        let (hidden, quadrature, flow_layers, flow_hidden) = M4F_1KHZ;
+        Self {
+            hidden,
+            quadrature,
+            flow_layers,
+            flow_hidden,
+            coupling: m4f_1khz_coupling(self.dim),
+            ..self
+        }
+    }
+
     /// The defaults `ncds-train train` uses for `kind` in dimension `dim`.
     pub fn defaults(kind: ModelKind, dim: usize) -> Self {
         Self {

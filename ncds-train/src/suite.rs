@@ -39,6 +39,10 @@ pub enum Method {
     Spline,
     /// The latent option with spline couplings, the paper's decoder.
     LatentSpline,
+    /// The default kind sized for a 1 kHz loop on a Cortex-M4F (`train
+    /// --preset m4f-1khz`).
+    #[value(name = "m4f-1khz")]
+    M4f1khz,
 }
 
 /// The latent dimension of the suite's `latent` method: the paper's 2.
@@ -46,7 +50,7 @@ pub const SUITE_LATENT_DIM: usize = 2;
 
 impl Method {
     /// Every method, in `--kinds` order.
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 9] = [
         Method::Metric,
         Method::Ncds,
         Method::Anchored,
@@ -55,6 +59,7 @@ impl Method {
         Method::Latent,
         Method::Spline,
         Method::LatentSpline,
+        Method::M4f1khz,
     ];
 
     /// Its name in `--kinds`, job names and the summary.
@@ -64,6 +69,7 @@ impl Method {
             Method::Latent => "latent",
             Method::Spline => "spline",
             Method::LatentSpline => "latent-spline",
+            Method::M4f1khz => "m4f-1khz",
             k => k.kind().name(),
         }
     }
@@ -75,7 +81,8 @@ impl Method {
             | Method::Eflow
             | Method::Latent
             | Method::Spline
-            | Method::LatentSpline => ModelKind::Metric,
+            | Method::LatentSpline
+            | Method::M4f1khz => ModelKind::Metric,
             Method::Ncds => ModelKind::Ncds,
             Method::Anchored => ModelKind::Anchored,
             Method::Seds => ModelKind::Seds,
@@ -90,6 +97,9 @@ impl Method {
         let mut spec = ModelSpec::defaults(self.kind(), dim);
         if self == Method::Eflow {
             spec.field = ncds_embedded::blob::FieldKind::Linear;
+        }
+        if self == Method::M4f1khz {
+            return spec.m4f_1khz();
         }
         if matches!(self, Method::Spline | Method::LatentSpline) {
             spec.coupling = ncds_embedded::blob::Coupling::Spline {
@@ -732,6 +742,13 @@ mod tests {
             Method::Latent.spec(4).coupling,
             ncds_embedded::blob::Coupling::Affine
         );
+        // The M4F preset: its structure, splines in 2-D.
+        let m = jobs(&motions("Worm").unwrap(), &[Method::M4f1khz], 1);
+        assert_eq!(m[0].name(), "Worm-m4f-1khz-s0");
+        let p = Method::M4f1khz.spec(2);
+        assert_eq!((p.hidden, p.quadrature, p.flow_layers, p.flow_hidden), crate::spec::M4F_1KHZ);
+        assert_eq!(p.coupling, crate::spec::m4f_1khz_coupling(2));
+        assert_ne!(p.coupling, ncds_embedded::blob::Coupling::Affine);
     }
 
     #[test]

@@ -29,7 +29,8 @@ pub struct SuiteArgs {
     /// the baselines eflow (Euclideanizing flows: metric with a linear
     /// field) and seds (stable Gaussian mixture regression), latent
     /// (metric with --latent 2, or D − 1 for 2-D motions), spline (metric
-    /// with --coupling spline) and latent-spline (both).
+    /// with --coupling spline), latent-spline (both) and m4f-1khz (metric
+    /// with --preset m4f-1khz).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "metric,ncds")]
     kinds: Vec<Method>,
     /// Seeds per motion and kind (0..N).

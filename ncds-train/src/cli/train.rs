@@ -65,29 +65,6 @@ pub(super) enum PresetArg {
     M4f1khz,
 }
 
-/// The structure `--preset m4f-1khz` names: `(hidden, quadrature, flow
-/// layers, flow hidden)`.
-pub const M4F_1KHZ: (usize, usize, usize, usize) = (32, 4, 8, 16);
-
-/// The coupling `--preset m4f-1khz` uses for data of dimension `dim`:
-/// splines of [`M4F_1KHZ_SPLINE_BINS`] bins in 2-D (one spline per layer:
-/// 103 k instructions per control step on Sshape, the ten shapes' mean
-/// DTWD below the host default's), affine couplings above (a 7-DoF latent
-/// model with splines takes 354 k, past the budget; docs/mcu.md).
-pub fn m4f_1khz_coupling(dim: usize) -> Coupling {
-    if dim == 2 {
-        Coupling::Spline {
-            bins: M4F_1KHZ_SPLINE_BINS,
-            bound: spec::DEFAULT_SPLINE_BOUND,
-        }
-    } else {
-        Coupling::Affine
-    }
-}
-
-/// Spline bins of `--preset m4f-1khz` in 2-D.
-pub const M4F_1KHZ_SPLINE_BINS: u8 = 4;
-
 /// The arguments of `train`.
 #[derive(clap::Args)]
 pub struct TrainArgs {
@@ -326,17 +303,7 @@ impl TrainArgs {
         let kind = self.kind();
         let spec = self.spec_flags(dim, kind);
         match self.preset {
-            Some(PresetArg::M4f1khz) => {
-                let (hidden, quadrature, flow_layers, flow_hidden) = M4F_1KHZ;
-                ModelSpec {
-                    hidden,
-                    quadrature,
-                    flow_layers,
-                    flow_hidden,
-                    coupling: m4f_1khz_coupling(dim),
-                    ..spec
-                }
-            }
+            Some(PresetArg::M4f1khz) => spec.m4f_1khz(),
             None => spec,
         }
     }
