@@ -136,9 +136,8 @@ pub fn gradient(shape: SplineShape, raw: &[f64], b: f64) -> Vec<f64> {
             let y = spline::<_, N>(shape, &lifted[..raw.len()])
                 .forward(D::variable(b, 0usize.wrapping_sub(c0)))
                 .0;
-            for s in 0..CHUNK.min(n - c0) {
-                grad[c0 + s] = y.d[s];
-            }
+            let m = CHUNK.min(n - c0);
+            grad[c0..c0 + m].copy_from_slice(&y.d[..m]);
         }
     });
     grad

@@ -746,7 +746,10 @@ mod tests {
         let m = jobs(&motions("Worm").unwrap(), &[Method::M4f1khz], 1);
         assert_eq!(m[0].name(), "Worm-m4f-1khz-s0");
         let p = Method::M4f1khz.spec(2);
-        assert_eq!((p.hidden, p.quadrature, p.flow_layers, p.flow_hidden), crate::spec::M4F_1KHZ);
+        assert_eq!(
+            (p.hidden, p.quadrature, p.flow_layers, p.flow_hidden),
+            crate::spec::M4F_1KHZ
+        );
         assert_eq!(p.coupling, crate::spec::m4f_1khz_coupling(2));
         assert_ne!(p.coupling, ncds_embedded::blob::Coupling::Affine);
     }
