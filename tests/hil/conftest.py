@@ -47,6 +47,12 @@ def load_model() -> Path:
 
 
 @pytest.fixture(scope="session")
+def model_spline() -> Path:
+    """A 2-D Sshape model whose flow has spline couplings."""
+    return env_file("NCDS_HIL_MODEL_SPLINE")
+
+
+@pytest.fixture(scope="session")
 def model_5d() -> Path:
     """A 5-D model (tests/make_demos.py data): a dimension no LASA set has."""
     return env_file("NCDS_HIL_MODEL_5D")

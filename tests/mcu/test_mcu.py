@@ -165,6 +165,20 @@ def test_seds_model_on_the_same_image(out):
     _assert_answers_equal_query(model, mcu, states, out, "seds", 150)
 
 
+def test_spline_coupling_model_on_the_same_image(out):
+    # The coupling is a header field: the image that ran the affine flows
+    # runs the spline one frame for frame as firmware-sim, velocity for
+    # velocity as `ncds-train query`.
+    model = HIL / "fixture-spline.ncds"
+    trace = make_trace(model, "Sshape", out, "spline", faults=False, starts=1)
+    r_sim, r_mcu, sim, mcu = both(model, trace, out, "spline")
+    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
+    assert sim.read_bytes() == mcu.read_bytes()
+    with open(out / "spline-rollout.csv") as f:
+        states = [[r["x1"], r["x2"]] for r in csv.DictReader(f)][:150]
+    _assert_answers_equal_query(model, mcu, states, out, "spline", 150)
+
+
 def test_latent_7dof_model_on_the_same_image(out):
     # The latent option is a header field, not a build: the image reads d
     # and k from the blob and decodes the 7 joint velocities.
