@@ -161,15 +161,15 @@ fn transformed(k: usize, d: usize) -> impl Iterator<Item = usize> {
 // frame (measured: 1.0 KB of stack for an affine model's `f(x)` this way,
 // 3.4 KB with them inlined).
 
-/// `g(b)` for the spline of transformed coordinate `j`, from a layer's raw
-/// outputs `o` (`b` unchanged if the settings are invalid, which
+/// `(g(b), g'(b))` for the spline of transformed coordinate `j`, from a
+/// layer's raw outputs `o` (`(b, 1)` if the settings are invalid, which
 /// validation rules out).
 #[cfg_attr(target_arch = "x86_64", inline(always))]
 #[cfg_attr(not(target_arch = "x86_64"), inline(never))]
-fn spline_forward<T: Real>(o: &[T], j: usize, bins: u8, bound: f32, b: T) -> T {
+fn spline_forward<T: Real>(o: &[T], j: usize, bins: u8, bound: f32, b: T) -> (T, T) {
     let p = spline::raw_len(bins as usize);
     let s: Option<Spline<T>> = Spline::new(&o[j * p..(j + 1) * p], bins as usize, bound);
-    s.map_or(b, |g| g.forward(b).0)
+    s.map_or((b, T::from_f32(1.0)), |g| g.forward(b))
 }
 
 /// `g⁻¹(y)` for the spline of transformed coordinate `j`, as [`spline_forward`].
@@ -243,7 +243,7 @@ impl CouplingFlow<'_> {
                 }
                 Coupling::Spline { bins, bound } => {
                     for (j, i) in transformed(k, d).enumerate() {
-                        z[i] = spline_forward(o, j, bins, bound, z[i]);
+                        z[i] = spline_forward(o, j, bins, bound, z[i]).0;
                     }
                 }
             }
@@ -331,16 +331,22 @@ impl CouplingFlow<'_> {
                     }
                 }
                 Coupling::Spline { bins, bound } => {
-                    // `scale` holds g'(b); `dt_da` the change of g(b) per
-                    // unit of a single conditioning coordinate.
+                    // `scale` holds g'(b); with one conditioning coordinate
+                    // `dt_da` holds the change of g(b) per unit of it (the
+                    // dual pass); with more the pullback takes the tangent
+                    // itself, and the plain spline gives the same bits.
                     for (j, i) in transformed(k, d).enumerate() {
-                        let raw = j * p..(j + 1) * p;
-                        if let Some((y, dy, dg)) =
-                            spline_jvp(&o[raw.clone()], &d_o[raw], z[i], bins, bound)
-                        {
-                            z[i] = y;
-                            scale[j] = dy;
-                            dt_da[j] = dg;
+                        if na == 1 {
+                            let raw = j * p..(j + 1) * p;
+                            if let Some((y, dy, dg)) =
+                                spline_jvp(&o[raw.clone()], &d_o[raw], z[i], bins, bound)
+                            {
+                                z[i] = y;
+                                scale[j] = dy;
+                                dt_da[j] = dg;
+                            }
+                        } else {
+                            (z[i], scale[j]) = spline_forward(o, j, bins, bound, z[i]);
                         }
                     }
                 }

@@ -121,9 +121,8 @@ impl Flow {
                 let mut es = Array2::zeros((z.nrows(), nb));
                 for r in 0..z.nrows() {
                     for (j, &i) in l.b.iter().enumerate() {
-                        let raw = o.slice(ndarray::s![r, j * pr..(j + 1) * pr]);
-                        let (y, gb) =
-                            sc::forward(shape, raw.as_slice().expect("row"), z_in[[r, i]]);
+                        let raw = row_part(&o, r, j * pr..(j + 1) * pr);
+                        let (y, gb) = sc::forward(shape, raw, z_in[[r, i]]);
                         z[[r, i]] = y;
                         es[[r, j]] = gb;
                     }
@@ -179,14 +178,9 @@ impl Flow {
                 for r in 0..w.nrows() {
                     for (j, &i) in l.b.iter().enumerate() {
                         let cols = j * pr..(j + 1) * pr;
-                        let raw = st.raw.slice(ndarray::s![r, cols.clone()]);
-                        let d_raw = d_o.slice(ndarray::s![r, cols]);
-                        let phi = sc::jvp(
-                            shape,
-                            raw.as_slice().expect("row"),
-                            &d_raw.to_vec(),
-                            st.z_in[[r, i]],
-                        );
+                        let raw = row_part(&st.raw, r, cols.clone());
+                        let d_raw = row_part(&d_o, r, cols);
+                        let phi = sc::jvp(shape, raw, d_raw, st.z_in[[r, i]]);
                         u[[r, j]] = (w_out[[r, i]] - phi) / st.es[[r, j]];
                         w[[r, i]] = u[[r, j]];
                     }
@@ -263,10 +257,10 @@ impl Flow {
                         let q = wbar[[r, i]];
                         let gb = st.es[[r, j]];
                         let cols = j * pr..(j + 1) * pr;
-                        let raw = st.raw.slice(ndarray::s![r, cols.clone()]).to_vec();
-                        let d_raw = step.d_o.slice(ndarray::s![r, cols]).to_vec();
+                        let raw = row_part(&st.raw, r, cols.clone());
+                        let d_raw = row_part(&step.d_o, r, cols);
                         let (grad, hv) =
-                            sc::second_order(shape, &raw, &d_raw, st.z_in[[r, i]], step.u[[r, j]]);
+                            sc::second_order(shape, raw, d_raw, st.z_in[[r, i]], step.u[[r, j]]);
                         wbar_in[[r, i]] = q / gb;
                         bb[[r, j]] = -q * hv[0] / gb;
                         for m in 0..pr {
@@ -400,6 +394,14 @@ impl Flow {
     }
 }
 
+/// Columns `cols` of row `r` of a row-major matrix, borrowed (a spline's
+/// raw outputs or their tangents, without a copy per coordinate).
+fn row_part(a: &Array2<f64>, r: usize, cols: Range<usize>) -> &[f64] {
+    let width = a.ncols();
+    let all = a.as_slice().expect("row-major network outputs");
+    &all[r * width + cols.start..r * width + cols.end]
+}
+
 /// `∂g/∂θ` of a spline layer's map at every row and raw output, `N × P|B|`.
 fn spline_gradients(shape: SplineShape, l: &Layer, st: &LayerState) -> Array2<f64> {
     let pr = shape.raw_len();
@@ -408,8 +410,7 @@ fn spline_gradients(shape: SplineShape, l: &Layer, st: &LayerState) -> Array2<f6
     for r in 0..n {
         for (j, &i) in l.b.iter().enumerate() {
             let cols = j * pr..(j + 1) * pr;
-            let raw = st.raw.slice(ndarray::s![r, cols]).to_vec();
-            let grad = sc::gradient(shape, &raw, st.z_in[[r, i]]);
+            let grad = sc::gradient(shape, row_part(&st.raw, r, cols), st.z_in[[r, i]]);
             for m in 0..pr {
                 gth[[r, j * pr + m]] = grad[1 + m];
             }
