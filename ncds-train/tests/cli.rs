@@ -928,28 +928,27 @@ fn spline_couplings_train_deterministically_deploy_and_keep_the_rate() {
 
 #[test]
 fn the_m4f_preset_sets_the_structure_and_refuses_the_flags_it_replaces() {
-    let csv = tmp("preset.csv");
-    write(&csv, &demo_csv());
-    let out = tmp("preset.ncds");
-    run_ok(train_csv(&csv, &out).args(["--preset", "m4f-1khz", "--epochs", "1", "--quiet"]));
-    let report = run_ok(bin().arg("inspect").arg(&out));
-    for line in [
-        "field           Network, hidden 32, activation tanh",
-        "quadrature      Gauss-Legendre, 4 nodes",
-        "flow            8 spline couplings, hidden 16, 4 rational-quadratic bins on [-3, 3]",
+    // Splines in 2-D; above 2-D the preset keeps affine couplings.
+    let flow_2d =
+        "flow            8 spline couplings, hidden 16, 4 rational-quadratic bins on [-3, 3]";
+    let flow_3d = "flow            8 affine couplings, hidden 16,";
+    for (name, demos, flow) in [
+        ("preset", demo_csv(), flow_2d),
+        ("preset3", demo_csv_3d(), flow_3d),
     ] {
-        assert!(report.contains(line), "{line}: {report}");
+        let (csv, out) = (tmp(&format!("{name}.csv")), tmp(&format!("{name}.ncds")));
+        write(&csv, &demos);
+        run_ok(train_csv(&csv, &out).args(["--preset", "m4f-1khz", "--epochs", "1", "--quiet"]));
+        let report = run_ok(bin().arg("inspect").arg(&out));
+        for line in [
+            "field           Network, hidden 32, activation tanh",
+            "quadrature      Gauss-Legendre, 4 nodes",
+            flow,
+        ] {
+            assert!(report.contains(line), "{name}: {line}: {report}");
+        }
     }
-    // Above 2-D the preset keeps affine couplings.
-    let csv3 = tmp("preset3.csv");
-    write(&csv3, &demo_csv_3d());
-    let out3 = tmp("preset3.ncds");
-    run_ok(train_csv(&csv3, &out3).args(["--preset", "m4f-1khz", "--epochs", "1", "--quiet"]));
-    let report = run_ok(bin().arg("inspect").arg(&out3));
-    assert!(
-        report.contains("flow            8 affine couplings, hidden 16,"),
-        "{report}"
-    );
+    let csv = tmp("preset.csv");
     assert_train_refuses(
         &csv,
         &[

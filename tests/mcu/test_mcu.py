@@ -151,32 +151,20 @@ def test_5d_model_on_the_same_image(out, fd):
     assert len(_velocities(mcu, 5, 5 if not fd else 1, fd=fd)) == 150
 
 
-def test_seds_model_on_the_same_image(out):
-    # Another kind, not another build: the SEDS mixture's blob runs on the
-    # image that ran the contractive fields, frame for frame as
-    # firmware-sim, velocity for velocity as `ncds-train query`.
-    model = HIL / "fixture-seds.ncds"
-    trace = make_trace(model, "Sshape", out, "seds", faults=False, starts=1)
-    r_sim, r_mcu, sim, mcu = both(model, trace, out, "seds")
-    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
-    assert sim.read_bytes() == mcu.read_bytes()
-    with open(out / "seds-rollout.csv") as f:
-        states = [[r["x1"], r["x2"]] for r in csv.DictReader(f)][:150]
-    _assert_answers_equal_query(model, mcu, states, out, "seds", 150)
-
-
-def test_spline_coupling_model_on_the_same_image(out):
-    # The coupling is a header field: the image that ran the affine flows
-    # runs the spline one frame for frame as firmware-sim, velocity for
+@pytest.mark.parametrize("name", ["seds", "spline"])
+def test_another_kind_or_coupling_on_the_same_image(out, name):
+    # Another kind (the SEDS mixture) or coupling (spline flows), not
+    # another build: the blob runs on the image that ran the affine
+    # contractive fields, frame for frame as firmware-sim, velocity for
     # velocity as `ncds-train query`.
-    model = HIL / "fixture-spline.ncds"
-    trace = make_trace(model, "Sshape", out, "spline", faults=False, starts=1)
-    r_sim, r_mcu, sim, mcu = both(model, trace, out, "spline")
+    model = HIL / f"fixture-{name}.ncds"
+    trace = make_trace(model, "Sshape", out, name, faults=False, starts=1)
+    r_sim, r_mcu, sim, mcu = both(model, trace, out, name)
     assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
     assert sim.read_bytes() == mcu.read_bytes()
-    with open(out / "spline-rollout.csv") as f:
+    with open(out / f"{name}-rollout.csv") as f:
         states = [[r["x1"], r["x2"]] for r in csv.DictReader(f)][:150]
-    _assert_answers_equal_query(model, mcu, states, out, "spline", 150)
+    _assert_answers_equal_query(model, mcu, states, out, name, 150)
 
 
 def test_latent_7dof_model_on_the_same_image(out):
