@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Footprint and cost of the Cortex-M4F image for 2-D models (H = 32, 64,
-100; Q = 4, 8) on Sshape, the default kind at its defaults, the SEDS
+100; Q = 4, 8) on Sshape, the default kind at its 2-D defaults and at the
+structure it takes above 2-D, the SEDS
 baseline, a direct LASA-8D model, and the latent option (d = 2) against
 the direct default kind on Panda joint-space V demos
 (scripts/make_panda_demos.py, seed 0), measured with
@@ -19,29 +20,32 @@ MHZ = 168
 CPI = 1.5  # assumed cycles per instruction on a 168 MHz M4F (FPU code, flash wait states hidden by the ART cache)
 
 # (shape, H, Q, extra train flags, name suffix): the metric kind with a
-# flow of 8 couplings × 64, 200 epochs, no fit check, over H and Q; an
-# 8 × 32 flow at 300 epochs; smaller flows; the flow-free anchored kind;
-# the default kind at its defaults (H = 64, Q = 8, 8 × 32, 120 epochs,
-# fit check); the SEDS baseline (H: its 8 Gaussians, Q: none); and a
+# flow of 8 affine couplings × 64, 200 epochs, no fit check, over H and Q;
+# an 8 × 32 flow at 300 epochs; smaller flows; the flow-free anchored kind;
+# the default kind at the structure it has above 2-D (H = 64, Q = 8, 8
+# affine couplings × 32, 120 epochs, fit check); the SEDS baseline (H: its
+# 8 Gaussians, Q: none); and a
 # direct LASA-8D model; on the 7-DoF Panda V set (made here from seed 0),
 # the direct default kind, the latent default (d = 2) and the latent
 # `--preset m4f-1khz` (H = 32, Q = 4, 8 couplings × 16, spelled out here:
-# spline couplings of 4 bins in 2-D, affine above), on Sshape and, with the
-# latent option, on the Panda set, each beside the other coupling.
-WIDE = ["--flow-hidden", "64", "--epochs", "200", "--fit-retries", "0"]
+# spline couplings of 4 bins in 2-D, affine above; in 2-D the defaults),
+# on Sshape and, with the latent option, on the Panda set, each beside the
+# other coupling. 2-D rows name their coupling: the 2-D default is splines.
+AFFINE = ["--coupling", "affine"]
+WIDE = ["--flow-hidden", "64", "--epochs", "200", "--fit-retries", "0", *AFFINE]
 CONFIGS = (
     [("Sshape", h, q, WIDE, "") for h in (32, 64, 100) for q in (4, 8)]
-    + [("Sshape", 100, 8, ["--flow-hidden", "32", "--epochs", "300", "--fit-retries", "0"], "-flow8x32")]
-    + [("Sshape", 32, 4, ["--flow-layers", "4", "--flow-hidden", "16", "--epochs", "200", "--fit-retries", "0"], "-flow4x16")]
-    + [("Sshape", 32, 4, ["--flow-layers", "2", "--flow-hidden", "8", "--epochs", "200", "--fit-retries", "0"], "-flow2x8")]
+    + [("Sshape", 100, 8, ["--flow-hidden", "32", "--epochs", "300", "--fit-retries", "0", *AFFINE], "-flow8x32")]
+    + [("Sshape", 32, 4, ["--flow-layers", "4", "--flow-hidden", "16", "--epochs", "200", "--fit-retries", "0", *AFFINE], "-flow4x16")]
+    + [("Sshape", 32, 4, ["--flow-layers", "2", "--flow-hidden", "8", "--epochs", "200", "--fit-retries", "0", *AFFINE], "-flow2x8")]
     + [("Sshape", h, q, ["--kind", "anchored", "--fit-retries", "0"], "-anchored") for h, q in ((32, 4), (100, 8))]
-    + [("Sshape", 64, 8, [], "-default")]
+    + [("Sshape", 64, 8, ["--flow-hidden", "32", *AFFINE], "-affine")]
     + [("Sshape", None, None, ["--kind", "seds"], "-seds")]
     + [("Angle,Line,Sine,JShape", 100, 8, WIDE, "")]
     + [("csv:panda-v", 64, 8, [], "-default")]
     + [("csv:panda-v", 64, 8, ["--latent", "2"], "-latent2")]
     + [("Sshape", 32, 4, ["--flow-hidden", "16", "--coupling", "spline", "--spline-bins", "4"], "-m4f-1khz")]
-    + [("Sshape", 32, 4, ["--flow-hidden", "16"], "-m4f-1khz-affine")]
+    + [("Sshape", 32, 4, ["--flow-hidden", "16", *AFFINE], "-m4f-1khz-affine")]
     + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16"], "-latent2-m4f-1khz")]
     + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16", "--coupling", "spline", "--spline-bins", "4"],
         "-latent2-m4f-1khz-spline4")]

@@ -1,7 +1,7 @@
 //! Criterion benchmark of one `f(x)` on the deployed no_std f32 path (as the
 //! tools run it: AVX2 when the CPU has it, scratch sized to the model), 2-D,
 //! H = 100 and 500 (the paper's width), Q = 8 and 16, for the `metric`
-//! kind (default flow) and the flow-free `anchored` kind; plus the exact
+//! kind (flow of 8 affine couplings × 32) and the flow-free `anchored` kind; plus the exact
 //! Jacobian at H = 100, Q = 8. Weights are random (timing does not depend on
 //! their values): `cargo bench -p ncds-train --bench velocity`.
 
@@ -16,7 +16,7 @@ use ncds_train::spec::ModelSpec;
 use rand::SeedableRng;
 
 fn blob(kind: ModelKind, hidden: usize, quadrature: usize) -> &'static [u8] {
-    let mut spec = ModelSpec::defaults(kind, 2);
+    let mut spec = ModelSpec::defaults_above_2d(kind, 2);
     spec.hidden = hidden;
     spec.quadrature = quadrature;
     let mut h = spec.header();

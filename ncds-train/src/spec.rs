@@ -8,27 +8,29 @@ use ncds_embedded::Activation;
 /// Default hidden width of the Jacobian network of the `ncds` and
 /// `anchored` kinds (the paper's width).
 pub const DEFAULT_HIDDEN: usize = 100;
-/// Default hidden width of the default kind's Jacobian network: in the
-/// flow's coordinates a narrower field fits the ten tuning shapes better
-/// in less time (docs/results.md).
+/// Default hidden width of the default kind's Jacobian network above
+/// 2-D: in the flow's coordinates a narrower field fits the ten tuning
+/// shapes better in less time (docs/results.md). 2-D data take
+/// [`M4F_1KHZ`]'s structure ([`ModelSpec::defaults`]).
 pub const DEFAULT_METRIC_HIDDEN: usize = 64;
 
-/// The default hidden width for `kind`.
+/// The default hidden width for `kind` above 2-D.
 pub fn default_hidden(kind: ModelKind) -> usize {
     match kind {
         ModelKind::Metric => DEFAULT_METRIC_HIDDEN,
         _ => DEFAULT_HIDDEN,
     }
 }
-/// Default Gauss–Legendre nodes.
+/// Default Gauss–Legendre nodes (above 2-D for the default kind).
 pub const DEFAULT_QUADRATURE: usize = 8;
-/// Default coupling layers.
+/// Default coupling layers (above 2-D).
 pub const DEFAULT_FLOW_LAYERS: usize = 8;
-/// Default conditioner width.
+/// Default conditioner width (above 2-D).
 pub const DEFAULT_FLOW_HIDDEN: usize = 32;
 /// Default log-scale bound.
 pub const DEFAULT_MAX_LOG_SCALE: f32 = 1.0;
-/// Default bins of a spline coupling (`--coupling spline`).
+/// Default bins of a spline coupling (`--coupling spline`) above 2-D; 2-D
+/// models take [`M4F_1KHZ_SPLINE_BINS`].
 pub const DEFAULT_SPLINE_BINS: u8 = 8;
 /// Default half-width of a spline coupling's interval (model coordinates,
 /// where the data span `[−1, 1]`): room for rollouts around the data,
@@ -152,8 +154,24 @@ impl ModelSpec {
         }
     }
 
-    /// The defaults `ncds-train train` uses for `kind` in dimension `dim`.
+    /// The defaults `ncds-train train` uses for `kind` in dimension `dim`:
+    /// for the default kind on 2-D data the structure of `--preset
+    /// m4f-1khz` (H = 32, Q = 4, 8 spline couplings × 16 of 4 bins), which
+    /// fits the 30 LASA motions closer than the structure above 2-D at
+    /// less cost (docs/results.md); [`ModelSpec::defaults_above_2d`]
+    /// otherwise.
     pub fn defaults(kind: ModelKind, dim: usize) -> Self {
+        let spec = Self::defaults_above_2d(kind, dim);
+        if kind == ModelKind::Metric && dim == 2 {
+            spec.m4f_1khz()
+        } else {
+            spec
+        }
+    }
+
+    /// The defaults of `kind` above 2-D, in dimension `dim`: H = 64 (100
+    /// for `ncds` and `anchored`), Q = 8, 8 affine couplings × 32.
+    pub fn defaults_above_2d(kind: ModelKind, dim: usize) -> Self {
         Self {
             kind,
             dim,

@@ -34,10 +34,15 @@ pub enum Method {
     /// The default kind's latent option, `train --latent d` with
     /// d = [`SUITE_LATENT_DIM`] (D − 1 for smaller D) and the default decay.
     Latent,
-    /// The default kind with spline couplings (`train --coupling spline`,
-    /// default bins and bound).
+    /// The default kind at its structure above 2-D (H = 64, Q = 8, 8
+    /// affine couplings × 32; on 2-D data `train --hidden 64 --quadrature 8
+    /// --flow-hidden 32 --coupling affine`).
+    Affine,
+    /// [`Method::Affine`] with spline couplings of 8 bins (`train
+    /// --coupling spline` above 2-D).
     Spline,
-    /// The latent option with spline couplings, the paper's decoder.
+    /// The latent option with [`Method::Spline`]'s couplings, the paper's
+    /// decoder.
     LatentSpline,
     /// The default kind sized for a 1 kHz loop on a Cortex-M4F (`train
     /// --preset m4f-1khz`).
@@ -50,13 +55,14 @@ pub const SUITE_LATENT_DIM: usize = 2;
 
 impl Method {
     /// Every method, in `--kinds` order.
-    pub const ALL: [Method; 9] = [
+    pub const ALL: [Method; 10] = [
         Method::Metric,
         Method::Ncds,
         Method::Anchored,
         Method::Eflow,
         Method::Seds,
         Method::Latent,
+        Method::Affine,
         Method::Spline,
         Method::LatentSpline,
         Method::M4f1khz,
@@ -67,6 +73,7 @@ impl Method {
         match self {
             Method::Eflow => "eflow",
             Method::Latent => "latent",
+            Method::Affine => "affine",
             Method::Spline => "spline",
             Method::LatentSpline => "latent-spline",
             Method::M4f1khz => "m4f-1khz",
@@ -80,6 +87,7 @@ impl Method {
             Method::Metric
             | Method::Eflow
             | Method::Latent
+            | Method::Affine
             | Method::Spline
             | Method::LatentSpline
             | Method::M4f1khz => ModelKind::Metric,
@@ -94,7 +102,11 @@ impl Method {
         if self == Method::Seds {
             return seds::spec(dim, &seds::SedsConfig::default());
         }
-        let mut spec = ModelSpec::defaults(self.kind(), dim);
+        let mut spec = if matches!(self, Method::Affine | Method::Spline | Method::LatentSpline) {
+            ModelSpec::defaults_above_2d(self.kind(), dim)
+        } else {
+            ModelSpec::defaults(self.kind(), dim)
+        };
         if self == Method::Eflow {
             spec.field = ncds_embedded::blob::FieldKind::Linear;
         }
@@ -752,6 +764,30 @@ mod tests {
         );
         assert_eq!(p.coupling, crate::spec::m4f_1khz_coupling(2));
         assert_ne!(p.coupling, ncds_embedded::blob::Coupling::Affine);
+        // In 2-D the default is the preset's structure; `affine` and
+        // `spline` keep the structure above 2-D, where `affine` is the
+        // default.
+        let structure = |s: ModelSpec| {
+            (
+                s.hidden,
+                s.quadrature,
+                s.flow_layers,
+                s.flow_hidden,
+                s.coupling,
+            )
+        };
+        assert_eq!(structure(Method::Metric.spec(2)), structure(p));
+        let above = |coupling| (64, 8, 8, 32, coupling);
+        let affine = ncds_embedded::blob::Coupling::Affine;
+        for d in [2, 7] {
+            assert_eq!(structure(Method::Affine.spec(d)), above(affine), "{d}-D");
+            assert_eq!(structure(Method::Spline.spec(d)), above(spline), "{d}-D");
+        }
+        assert_eq!(structure(Method::Metric.spec(7)), above(affine));
+        assert_eq!(
+            structure(Method::Eflow.spec(2)),
+            structure(Method::Metric.spec(2))
+        );
     }
 
     #[test]

@@ -967,6 +967,78 @@ fn the_m4f_preset_sets_the_structure_and_refuses_the_flags_it_replaces() {
 }
 
 #[test]
+fn the_default_structure_depends_on_the_dimension() {
+    // 2-D: the preset's structure with splines of 4 bins; above: H = 64,
+    // Q = 8, 8 affine couplings × 32; each flag overrides its part alone.
+    let flow_2d =
+        "flow            8 spline couplings, hidden 16, 4 rational-quadratic bins on [-3, 3]";
+    let cases: [(&str, String, &[&str], [&str; 3]); 4] = [
+        (
+            "default2",
+            demo_csv(),
+            &[],
+            [
+                "field           Network, hidden 32, activation tanh",
+                "quadrature      Gauss-Legendre, 4 nodes",
+                flow_2d,
+            ],
+        ),
+        (
+            "default3",
+            demo_csv_3d(),
+            &[],
+            [
+                "field           Network, hidden 64, activation tanh",
+                "quadrature      Gauss-Legendre, 8 nodes",
+                "flow            8 affine couplings, hidden 32,",
+            ],
+        ),
+        (
+            "affine2",
+            demo_csv(),
+            &["--coupling", "affine", "--quadrature", "8"],
+            [
+                "field           Network, hidden 32, activation tanh",
+                "quadrature      Gauss-Legendre, 8 nodes",
+                "flow            8 affine couplings, hidden 16,",
+            ],
+        ),
+        (
+            "spline3",
+            demo_csv_3d(),
+            &["--coupling", "spline", "--flow-layers", "2"],
+            [
+                "field           Network, hidden 64, activation tanh",
+                "quadrature      Gauss-Legendre, 8 nodes",
+                "flow            2 spline couplings, hidden 32, 8 rational-quadratic bins on [-3, 3]",
+            ],
+        ),
+    ];
+    for (name, demos, flags, lines) in cases {
+        let (csv, out) = (tmp(&format!("{name}.csv")), tmp(&format!("{name}.ncds")));
+        write(&csv, &demos);
+        run_ok(
+            train_csv(&csv, &out)
+                .args(["--epochs", "1", "--fit-retries", "0", "--quiet"])
+                .args(flags),
+        );
+        let report = run_ok(bin().arg("inspect").arg(&out));
+        for line in lines {
+            assert!(report.contains(line), "{name}: {line}: {report}");
+        }
+    }
+    // Spline settings on a model with affine couplings are refused.
+    let csv = tmp("default3.csv");
+    assert_train_refuses(
+        &csv,
+        &[
+            (&["--spline-bins", "6"], "--coupling spline"),
+            (&["--spline-bound", "2"], "--coupling spline"),
+        ],
+    );
+}
+
+#[test]
 fn suite_trains_the_latent_option_on_a_users_csv() {
     let csv = tmp("latent-suite.csv");
     write(&csv, &demo_csv_3d());

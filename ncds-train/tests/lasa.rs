@@ -19,9 +19,9 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 /// defaults measure at seed 0 (`docs/results.md`, printed by this test), to
 /// absorb floating-point differences between machines, not to hide
 /// regressions. LShape is among the easiest shapes, Sshape in the middle,
-/// NShape the hardest of the ten that fit at the first training (the fit
-/// check's retries are tested in `train::tests`; GShape needs them).
-const SHAPES: [(&str, f64); 3] = [("LShape", 2.6), ("Sshape", 3.6), ("NShape", 6.3)];
+/// NShape among the hardest of the ten (the fit check's retries are tested
+/// in `train::tests`).
+const SHAPES: [(&str, f64); 3] = [("LShape", 2.5), ("Sshape", 3.8), ("NShape", 4.4)];
 
 #[test]
 fn default_kind_fits_and_converges_on_three_shapes() {

@@ -28,9 +28,11 @@ pub struct SuiteArgs {
     /// What to train, a comma list: the kinds metric, ncds, anchored, and
     /// the baselines eflow (Euclideanizing flows: metric with a linear
     /// field) and seds (stable Gaussian mixture regression), latent
-    /// (metric with --latent 2, or D − 1 for 2-D motions), spline (metric
-    /// with --coupling spline), latent-spline (both) and m4f-1khz (metric
-    /// with --preset m4f-1khz).
+    /// (metric with --latent 2, or D − 1 for 2-D motions), affine (metric
+    /// at its structure above 2-D: H = 64, Q = 8, 8 affine couplings × 32),
+    /// spline (affine's structure with spline couplings of 8 bins),
+    /// latent-spline (spline with --latent) and m4f-1khz (metric with
+    /// --preset m4f-1khz).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "metric,ncds")]
     kinds: Vec<Method>,
     /// Seeds per motion and kind (0..N).

@@ -75,8 +75,8 @@ pub struct TrainArgs {
     output: PathBuf,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Hidden width of the Jacobian network [default: 64 for metric, 100
-    /// for ncds and anchored].
+    /// Hidden width of the Jacobian network [default: 32 for metric on
+    /// 2-D data, 64 above, 100 for ncds and anchored].
     #[arg(long)]
     hidden: Option<usize>,
     /// A named structure for a deployment target: `m4f-1khz`, the default
@@ -86,9 +86,10 @@ pub struct TrainArgs {
     /// --flow-hidden, --coupling and --spline-bins.
     #[arg(long, value_enum, conflicts_with_all = ["hidden", "quadrature", "flow_layers", "flow_hidden", "coupling", "spline_bins"])]
     preset: Option<PresetArg>,
-    /// Gauss–Legendre nodes.
-    #[arg(long, default_value_t = spec::DEFAULT_QUADRATURE)]
-    quadrature: usize,
+    /// Gauss–Legendre nodes [default: 4 for metric on 2-D data, 8
+    /// otherwise].
+    #[arg(long)]
+    quadrature: Option<usize>,
     /// Passes over the data [default: 120 for metric, 300 for ncds and
     /// anchored, 2000 full-batch iterations for seds].
     #[arg(long)]
@@ -115,22 +116,24 @@ pub struct TrainArgs {
     /// Contraction floor ε, 1/s in model coordinates.
     #[arg(long)]
     eps: Option<f32>,
-    /// Coupling layers of the metric kind's flow.
-    #[arg(long, default_value_t = spec::DEFAULT_FLOW_LAYERS)]
-    flow_layers: usize,
-    /// Width of each coupling conditioner.
-    #[arg(long, default_value_t = spec::DEFAULT_FLOW_HIDDEN)]
-    flow_hidden: usize,
+    /// Coupling layers of the metric kind's flow [default: 8].
+    #[arg(long)]
+    flow_layers: Option<usize>,
+    /// Width of each coupling conditioner [default: 16 on 2-D data, 32
+    /// above].
+    #[arg(long)]
+    flow_hidden: Option<usize>,
     /// Bound on each coupling log-scale (affine couplings).
     #[arg(long, default_value_t = spec::DEFAULT_MAX_LOG_SCALE)]
     max_log_scale: f32,
     /// The coupling layers' bijection: affine, or monotone
-    /// rational-quadratic splines (docs/method.md).
-    #[arg(long, value_enum, default_value = "affine")]
-    coupling: CouplingArg,
-    /// Bins of each spline (--coupling spline), 2 to 32.
-    #[arg(long, default_value_t = spec::DEFAULT_SPLINE_BINS)]
-    spline_bins: u8,
+    /// rational-quadratic splines (docs/method.md) [default: spline on 2-D
+    /// data, affine above].
+    #[arg(long, value_enum)]
+    coupling: Option<CouplingArg>,
+    /// Bins of each spline, 2 to 32 [default: 4 on 2-D data, 8 above].
+    #[arg(long)]
+    spline_bins: Option<u8>,
     /// Half-width of the interval each spline reshapes, in model
     /// coordinates (the data span [-1, 1]); the identity outside.
     #[arg(long, default_value_t = spec::DEFAULT_SPLINE_BOUND)]
@@ -240,15 +243,10 @@ impl TrainArgs {
                 (self.restarts != 1, "--restarts"),
                 (self.horizon != 1, "--horizon"),
                 (self.augment_copies.is_some(), "--augment-copies"),
-                (
-                    self.flow_layers != spec::DEFAULT_FLOW_LAYERS,
-                    "--flow-layers",
-                ),
-                (
-                    self.flow_hidden != spec::DEFAULT_FLOW_HIDDEN,
-                    "--flow-hidden",
-                ),
-                (self.quadrature != spec::DEFAULT_QUADRATURE, "--quadrature"),
+                (self.flow_layers.is_some(), "--flow-layers"),
+                (self.flow_hidden.is_some(), "--flow-hidden"),
+                (self.quadrature.is_some(), "--quadrature"),
+                (self.coupling.is_some(), "--coupling"),
             ];
             if let Some((_, flag)) = network_only.iter().find(|(given, _)| *given) {
                 bail!("{flag} does not apply to --kind seds");
@@ -275,11 +273,13 @@ impl TrainArgs {
         if !(self.manifold_weight.is_finite() && self.manifold_weight >= 0.0) {
             bail!("--manifold-weight must be non-negative");
         }
-        let spline = matches!(self.coupling, CouplingArg::Spline);
-        if spline && !matches!(self.kind, KindArg::Metric) {
+        if self.coupling.is_some() && !matches!(self.kind, KindArg::Metric | KindArg::Seds) {
             bail!("--coupling is the flow's, an option of --kind metric");
         }
-        if !(2..=ncds_embedded::spline::MAX_BINS).contains(&(self.spline_bins as usize)) {
+        if self
+            .spline_bins
+            .is_some_and(|k| !(2..=ncds_embedded::spline::MAX_BINS).contains(&(k as usize)))
+        {
             bail!(
                 "--spline-bins must be 2 to {}",
                 ncds_embedded::spline::MAX_BINS
@@ -308,14 +308,30 @@ impl TrainArgs {
         }
     }
 
-    /// The structure the individual flags give.
+    /// The structure the individual flags give, each flag not given at
+    /// its default for `kind` in dimension `dim`.
     fn spec_flags(&self, dim: usize, kind: ModelKind) -> ModelSpec {
+        let defaults = ModelSpec::defaults(kind, dim);
+        let spline = match self.coupling {
+            None => matches!(defaults.coupling, Coupling::Spline { .. }),
+            Some(c) => matches!(c, CouplingArg::Spline),
+        };
+        let default_bins = match defaults.coupling {
+            Coupling::Spline { bins, .. } => bins,
+            Coupling::Affine => spec::DEFAULT_SPLINE_BINS,
+        };
+        let coupling = if spline {
+            Coupling::Spline {
+                bins: self.spline_bins.unwrap_or(default_bins),
+                bound: self.spline_bound,
+            }
+        } else {
+            Coupling::Affine
+        };
         ModelSpec {
             kind,
             dim,
-            hidden: self
-                .hidden
-                .unwrap_or(spec::default_hidden(self.kind.into())),
+            hidden: self.hidden.unwrap_or(defaults.hidden),
             activation: match self.activation {
                 ActivationArg::Tanh => Activation::Tanh,
                 ActivationArg::Softplus => Activation::Softplus,
@@ -325,20 +341,14 @@ impl TrainArgs {
                 FieldArg::Network => FieldKind::Network,
                 FieldArg::Linear => FieldKind::Linear,
             },
-            eps: self.eps.unwrap_or(ModelSpec::defaults(kind, 2).eps),
+            eps: self.eps.unwrap_or(defaults.eps),
             skew: self.skew,
             unconstrained: self.unconstrained,
-            quadrature: self.quadrature,
-            flow_layers: self.flow_layers,
-            flow_hidden: self.flow_hidden,
+            quadrature: self.quadrature.unwrap_or(defaults.quadrature),
+            flow_layers: self.flow_layers.unwrap_or(defaults.flow_layers),
+            flow_hidden: self.flow_hidden.unwrap_or(defaults.flow_hidden),
             max_log_scale: self.max_log_scale,
-            coupling: match self.coupling {
-                CouplingArg::Affine => Coupling::Affine,
-                CouplingArg::Spline => Coupling::Spline {
-                    bins: self.spline_bins,
-                    bound: self.spline_bound,
-                },
-            },
+            coupling,
             latent: self.latent.map(|d| LatentSpec {
                 dim: d.min(u16::MAX as usize) as u16,
                 decay: self.decay,
@@ -400,6 +410,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
         return run_seds(&a, &ds);
     }
     let spec = a.spec(ds.dim());
+    if spec.coupling == Coupling::Affine
+        && (a.spline_bins.is_some() || a.spline_bound != spec::DEFAULT_SPLINE_BOUND)
+    {
+        bail!(
+            "--spline-bins and --spline-bound shape spline couplings; this {}-D model has affine ones (add --coupling spline)",
+            ds.dim()
+        );
+    }
     if let Some(d) = a.latent {
         if d == 0 || d >= ds.dim() {
             bail!(

@@ -29,7 +29,7 @@ fn spirals() -> Dataset {
 }
 
 fn small_spec() -> ModelSpec {
-    let mut spec = ModelSpec::defaults(ModelKind::Metric, 2);
+    let mut spec = ModelSpec::defaults_above_2d(ModelKind::Metric, 2);
     spec.hidden = 8;
     spec.flow_layers = 2;
     spec.flow_hidden = 8;
