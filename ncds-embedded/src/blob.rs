@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 /// The four magic bytes at offset 0.
 pub const MAGIC: [u8; 4] = *b"NCDS";
 /// The format version this build writes and reads.
-pub const FORMAT_VERSION: u16 = 4;
+pub const FORMAT_VERSION: u16 = 5;
 /// Size of the fixed prefix before the header.
 pub const PREFIX_LEN: usize = 16;
 /// The payload offset is a multiple of this.
@@ -87,6 +87,27 @@ pub struct LatentSpec {
     pub decay: f32,
 }
 
+/// The pose option: a 6-D model of a position `p ∈ R³` and an orientation
+/// `q` (unit quaternion), whose state is `(p, λ u)` with
+/// `u = σ⁻¹(Log(q*⁻¹ ⊗ q))`, `σ` the ball squash of radius `radius`
+/// ([`crate::so3::BallSquash`]) and `λ = rot_scale`; [`crate::pose`]
+/// converts poses to states and model velocities to twists.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PoseSpec {
+    /// The target orientation `q*`, `(w, x, y, z)`, unit norm.
+    pub target: [f32; 4],
+    /// Radius `ρ` of the ball the rotation vectors are squashed into
+    /// (rad, `0 < ρ < π`).
+    pub radius: f32,
+    /// `λ`: state units per unit of `u`, so that rotation and position
+    /// coordinates span similar ranges (`> 0`).
+    pub rot_scale: f32,
+}
+
+/// Largest deviation of [`PoseSpec::target`]'s squared norm from 1 (a
+/// norm within ≈ 10⁻⁴ of 1).
+pub const POSE_TARGET_NORM2_TOLERANCE: f32 = 2e-4;
+
 /// Information about how the blob was made; not used for inference. It holds
 /// nothing that varies between runs (no wall time), so a seed fixes the blob.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
@@ -150,6 +171,8 @@ pub struct Header {
     pub flow: Option<FlowSpec>,
     /// The latent option (kind `Metric` only).
     pub latent: Option<LatentSpec>,
+    /// The pose option (`dim` = 6).
+    pub pose: Option<PoseSpec>,
     /// Isotropic normalization: `x_model = (x − shift) / scale`.
     pub scale: f32,
     /// Normalization shift; equal to the target `x*` (physical units).
@@ -360,6 +383,21 @@ impl Header {
             }
             if !l.decay.is_finite() || l.decay <= 0.0 {
                 return bad("latent.decay");
+            }
+        }
+        if let Some(p) = self.pose {
+            if d != crate::pose::POSE_DIM {
+                return bad("pose");
+            }
+            let n2: f32 = p.target.iter().map(|c| c * c).sum();
+            if !n2.is_finite() || (n2 - 1.0).abs() > POSE_TARGET_NORM2_TOLERANCE {
+                return bad("pose.target");
+            }
+            if !p.radius.is_finite() || p.radius <= 0.0 || p.radius >= core::f32::consts::PI {
+                return bad("pose.radius");
+            }
+            if !p.rot_scale.is_finite() || p.rot_scale <= 0.0 {
+                return bad("pose.rot_scale");
             }
         }
         Ok(())

@@ -35,6 +35,7 @@ pub mod flow;
 pub mod gmr;
 pub mod mlp;
 pub mod model;
+pub mod pose;
 pub mod quadrature;
 pub mod real;
 pub mod scratch;

@@ -3,8 +3,8 @@
 //! place, and every defect its own error, never a panic.
 
 use ncds_embedded::blob::{
-    encode, AlignedBytes, Blob, Coupling, FieldKind, Header, LatentSpec, ModelKind, CRC32,
-    PREFIX_LEN,
+    encode, AlignedBytes, Blob, Coupling, FieldKind, Header, LatentSpec, ModelKind, PoseSpec,
+    CRC32, PREFIX_LEN,
 };
 use ncds_embedded::{BlobError, EvalError, Model};
 
@@ -181,6 +181,52 @@ fn every_defect_has_its_own_error() {
     assert!(
         matches!(boot(&one), Err(BlobError::PayloadLength { expected, found }) if expected < found)
     );
+    // The pose option: D = 6 (the example is 2-D), a unit target, a ball
+    // radius in (0, π), a positive rotation scale.
+    fn pose(target: [f32; 4], radius: f32, rot_scale: f32) -> Option<PoseSpec> {
+        Some(PoseSpec {
+            target,
+            radius,
+            rot_scale,
+        })
+    }
+    let unit = [0.6, 0.0, 0.8, 0.0];
+    assert!(field("pose")(
+        &boot(&with(|h| h.pose = pose([0.6, 0.0, 0.8, 0.0], 3.0, 40.0))).unwrap_err()
+    ));
+    let mut six = h.clone();
+    six.dim = 6;
+    for v in [&mut six.shift, &mut six.bounds_lo, &mut six.bounds_hi] {
+        let last = *v.last().unwrap();
+        while v.len() < 6 {
+            v.push(last).unwrap();
+        }
+    }
+    let six_with = |p: Option<PoseSpec>| {
+        let mut h = six.clone();
+        h.pose = p;
+        encode(h, &w).unwrap()
+    };
+    for (p, name) in [
+        (pose([0.6, 0.0, 0.79, 0.0], 3.0, 40.0), "pose.target"),
+        (pose([0.0; 4], 3.0, 40.0), "pose.target"),
+        (pose([f32::NAN, 0.0, 0.0, 1.0], 3.0, 40.0), "pose.target"),
+        (pose(unit, core::f32::consts::PI, 40.0), "pose.radius"),
+        (pose(unit, 0.0, 40.0), "pose.radius"),
+        (pose(unit, 3.0, 0.0), "pose.rot_scale"),
+        (pose(unit, 3.0, f32::INFINITY), "pose.rot_scale"),
+    ] {
+        assert!(
+            field(name)(&boot(&six_with(p)).unwrap_err()),
+            "{name}: {p:?}"
+        );
+    }
+    // A valid pose header of the 2-D example's weights: only the payload
+    // length is wrong (the dims say 6).
+    assert!(matches!(
+        boot(&six_with(pose(unit, 3.0, 40.0))),
+        Err(BlobError::PayloadLength { .. })
+    ));
     // Spline couplings: 2 … 32 bins, a finite positive bound, and a payload
     // sized for 3K − 1 outputs per transformed coordinate.
     fn spline(bins: u8, bound: f32) -> impl Fn(&mut Header) {

@@ -38,7 +38,8 @@ pub const TARGETS: &[(&str, Target)] = &[
 ];
 
 /// A flash image from aligned memory; if it is valid, one velocity at a
-/// state inside its bounds and its Jacobian.
+/// state inside its bounds, and for a pose model the twists at the target
+/// orientation, at 180° from it and at a quaternion taken from the input.
 pub fn blob(data: &[u8]) {
     let a = AlignedBytes::new(data);
     let _ = ncds_embedded::blob::Blob::parse_header(a.as_bytes());
@@ -51,6 +52,17 @@ pub fn blob(data: &[u8]) {
     let mut scratch = vec![0.0f32; m.scratch_len::<f32>()];
     m.velocity(&x, &mut v, &mut scratch)
         .expect("sizes from the model");
+    if let Some(p) = m.header().pose {
+        let [w, i, j, k] = p.target;
+        let from_input: [f32; 4] = core::array::from_fn(|n| {
+            let b = data.get(n * 4..n * 4 + 4).unwrap_or(&[0; 4]);
+            f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+        });
+        // q* ⊗ (0, 1, 0, 0): half a turn about q*'s x axis.
+        for q in [p.target, [-i, w, k, -j], from_input] {
+            let _ = m.pose_twist(&[x[0], x[1], x[2]], &q, &mut scratch);
+        }
+    }
 }
 
 /// The example model on a fresh heap scratch; its aligned bytes are made

@@ -155,6 +155,9 @@ pub struct Report {
     pub nearby_monotone: bool,
     /// How far apart each nearby pair starts ([`nearby_delta`], data units).
     pub nearby_delta: f64,
+    /// For a pose model, the same questions on poses (the rows above are
+    /// of its 6-D states).
+    pub pose: Option<crate::pose_data::PoseReport>,
 }
 
 /// The start separation of [`nearby_rollouts`] in `eval`: 1 mm for data in
@@ -333,6 +336,7 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         nearby_mean_dist: nearby.0,
         nearby_monotone: nearby.1,
         nearby_delta: delta,
+        pose: ds.pose.map(|_| crate::pose_data::evaluate_pose(m, ds)),
     }
 }
 

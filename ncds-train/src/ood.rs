@@ -218,6 +218,7 @@ mod tests {
             source: "t".into(),
             unit: "mm".into(),
             demos: vec![demo(4.0), demo(-4.0)],
+            pose: None,
         };
         let s = ood_starts(&ds, 1);
         assert_eq!(s.len(), PERTURBED + RING + RANDOM);
@@ -258,6 +259,7 @@ mod tests {
             source: "t".into(),
             unit: String::new(),
             demos: vec![demo(10.0), demo(-10.0)],
+            pose: None,
         };
         let s = ood_starts(&ds, 3);
         assert_eq!(s.len(), PERTURBED + RING + RANDOM);

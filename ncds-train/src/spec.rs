@@ -127,6 +127,7 @@ impl ModelSpec {
                 coupling: self.coupling,
             }),
             latent: self.latent.filter(|_| self.kind == ModelKind::Metric),
+            pose: None,
             scale: 1.0,
             shift: (0..d).map(|_| 0.0).collect(),
             bounds_lo: (0..d).map(|_| -1e3).collect(),

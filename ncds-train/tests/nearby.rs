@@ -23,6 +23,7 @@ fn dataset() -> Dataset {
         source: "synthetic".into(),
         unit: "mm".into(),
         demos: vec![Demo { t, x }],
+        pose: None,
     }
 }
 

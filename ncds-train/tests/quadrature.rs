@@ -28,6 +28,7 @@ fn dataset() -> Dataset {
         source: "synthetic".into(),
         unit: "mm".into(),
         demos,
+        pose: None,
     }
 }
 

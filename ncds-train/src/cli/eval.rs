@@ -2,7 +2,7 @@
 
 use super::demo_args::DemoSet;
 use crate::{deployed, eval};
-use anyhow::Result;
+use anyhow::{bail, Result};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -20,6 +20,18 @@ pub struct EvalArgs {
 pub fn run(a: EvalArgs) -> Result<()> {
     let m = deployed::load(&a.model)?;
     let ds = a.demos.load(m.dim())?;
+    let ds = match (m.header().pose, ds.pose) {
+        (Some(spec), Some(_)) => crate::pose_data::with_spec(ds, spec),
+        (None, None) => ds,
+        (Some(_), None) => bail!(
+            "{} is a pose model: evaluate it on pose demonstrations (`demo,t,x,y,z,qw,qx,qy,qz`)",
+            a.model.display()
+        ),
+        (None, Some(_)) => bail!(
+            "{} is not a pose model, and the demonstrations are poses",
+            a.model.display()
+        ),
+    };
     let r = eval::evaluate(&m, &ds);
     print!("{}", eval_table(&r, &ds.unit, m.header().latent.is_some()));
     if let Some(p) = &a.json {
@@ -79,6 +91,23 @@ fn eval_table(r: &eval::Report, unit: &str, latent: bool) -> String {
         "reaching the target            {:.0} % of those starts (within 1 % of the data's scale)",
         100.0 * r.reach_frac
     );
+    if let Some(p) = &r.pose {
+        let _ = writeln!(
+            s,
+            "pose: position DTWD per point  {:.3}{u} (rollouts on SO(3) from the demo starts)",
+            p.position_dtwd_point_mean
+        );
+        let _ = writeln!(
+            s,
+            "pose: rotation error           {:.2} deg mean, {:.2} max (geodesic, matched samples)",
+            p.rotation_error_deg_mean, p.rotation_error_deg_max
+        );
+        let _ = writeln!(
+            s,
+            "pose: after 3x duration        {:.4}{u} and {:.4} deg from the target at most (demo starts and {} random poses up to {:.0} deg away)",
+            p.final_position_max, p.final_angle_deg_max, crate::pose_data::RANDOM_POSES, p.random_max_angle_deg
+        );
+    }
     let o = &r.ood;
     let _ = writeln!(
         s,

@@ -91,6 +91,20 @@ pub fn report(
             )?;
         }
     }
+    if let Some(p) = h.pose {
+        let target =
+            crate::pose_data::pose_of(&p, &h.shift.iter().map(|&v| v as f64).collect::<Vec<_>>());
+        writeln!(
+            s,
+            "pose            state (x, y, z, lambda u), u = squash^-1(Log(q*^-1 q)); q* = {:?} (w, x, y, z), ball radius {} rad, lambda {}",
+            p.target, p.radius, p.rot_scale
+        )?;
+        writeln!(
+            s,
+            "target pose     x, y, z = [{:.4}, {:.4}, {:.4}], qw, qx, qy, qz = [{:.6}, {:.6}, {:.6}, {:.6}]",
+            target[0], target[1], target[2], target[3], target[4], target[5], target[6]
+        )?;
+    }
     writeln!(
         s,
         "normalization   x_model = (x - {:?}) / {}",

@@ -1,15 +1,18 @@
 //! `ncds-train query`: velocities and Jacobians of the deployed model.
 
-use super::tables::{columns, number, read_states, write_csv};
+use super::tables::{columns, number, read_poses, read_states, write_csv};
 use crate::deployed;
-use anyhow::Result;
+use crate::pose_data::TWIST_COLUMNS;
+use anyhow::{bail, Result};
 use std::path::PathBuf;
 
 /// The arguments of `query`.
 #[derive(clap::Args)]
 pub struct QueryArgs {
     model: PathBuf,
-    /// Points, CSV with header `x1..xD`.
+    /// Points, CSV with header `x1..xD` (a pose model: `x,y,z,qw,qx,qy,qz`,
+    /// answered as twists `vx,vy,vz,wx,wy,wz`: linear velocity and the
+    /// body-frame angular velocity, rad/s).
     points: PathBuf,
     #[arg(long)]
     jacobian: bool,
@@ -27,6 +30,19 @@ pub struct QueryArgs {
 /// `manifold_dist`) for every point.
 pub fn run(a: QueryArgs) -> Result<()> {
     let m = deployed::load(&a.model)?;
+    if m.header().pose.is_some() {
+        if a.jacobian || a.latent {
+            bail!("a pose model's query answers twists (`vx,vy,vz,wx,wy,wz`); --jacobian and --latent are for state models");
+        }
+        let poses = read_poses(&a.points)?;
+        let header: Vec<String> = TWIST_COLUMNS.iter().map(|c| c.to_string()).collect();
+        let mut rows = Vec::with_capacity(poses.len());
+        for x in &poses {
+            let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+            rows.push(m.twist(&xf)?.iter().map(|&v| number(v as f64)).collect());
+        }
+        return write_csv(&a.output, &header, rows.into_iter());
+    }
     let d = m.dim();
     let points = read_states(&a.points, d)?;
     let mut header: Vec<String> = columns("v", d).collect();

@@ -1,8 +1,9 @@
 //! `ncds-train rollout`: trajectories of the deployed f32 model.
 
 use super::demo_args::lasa_for_model;
-use super::tables::{columns, number, read_states, write_csv};
+use super::tables::{columns, number, read_poses, read_states, write_csv};
 use crate::deployed::{self, rollout};
+use crate::pose_data::{rollout_pose, POSE_COLUMNS};
 use anyhow::{bail, Result};
 use std::path::PathBuf;
 
@@ -10,7 +11,8 @@ use std::path::PathBuf;
 #[derive(clap::Args)]
 pub struct RolloutArgs {
     model: PathBuf,
-    /// Start states, CSV with header `x1..xD`.
+    /// Start states, CSV with header `x1..xD` (a pose model:
+    /// `x,y,z,qw,qx,qy,qz`).
     #[arg(long, conflicts_with = "lasa")]
     starts: Option<PathBuf>,
     /// Roll out from each demo start of this LASA shape.
@@ -28,12 +30,16 @@ pub struct RolloutArgs {
     output: PathBuf,
 }
 
-/// Explicit Euler from every start; writes `start,t,x1..xD`.
+/// Explicit Euler from every start; writes `start,t,x1..xD` (a pose
+/// model: `start,t,x,y,z,qw,qx,qy,qz`, the orientation integrated on SO(3)).
 pub fn run(a: RolloutArgs) -> Result<()> {
     if !(a.dt.is_finite() && a.dt > 0.0) {
         bail!("--dt must be a positive number of seconds");
     }
     let m = deployed::load(&a.model)?;
+    if m.header().pose.is_some() {
+        return run_pose(&a, &m);
+    }
     let d = m.dim();
     let (starts, default_steps) = match (&a.starts, &a.lasa) {
         (Some(p), None) => (read_states(p, d)?, 500),
@@ -50,6 +56,26 @@ pub fn run(a: RolloutArgs) -> Result<()> {
     let mut rows = Vec::new();
     for (i, s) in starts.iter().enumerate() {
         for (k, x) in rollout(&m, s, a.dt, steps).iter().enumerate() {
+            let mut r = vec![i.to_string(), number(k as f64 * a.dt)];
+            r.extend(x.iter().map(|&v| number(v)));
+            rows.push(r);
+        }
+    }
+    write_csv(&a.output, &header, rows.into_iter())
+}
+
+/// A pose model's rollouts ([`crate::pose_data::rollout_pose`]).
+fn run_pose(a: &RolloutArgs, m: &deployed::Deployed) -> Result<()> {
+    let Some(path) = &a.starts else {
+        bail!("a pose model rolls out from --starts CSV (`x,y,z,qw,qx,qy,qz`), not --lasa");
+    };
+    let starts = read_poses(path)?;
+    let steps = a.steps.unwrap_or(500);
+    let mut header = vec!["start".to_string(), "t".to_string()];
+    header.extend(POSE_COLUMNS.iter().map(|c| c.to_string()));
+    let mut rows = Vec::new();
+    for (i, s) in starts.iter().enumerate() {
+        for (k, x) in rollout_pose(m, s, a.dt, steps)?.iter().enumerate() {
             let mut r = vec![i.to_string(), number(k as f64 * a.dt)];
             r.extend(x.iter().map(|&v| number(v)));
             rows.push(r);

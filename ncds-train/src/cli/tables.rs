@@ -32,6 +32,22 @@ pub fn read_states(path: &Path, d: usize) -> Result<Vec<Vec<f64>>> {
     Ok(rows)
 }
 
+/// Reads an `x,y,z,qw,qx,qy,qz` CSV (poses; every quaternion checked,
+/// errors naming the line).
+pub fn read_poses(path: &Path) -> Result<Vec<Vec<f64>>> {
+    let bytes =
+        std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: cannot open: {e}", path.display()))?;
+    let (_, rows, pose) = data::parse_csv_columns(&bytes, &path.display().to_string(), None)?;
+    if !pose {
+        bail!(
+            "{}: a pose model reads poses, header `{}`",
+            path.display(),
+            crate::pose_data::POSE_COLUMNS.join(",")
+        );
+    }
+    Ok(rows)
+}
+
 /// A number as the tables print it: the shortest text that reads back to
 /// the same value.
 pub fn number(v: f64) -> String {

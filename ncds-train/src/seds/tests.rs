@@ -124,6 +124,7 @@ fn linear_demos(a: [[f64; 2]; 2]) -> Dataset {
         source: "linear".into(),
         unit: "mm".into(),
         demos,
+        pose: None,
     }
 }
 

@@ -26,6 +26,7 @@ pub fn dataset_header(spec: &ModelSpec, ds: &Dataset) -> Header {
     h.bounds_lo = lo.iter().map(|&v| v as f32).collect();
     h.bounds_hi = hi.iter().map(|&v| v as f32).collect();
     h.unit = heapless::String::try_from(ds.unit.as_str()).unwrap_or_default();
+    h.pose = ds.pose;
     h.meta.source =
         heapless::String::try_from(&ds.source[..ds.source.len().min(64)]).unwrap_or_default();
     h

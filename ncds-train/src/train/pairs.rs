@@ -153,6 +153,7 @@ mod pair_tests {
             source: "q".into(),
             unit: "mm".into(),
             demos: vec![Demo { t: t.clone(), x }],
+            pose: None,
         };
         let (_, v) = training_pairs(&ds, 1.0, &[0.0, 0.0], Loss::Velocity);
         for i in 1..5 {
@@ -181,6 +182,7 @@ mod window_tests {
             source: "w".into(),
             unit: "mm".into(),
             demos: vec![Demo { t, x }],
+            pose: None,
         };
         let (shift, scale) = ([1.0, 1.0], 2.0);
         let w = training_windows(&ds, scale, &shift, 3);

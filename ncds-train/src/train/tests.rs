@@ -25,6 +25,7 @@ fn spirals() -> Dataset {
         source: "spirals".into(),
         unit: "mm".into(),
         demos: vec![demo(0.0), demo(0.7)],
+        pose: None,
     }
 }
 

@@ -1,0 +1,322 @@
+//! Pose models (`demo,t,x,y,z,qw,qx,qy,qz`): training, the twist in f32
+//! against f64 on the same weights, SO(3) rollouts, the CLI's columns and
+//! errors.
+
+mod common;
+use common::*;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use ncds_embedded::blob::{ModelKind, PoseSpec};
+use ncds_embedded::so3;
+use ncds_train::deployed::load_bytes;
+use ncds_train::pose_data::{rollout_pose, TWIST_COLUMNS};
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ncds-train"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ncds-pose-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn run_ok(c: &mut Command) -> String {
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn run_err(c: &mut Command) -> String {
+    let o = c.output().unwrap();
+    assert!(!o.status.success(), "unexpected success");
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The target orientation of [`pose_csv`].
+fn target() -> UnitQuaternion<f64> {
+    so3::exp(&Vector3::new(0.4, -0.3, 0.6))
+}
+
+/// Three demos: a spiral in the plane lifted to R³ ending at (5, 5, 2),
+/// orientations `q* ⊗ Exp(r(t))` with `r` turning and shrinking from up
+/// to 100° to 0; demo 1 stores its quaternions with the other sign.
+fn pose_csv() -> String {
+    let mut s = String::from("demo,t,x,y,z,qw,qx,qy,qz\n");
+    for d in 0..3 {
+        for i in 0..=60 {
+            let t = i as f64 * 0.05;
+            let fade = 1.0 - t / 3.0;
+            let a = 1.2 * t + d as f64;
+            let (x, y) = (5.0 + 40.0 * fade * a.cos(), 5.0 + 40.0 * fade * a.sin());
+            let z = 2.0 + 10.0 * fade * (x / 40.0).tanh();
+            let r = Vector3::new(a.cos(), a.sin(), 0.5 + 0.2 * d as f64) * (1.5 * fade);
+            let mut q = (target() * so3::exp(&r)).into_inner();
+            if d == 1 {
+                q = -q;
+            }
+            s += &format!("d{d},{t},{x},{y},{z},{},{},{},{}\n", q.w, q.i, q.j, q.k);
+        }
+    }
+    s
+}
+
+#[test]
+fn pose_models_train_deterministically_and_answer_twists_and_pose_rollouts() {
+    let csv = tmp("pose.csv");
+    std::fs::write(&csv, pose_csv()).unwrap();
+    let (a, b) = (tmp("a.ncds"), tmp("b.ncds"));
+    for out in [&a, &b] {
+        run_ok(
+            bin()
+                .args(["train", "--csv"])
+                .arg(&csv)
+                .args(["--epochs", "40", "--fit-retries", "0", "--quiet", "-o"])
+                .arg(out),
+        );
+    }
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    let report = run_ok(bin().arg("inspect").arg(&a));
+    assert!(report.contains("dim             6"), "{report}");
+    assert!(
+        report.contains("pose            state (x, y, z, lambda u)"),
+        "{report}"
+    );
+    // The target pose is the demos' common end.
+    let t = target();
+    let line = report
+        .lines()
+        .find(|l| l.starts_with("target pose"))
+        .expect("a target pose line");
+    assert!(line.contains("[5.0000, 5.0000, 2.0000]"), "{line}");
+    assert!(line.contains(&format!("{:.6}", t.w)), "{line} {t}");
+
+    // query answers twists; rollout writes poses.
+    let starts = tmp("starts.csv");
+    let q0 = t * so3::exp(&Vector3::new(0.0, 2.0, 0.5));
+    std::fs::write(
+        &starts,
+        format!(
+            "x,y,z,qw,qx,qy,qz\n45,5,12,{},{},{},{}\n5,5,2,{},{},{},{}\n",
+            q0.w, q0.i, q0.j, q0.k, t.w, t.i, t.j, t.k
+        ),
+    )
+    .unwrap();
+    let q = tmp("q.csv");
+    run_ok(bin().arg("query").arg(&a).arg(&starts).arg("-o").arg(&q));
+    let text = std::fs::read_to_string(&q).unwrap();
+    assert_eq!(text.lines().next().unwrap(), TWIST_COLUMNS.join(","));
+    let at_target: Vec<f64> = text
+        .lines()
+        .nth(2)
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(
+        at_target.iter().all(|v| v.abs() < 1e-3),
+        "twist at the target {at_target:?}"
+    );
+    let r = tmp("r.csv");
+    run_ok(
+        bin()
+            .arg("rollout")
+            .arg(&a)
+            .arg("--starts")
+            .arg(&starts)
+            .args(["--steps", "600", "-o"])
+            .arg(&r),
+    );
+    let text = std::fs::read_to_string(&r).unwrap();
+    assert_eq!(text.lines().next().unwrap(), "start,t,x,y,z,qw,qx,qy,qz");
+    // Both rollouts end on the target pose (12 s, 4 demo durations).
+    for start in ["0", "1"] {
+        let last: Vec<f64> = text
+            .lines()
+            .rfind(|l| l.starts_with(&format!("{start},")))
+            .unwrap()
+            .split(',')
+            .skip(2)
+            .map(|v| v.parse().unwrap())
+            .collect();
+        let dp =
+            ((last[0] - 5.0).powi(2) + (last[1] - 5.0).powi(2) + (last[2] - 2.0).powi(2)).sqrt();
+        let qe = UnitQuaternion::new_normalize(Quaternion::new(last[3], last[4], last[5], last[6]));
+        let angle = so3::geodesic(&qe, &t).to_degrees();
+        assert!(
+            dp < 0.05 && angle < 0.05,
+            "start {start}: {dp} mm, {angle} deg"
+        );
+        assert!((qe.norm() - 1.0).abs() < 1e-9);
+    }
+
+    // eval reports the pose metrics.
+    let json = tmp("eval.json");
+    run_ok(
+        bin()
+            .arg("eval")
+            .arg(&a)
+            .arg("--csv")
+            .arg(&csv)
+            .arg("--json")
+            .arg(&json),
+    );
+    let e: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let p = &e["pose"];
+    for key in [
+        "position_dtwd_point_mean",
+        "rotation_error_deg_mean",
+        "rotation_error_deg_max",
+        "final_position_max",
+        "final_angle_deg_max",
+    ] {
+        assert!(p[key].as_f64().unwrap().is_finite(), "{key}: {p}");
+    }
+    assert!(p["final_angle_deg_max"].as_f64().unwrap() < 0.5, "{p}");
+    assert!(e["v_rate_max"].as_f64().unwrap() <= 0.99 * e["v_rate_bound"].as_f64().unwrap());
+}
+
+#[test]
+fn bad_quaternions_and_mismatched_inputs_are_errors_naming_the_line() {
+    let csv = tmp("bad.csv");
+    let good = pose_csv();
+    let mut lines: Vec<String> = good.lines().map(str::to_string).collect();
+    let case = |lines: &[String], line: usize, q: &str| {
+        let mut l = lines.to_vec();
+        let f: Vec<&str> = l[line - 1].split(',').collect();
+        l[line - 1] = format!("{},{},{},{},{},{q}", f[0], f[1], f[2], f[3], f[4]);
+        l.join("\n") + "\n"
+    };
+    for (q, what) in [
+        ("0,0,0,0", "norm 0"),
+        ("NaN,0,0,1", "not finite"),
+        ("2,0,0,0", "norm 2"),
+    ] {
+        std::fs::write(&csv, case(&lines, 7, q)).unwrap();
+        let e = run_err(
+            bin()
+                .args(["train", "--csv"])
+                .arg(&csv)
+                .arg("-o")
+                .arg(tmp("bad.ncds")),
+        );
+        assert!(e.contains("line 7"), "{what}: {e}");
+        assert!(
+            e.contains("qw,qx,qy,qz") || e.contains("not finite"),
+            "{what}: {e}"
+        );
+    }
+    // Pose columns out of order.
+    lines[0] = "demo,t,x,y,z,qx,qw,qy,qz".into();
+    std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
+    let e = run_err(
+        bin()
+            .args(["train", "--csv"])
+            .arg(&csv)
+            .arg("-o")
+            .arg(tmp("bad.ncds")),
+    );
+    assert!(e.contains("line 1, column 6") && e.contains("`qw`"), "{e}");
+    // A pose model refuses state starts and state options.
+    let good_csv = tmp("good.csv");
+    std::fs::write(&good_csv, good).unwrap();
+    let m = tmp("m.ncds");
+    run_ok(
+        bin()
+            .args(["train", "--csv"])
+            .arg(&good_csv)
+            .args(["--epochs", "2", "--fit-retries", "0", "--quiet", "-o"])
+            .arg(&m),
+    );
+    let states = tmp("states.csv");
+    std::fs::write(&states, "x1,x2,x3,x4,x5,x6\n0,0,0,0,0,0\n").unwrap();
+    let e = run_err(
+        bin()
+            .arg("query")
+            .arg(&m)
+            .arg(&states)
+            .arg("-o")
+            .arg(tmp("o.csv")),
+    );
+    assert!(e.contains("x,y,z,qw,qx,qy,qz"), "{e}");
+    let e = run_err(
+        bin()
+            .arg("query")
+            .arg(&m)
+            .arg(&good_csv)
+            .arg("--jacobian")
+            .arg("-o")
+            .arg(tmp("o.csv")),
+    );
+    assert!(e.contains("twists"), "{e}");
+}
+
+/// A random 6-D pose model (weights rounded to f32).
+fn random_pose_model(kind: ModelKind, seed: u64) -> Vec<u8> {
+    let mut t = random_model(&spec(kind, 6), seed);
+    let q = target();
+    t.net.header.pose = Some(PoseSpec {
+        target: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+        radius: 3.0,
+        rot_scale: 40.0,
+    });
+    t.to_blob()
+}
+
+#[test]
+fn the_f32_twist_matches_the_f64_twist_on_the_same_weights() {
+    for (kind, seed) in [
+        (ModelKind::Metric, 1),
+        (ModelKind::Anchored, 2),
+        (ModelKind::Metric, 3),
+    ] {
+        let m = load_bytes(&random_pose_model(kind, seed), "pose").unwrap();
+        let core = m.model();
+        let mut s32 = vec![0.0f32; core.scratch_len::<f32>()];
+        let mut s64 = vec![0.0f64; core.scratch_len::<f64>()];
+        let (mut worst, mut largest) = (0.0f64, 0.0f64);
+        for p in &points(3, 200, seed) {
+            let r = Vector3::new(p[1], p[2], p[0]) * (2.8 / 173.3);
+            let q = target() * so3::exp(&r);
+            let q64 = [q.w, q.i, q.j, q.k];
+            let q32 = q64.map(|v| v as f32);
+            let p32 = [p[0] as f32, p[1] as f32, p[2] as f32];
+            let p64 = p32.map(|v| v as f64);
+            let (v32, w32) = core.pose_twist(&p32, &q32, &mut s32).unwrap();
+            let (v64, w64) = core
+                .pose_twist(&p64, &q32.map(|v| v as f64), &mut s64)
+                .unwrap();
+            for k in 0..3 {
+                worst = worst
+                    .max((v32[k] as f64 - v64[k]).abs())
+                    .max(40.0 * (w32[k] as f64 - w64[k]).abs());
+                largest = largest.max(v64[k].abs()).max(40.0 * w64[k].abs());
+            }
+        }
+        // ω in rad/s against v in mm/s: compared at λ = 40 mm per unit.
+        assert!(worst <= 1e-4 * largest, "{kind:?}: {worst} of {largest}");
+    }
+}
+
+#[test]
+fn pose_rollouts_integrate_on_so3() {
+    // The rollout's orientation stays a unit quaternion, and a step is
+    // q ⊗ Exp(ω Δt) with the twist at the previous pose.
+    let m = load_bytes(&random_pose_model(ModelKind::Anchored, 4), "pose").unwrap();
+    let q = target() * so3::exp(&Vector3::new(1.0, -0.5, 0.2));
+    let start = [30.0, -10.0, 5.0, q.w, q.i, q.j, q.k];
+    let traj = rollout_pose(&m, &start, 0.01, 50).unwrap();
+    for w in traj.windows(2) {
+        let pose: Vec<f32> = w[0].iter().map(|&v| v as f32).collect();
+        let tw = m.twist(&pose).unwrap();
+        let q0 = UnitQuaternion::new_normalize(Quaternion::new(w[0][3], w[0][4], w[0][5], w[0][6]));
+        let q1 = UnitQuaternion::new_normalize(Quaternion::new(w[1][3], w[1][4], w[1][5], w[1][6]));
+        let step = so3::log(&(q0.inverse() * q1));
+        let want = Vector3::new(tw[3] as f64, tw[4] as f64, tw[5] as f64) * 0.01;
+        assert!((step - want).norm() < 1e-9, "{step} {want}");
+        let n: f64 = w[1][3..].iter().map(|v| v * v).sum();
+        assert!((n - 1.0).abs() < 1e-12);
+    }
+}
