@@ -6,10 +6,6 @@ use ncds_embedded::blob::ModelKind;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_ncds-train"))
-}
-
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("ncds-cli-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
@@ -50,18 +46,6 @@ fn train_tiny(csv: &Path, out: &Path, extra: &[&str]) -> String {
             .args(["--flow-layers", "2", "--flow-hidden", "8"])
             .args(extra),
     )
-}
-
-fn run_ok(c: &mut Command) -> String {
-    let o = c.output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn run_err(c: &mut Command) -> String {
-    let o = c.output().unwrap();
-    assert!(!o.status.success(), "unexpected success");
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 /// `train --csv CSV` with each case's flags fails, and its message
@@ -128,16 +112,7 @@ fn train_is_deterministic_and_tools_agree() {
     let starts = tmp("starts.csv");
     write(&starts, "x1,x2\n30,-10\n-20,25\n");
     let r = tmp("r.csv");
-    run_ok(
-        bin()
-            .arg("rollout")
-            .arg(&a)
-            .arg("--starts")
-            .arg(&starts)
-            .args(["--dt", "0.01", "--steps", "50", "-o"])
-            .arg(&r),
-    );
-    let text = std::fs::read_to_string(&r).unwrap();
+    let text = rollout_csv(&a, &starts, &["--dt", "0.01", "--steps", "50"], &r);
     let rows: Vec<&str> = text.lines().collect();
     assert_eq!(rows[0], "start,t,x1,x2");
     assert_eq!(rows.len(), 1 + 2 * 51);
@@ -392,21 +367,11 @@ fn eval_plot_and_quadrature_take_the_users_own_csv_demonstrations() {
     let blob = tmp("own.ncds");
     train_tiny(&csv, &blob, &[]);
     let json = tmp("own-eval.json");
-    let table = run_ok(
-        bin()
-            .arg("eval")
-            .arg(&blob)
-            .arg("--csv")
-            .arg(&csv)
-            .arg("--json")
-            .arg(&json),
-    );
+    let (table, r) = eval_csv(&blob, &csv, &json);
     assert!(
         table.contains("csv:") && table.contains("discrete Frechet distance"),
         "{table}"
     );
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     for field in [
         "dtwd_point_mean",
         "rmse_mean",
@@ -474,17 +439,7 @@ fn seds_trains_deterministically_deploys_and_keeps_its_rate_bound() {
         "{report}"
     );
     let json = tmp("seds-eval.json");
-    run_ok(
-        bin()
-            .arg("eval")
-            .arg(&a)
-            .arg("--csv")
-            .arg(&csv)
-            .arg("--json")
-            .arg(&json),
-    );
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let (_, r) = eval_csv(&a, &csv, &json);
     let rate = r["v_rate_max"].as_f64().expect("seds reports V̇/V");
     assert!(rate <= -2.0 * 0.02 * (1.0 - 1e-3), "V̇/V {rate}");
     assert!(r["v_max_increase"].as_f64().unwrap() <= 0.0);
@@ -578,17 +533,7 @@ fn suite_takes_the_users_own_csv_demonstrations() {
     );
     // The same data through eval: the suite's DTWD is eval's.
     let json = tmp("suite-csv-eval.json");
-    run_ok(
-        bin()
-            .arg("eval")
-            .arg(out.join("models/spiral-seds-s0.ncds"))
-            .arg("--csv")
-            .arg(&spiral)
-            .arg("--json")
-            .arg(&json),
-    );
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let (_, r) = eval_csv(&out.join("models/spiral-seds-s0.ncds"), &spiral, &json);
     let dtwd: f64 = rows[0].split(',').nth(3).unwrap().parse().unwrap();
     assert_eq!(dtwd, r["dtwd_mean"].as_f64().unwrap());
     // The grid draws the 2-D motion alone.
@@ -810,21 +755,11 @@ fn latent_models_train_deterministically_report_both_terms_and_keep_their_rate()
         "{report}"
     );
     let json = tmp("latent-eval.json");
-    let table = run_ok(
-        bin()
-            .arg("eval")
-            .arg(&a)
-            .arg("--csv")
-            .arg(&csv)
-            .arg("--json")
-            .arg(&json),
-    );
+    let (table, r) = eval_csv(&a, &csv, &json);
     assert!(
         table.contains("(theorem: <= -1.000, -2 min(eps, k))"),
         "{table}"
     );
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(r["v_rate_bound"].as_f64().unwrap(), -1.0);
     let rate = r["v_rate_max"].as_f64().expect("latent models report V̇/V");
     assert!(rate <= -(1.0 - 1e-3), "V̇/V {rate}");
@@ -873,17 +808,7 @@ fn spline_couplings_train_deterministically_deploy_and_keep_the_rate() {
     );
     // The deployed model keeps the default kind's theorem.
     let json = tmp("spline-eval.json");
-    run_ok(
-        bin()
-            .arg("eval")
-            .arg(&a)
-            .arg("--csv")
-            .arg(&csv)
-            .arg("--json")
-            .arg(&json),
-    );
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let (_, r) = eval_csv(&a, &csv, &json);
     let bound = r["v_rate_bound"].as_f64().unwrap();
     let rate = r["v_rate_max"].as_f64().expect("metric models report V̇/V");
     assert!(rate <= bound * (1.0 - 1e-3), "V̇/V {rate} vs {bound}");

@@ -80,3 +80,64 @@ pub fn points(dim: usize, n: usize, seed: u64) -> Vec<Vec<f64>> {
         .map(|_| (0..dim).map(|_| rng.gen_range(-100.0..100.0)).collect())
         .collect()
 }
+
+/// `ncds-train eval MODEL --csv CSV --json JSON`, which must succeed: the
+/// table it prints and the JSON report it writes.
+pub fn eval_csv(
+    model: &std::path::Path,
+    csv: &std::path::Path,
+    json: &std::path::Path,
+) -> (String, serde_json::Value) {
+    let o = bin()
+        .arg("eval")
+        .arg(model)
+        .arg("--csv")
+        .arg(csv)
+        .arg("--json")
+        .arg(json)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    (String::from_utf8_lossy(&o.stdout).into_owned(), report)
+}
+
+/// The `ncds-train` binary under test.
+pub fn bin() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_ncds-train"))
+}
+
+/// Runs `c`, which must succeed: its stdout.
+pub fn run_ok(c: &mut std::process::Command) -> String {
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Runs `c`, which must fail: its stderr.
+pub fn run_err(c: &mut std::process::Command) -> String {
+    let o = c.output().unwrap();
+    assert!(!o.status.success(), "unexpected success");
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// `ncds-train rollout MODEL --starts STARTS FLAGS… -o OUT`, which must
+/// succeed: the CSV it wrote.
+pub fn rollout_csv(
+    model: &std::path::Path,
+    starts: &std::path::Path,
+    flags: &[&str],
+    out: &std::path::Path,
+) -> String {
+    run_ok(
+        bin()
+            .arg("rollout")
+            .arg(model)
+            .arg("--starts")
+            .arg(starts)
+            .args(flags)
+            .arg("-o")
+            .arg(out),
+    );
+    std::fs::read_to_string(out).unwrap()
+}

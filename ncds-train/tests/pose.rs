@@ -10,11 +10,6 @@ use ncds_embedded::so3;
 use ncds_train::deployed::load_bytes;
 use ncds_train::pose_data::{rollout_pose, TWIST_COLUMNS};
 use std::path::PathBuf;
-use std::process::Command;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_ncds-train"))
-}
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("ncds-pose-{}", std::process::id()));
@@ -22,16 +17,15 @@ fn tmp(name: &str) -> PathBuf {
     d.join(name)
 }
 
-fn run_ok(c: &mut Command) -> String {
-    let o = c.output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn run_err(c: &mut Command) -> String {
-    let o = c.output().unwrap();
-    assert!(!o.status.success(), "unexpected success");
-    String::from_utf8_lossy(&o.stderr).into_owned()
+/// `ncds-train train --csv CSV`, which must fail: its stderr.
+fn train_err(csv: &std::path::Path) -> String {
+    run_err(
+        bin()
+            .args(["train", "--csv"])
+            .arg(csv)
+            .arg("-o")
+            .arg(tmp("bad.ncds")),
+    )
 }
 
 /// The target orientation of [`pose_csv`].
@@ -119,16 +113,7 @@ fn pose_models_train_deterministically_and_answer_twists_and_pose_rollouts() {
         "twist at the target {at_target:?}"
     );
     let r = tmp("r.csv");
-    run_ok(
-        bin()
-            .arg("rollout")
-            .arg(&a)
-            .arg("--starts")
-            .arg(&starts)
-            .args(["--steps", "600", "-o"])
-            .arg(&r),
-    );
-    let text = std::fs::read_to_string(&r).unwrap();
+    let text = rollout_csv(&a, &starts, &["--steps", "600"], &r);
     assert_eq!(text.lines().next().unwrap(), "start,t,x,y,z,qw,qx,qy,qz");
     // Both rollouts end on the target pose (12 s, 4 demo durations).
     for start in ["0", "1"] {
@@ -153,17 +138,7 @@ fn pose_models_train_deterministically_and_answer_twists_and_pose_rollouts() {
 
     // eval reports the pose metrics.
     let json = tmp("eval.json");
-    run_ok(
-        bin()
-            .arg("eval")
-            .arg(&a)
-            .arg("--csv")
-            .arg(&csv)
-            .arg("--json")
-            .arg(&json),
-    );
-    let e: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let (_, e) = eval_csv(&a, &csv, &json);
     let p = &e["pose"];
     for key in [
         "position_dtwd_point_mean",
@@ -195,13 +170,7 @@ fn bad_quaternions_and_mismatched_inputs_are_errors_naming_the_line() {
         ("2,0,0,0", "norm 2"),
     ] {
         std::fs::write(&csv, case(&lines, 7, q)).unwrap();
-        let e = run_err(
-            bin()
-                .args(["train", "--csv"])
-                .arg(&csv)
-                .arg("-o")
-                .arg(tmp("bad.ncds")),
-        );
+        let e = train_err(&csv);
         assert!(e.contains("line 7"), "{what}: {e}");
         assert!(
             e.contains("qw,qx,qy,qz") || e.contains("not finite"),
@@ -211,13 +180,7 @@ fn bad_quaternions_and_mismatched_inputs_are_errors_naming_the_line() {
     // Pose columns out of order.
     lines[0] = "demo,t,x,y,z,qx,qw,qy,qz".into();
     std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
-    let e = run_err(
-        bin()
-            .args(["train", "--csv"])
-            .arg(&csv)
-            .arg("-o")
-            .arg(tmp("bad.ncds")),
-    );
+    let e = train_err(&csv);
     assert!(e.contains("line 1, column 6") && e.contains("`qw`"), "{e}");
     // A pose model refuses state starts and state options.
     let good_csv = tmp("good.csv");
