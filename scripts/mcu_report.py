@@ -2,8 +2,9 @@
 """Footprint and cost of the Cortex-M4F image for 2-D models (H = 32, 64,
 100; Q = 4, 8) on Sshape, the default kind at its 2-D defaults and at the
 structure it takes above 2-D, the SEDS
-baseline, a direct LASA-8D model, and the latent option (d = 2) against
-the direct default kind on Panda joint-space V demos
+baseline, a direct LASA-8D model, the latent option (d = 2) against
+the direct default kind on Panda joint-space V demos, and a pose model
+(scripts/make_pose_demos.py) at its defaults and the preset's structure
 (scripts/make_panda_demos.py, seed 0), measured with
 scripts/mcu-image (QEMU mps2-an386, -icount), with each model's DTWD from
 `ncds-train eval`. Trains what is missing into out/mcu/. Prints Markdown.
@@ -49,6 +50,10 @@ CONFIGS = (
     + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16"], "-latent2-m4f-1khz")]
     + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16", "--coupling", "spline", "--spline-bins", "4"],
         "-latent2-m4f-1khz-spline4")]
+    # A pose model (R³ × SO(3), scripts/make_pose_demos.py, seed 0) at the
+    # 6-D defaults and with the preset's structure.
+    + [("csv:pose", 64, 8, [], "-default")]
+    + [("csv:pose", 32, 4, ["--flow-hidden", "16"], "-m4f-1khz")]
 )
 
 
@@ -59,7 +64,9 @@ def source(shape):
         return ["--lasa", shape]
     csv = OUT / f"{shape[4:]}.csv"
     if not csv.exists():
-        subprocess.run(["python3", REPO / "scripts/make_panda_demos.py", "--shape", "V", "--seed", "0", "-o", csv],
+        maker = (["scripts/make_pose_demos.py"] if shape == "csv:pose"
+                 else ["scripts/make_panda_demos.py", "--shape", "V"])
+        subprocess.run(["python3", REPO / maker[0], *maker[1:], "--seed", "0", "-o", csv],
                        check=True, stdout=subprocess.DEVNULL)
     return ["--csv", csv]
 
@@ -79,6 +86,18 @@ def ensure(shape, h, q, extra, suffix):
     return name, json.loads(ev.read_text()), json.loads(fp.read_text())
 
 
+def dtwd(name, ev):
+    """The row's DTWD: rad for joint data, mm for LASA, and for a pose
+    model its position DTWD (mm) and rotation error (degrees, matched
+    samples)."""
+    if ev.get("pose"):
+        p = ev["pose"]
+        return f"{p['position_dtwd_point_mean']:.2f} mm, {p['rotation_error_deg_mean']:.1f}°"
+    if "panda" in name:
+        return f"{ev['dtwd_point_mean']:.3f} rad"
+    return f"{ev['dtwd_point_mean']:.2f} mm"
+
+
 def main():
     OUT.mkdir(parents=True, exist_ok=True)
     subprocess.run(["cargo", "build", "--release", "-q", "-p", "ncds-train"], check=True, cwd=REPO)
@@ -92,7 +111,7 @@ def main():
         print(
             f"| {name} | {fp['dim']} | {'K = 8' if h is None else h} | {'–' if q is None else q} | {s['.text']} | {s['.rodata']} | {s['.data']} | {s['.bss']} | "
             f"{fp['blob_bytes']} | {fp['stack_high_water_bytes']} ({fp['f_stack_bytes']}) | {fp['f_instructions']:,} | "
-            f"{fp['step_instructions']:,} | {us:.0f} µs | {fits} | {ev['dtwd_point_mean']:.{3 if 'panda' in name else 2}f} {'rad' if 'panda' in name else 'mm'} |"
+            f"{fp['step_instructions']:,} | {us:.0f} µs | {fits} | {dtwd(name, ev)} |"
         )
 
 

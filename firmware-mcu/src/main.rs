@@ -141,10 +141,15 @@ fn main() -> ! {
     let code = match image {
         Ok(policy) => {
             println!(
-                "firmware: flash image at {MODEL_ADDR:#010x}: valid, model id {:#010x}, kind {}, dim {}, scratch {} of {SCRATCH_LEN} f32 for {} lanes",
+                "firmware: flash image at {MODEL_ADDR:#010x}: valid, model id {:#010x}, kind {}, dim {}{}, scratch {} of {SCRATCH_LEN} f32 for {} lanes",
                 policy.model_id(),
                 policy.model().header().kind.name(),
-                policy.dim(),
+                policy.model().dim(),
+                if policy.model().header().pose.is_some() {
+                    " (pose: x, y, z, qw, qx, qy, qz in, twist out)"
+                } else {
+                    ""
+                },
                 policy.scratch_used(),
                 policy.lanes(),
             );

@@ -5,6 +5,7 @@ use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m::peripheral::SYST;
 use firmware_sim::clock::ManualClock;
 use firmware_sim::controller::RxFrame;
+use firmware_sim::policy::POSE_STATE_LEN;
 use firmware_sim::{Config, Controller, Policy};
 use ncds_embedded::can::vector::MAX_FRAME_LEN;
 use ncds_embedded::can::{Layout, Message};
@@ -150,7 +151,7 @@ pub fn control_step<P: Policy>(
     stack: &Stack,
 ) {
     const N: usize = 32;
-    let d = policy.dim();
+    let (d, d_out) = (policy.dim(), policy.out_dim());
     let (lo, hi) = policy.bounds();
     let mut seed = 12345u32;
     let mut states = [[0.0f32; MAX_DIM]; N];
@@ -159,18 +160,23 @@ pub fn control_step<P: Policy>(
             let u = 0.25 + 0.5 * lcg(&mut seed);
             s[k] = lo[k] + u * (hi[k] - lo[k]);
         }
+        // A pose model (7 components in, 6 out): its quaternion made unit.
+        if d == POSE_STATE_LEN && d_out == d - 1 {
+            let n = ncds_embedded::Real::sqrt(s[3..7].iter().map(|c| c * c).sum::<f32>()).max(1e-3);
+            s[3..7].iter_mut().for_each(|c| *c /= n);
+        }
     }
     let mut f_ticks = [0u32; N];
     let mut v = [0.0f32; MAX_DIM];
     for (i, x) in states.iter().enumerate() {
         let t0 = ticks.now();
-        policy.velocity(&x[..d], &mut v[..d]);
+        policy.velocity(&x[..d], &mut v[..d_out]);
         f_ticks[i] = ticks.since(t0);
         core::hint::black_box(&v);
     }
     report("f(x)", &mut f_ticks, ipt);
     let (_, f_stack) = stack_used_by(stack, || {
-        policy.velocity(&states[0][..d], &mut v[..d]);
+        policy.velocity(&states[0][..d], &mut v[..d_out]);
         core::hint::black_box(&v);
     });
     println!("firmware: f(x) stack: {f_stack} bytes");

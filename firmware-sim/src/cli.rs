@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use crate::sim::{self, BusSettings};
+use firmware_sim::policy::POSE_STATE_LEN;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -137,21 +138,34 @@ fn dbc(a: &DbcArgs) -> Result<i32> {
         .header;
     let dim = header.dim as usize;
     let bus = if a.fd { Bus::Fd } else { Bus::Classic };
-    let Some(layout) = Layout::new(dim, bus) else {
+    let pose = header.pose.is_some();
+    // A pose model's STATE is the pose (position bounds from the blob,
+    // [-1, 1] per quaternion component); its VELOCITY the 6-D twist.
+    let state_dim = if pose { POSE_STATE_LEN } else { dim };
+    let (Some(layout), Some(velocity_layout)) =
+        (Layout::new(state_dim, bus), Layout::new(dim, bus))
+    else {
         bail!(
             "{}: dimension {dim} is outside the protocol's 1..=64",
             a.image.display()
         );
     };
+    let (mut lo, mut hi) = (header.bounds_lo.to_vec(), header.bounds_hi.to_vec());
+    if pose {
+        lo = lo[..3].iter().copied().chain([-1.0; 4]).collect();
+        hi = hi[..3].iter().copied().chain([1.0; 4]).collect();
+    }
     let mut text = String::new();
     write_dbc(
         &mut text,
         &DbcSpec {
             base: a.base_id,
             layout,
+            velocity_layout,
+            pose,
             unit: &header.unit,
-            lo: &header.bounds_lo,
-            hi: &header.bounds_hi,
+            lo: &lo,
+            hi: &hi,
             model_id: header.payload_crc,
         },
     )?;

@@ -208,7 +208,10 @@ const OUTBOX: usize = MAX_VECTOR_DIM + 2 * STATUS_PAGES as usize;
 /// and the outgoing queue.
 pub struct Controller<P> {
     cfg: Config,
-    policy: Option<(P, Layout)>,
+    /// The policy with the layouts of its state and of its answer (the
+    /// same but for pose models: 7 pose components in, a 6-component twist
+    /// out).
+    policy: Option<(P, Layout, Layout)>,
     report: StatusReport,
     assembler: Assembler,
     seqs: SeqTracker,
@@ -241,14 +244,17 @@ impl<P: Policy> Controller<P> {
     pub fn new(cfg: Config, image: Result<P, u8>, previous: Option<&StatusReport>) -> Self {
         let mut report = previous.copied().unwrap_or(StatusReport::booting());
         let policy = match image {
-            Ok(p) => match Layout::new(p.dim(), cfg.bus) {
-                Some(layout) => {
+            Ok(p) => match (
+                Layout::new(p.dim(), cfg.bus),
+                Layout::new(p.out_dim(), cfg.bus),
+            ) {
+                (Some(layout), Some(out)) => {
                     report.state = ControllerState::Running;
                     report.detail = FaultCode::NONE;
                     report.model_id = p.model_id();
-                    Some((p, layout))
+                    Some((p, layout, out))
                 }
-                None => {
+                _ => {
                     report.state = ControllerState::Fault;
                     report.detail = FaultCode::IMAGE_UNSUPPORTED_DIM;
                     report.model_id = 0;
@@ -296,11 +302,11 @@ impl<P: Policy> Controller<P> {
     }
     /// The policy, if the image was valid.
     pub fn policy(&self) -> Option<&P> {
-        self.policy.as_ref().map(|(p, _)| p)
+        self.policy.as_ref().map(|(p, _, _)| p)
     }
     /// Ends the controller and gives its policy back (if the image was valid).
     pub fn into_policy(self) -> Option<P> {
-        self.policy.map(|(p, _)| p)
+        self.policy.map(|(p, _, _)| p)
     }
     /// The next frame to send.
     pub fn pop_out(&mut self) -> Option<OutFrame> {
@@ -346,7 +352,7 @@ impl<P: Policy> Controller<P> {
     }
 
     fn queue_velocity(&mut self, seq: u8, v: &[f32]) {
-        let Some((_, layout)) = self.policy.as_ref() else {
+        let Some((_, _, layout)) = self.policy.as_ref() else {
             return;
         };
         let layout = *layout;
@@ -410,7 +416,7 @@ impl<P: Policy> Controller<P> {
     }
 
     fn on_state_frame<K: Clock>(&mut self, clock: &mut K, data: &[u8]) {
-        let Some((_, layout)) = self.policy.as_ref() else {
+        let Some((_, layout, _)) = self.policy.as_ref() else {
             return; // no model: states are not ours to judge
         };
         let layout = *layout;
@@ -437,7 +443,7 @@ impl<P: Policy> Controller<P> {
     /// [`ANSWERS_PER_PERIOD`] are already waiting, the oldest of them is
     /// dropped and counted (the newest states win).
     fn on_state(&mut self, seq: u8, layout: &Layout) {
-        let Some((policy, _)) = self.policy.as_ref() else {
+        let Some((policy, _, _)) = self.policy.as_ref() else {
             return;
         };
         let x = self.assembler.values(layout);
@@ -460,14 +466,14 @@ impl<P: Policy> Controller<P> {
             return false;
         };
         let seq = self.to_answer.seq[slot];
-        let Some((policy, layout)) = self.policy.as_mut() else {
+        let Some((policy, layout, out)) = self.policy.as_mut() else {
             return false;
         };
-        let dim = layout.dim();
+        let (dim, out_dim) = (layout.dim(), out.dim());
         let mut v = [0.0f32; MAX_VECTOR_DIM];
         let start = clock.now_ns();
         if !self.commanded_hold {
-            policy.velocity(&self.to_answer.x[slot][..dim], &mut v[..dim]);
+            policy.velocity(&self.to_answer.x[slot][..dim], &mut v[..out_dim]);
             let ns = clock.now_ns().saturating_sub(start);
             self.stats.record(ns);
             let us = (ns / 1000).min(u16::MAX as u64) as u16;
@@ -482,7 +488,7 @@ impl<P: Policy> Controller<P> {
                 self.set_state(ControllerState::Running, FaultCode::NONE);
             }
         }
-        self.queue_velocity(seq, &v[..dim]);
+        self.queue_velocity(seq, &v[..out_dim]);
         true
     }
 
@@ -511,7 +517,7 @@ impl<P: Policy> Controller<P> {
             self.stale = true;
             bump(&mut self.report.counters.stale_input, 1);
             let zero = [0.0f32; MAX_VECTOR_DIM];
-            let dim = self.policy.as_ref().map_or(0, |(p, _)| p.dim());
+            let dim = self.policy.as_ref().map_or(0, |(p, _, _)| p.out_dim());
             self.queue_velocity(self.last_seq, &zero[..dim]);
             self.set_state(ControllerState::Holding, FaultCode::HOLD_STALE);
         }

@@ -1,8 +1,12 @@
 //! The model behind the loop: anything that maps a state slice to a
 //! velocity slice, checks a state against its bounds and names itself.
 
+use ncds_embedded::pose::{self, PoseMap, POSE_DIM};
 use ncds_embedded::scratch::align_start;
 use ncds_embedded::{BlobError, Model};
+
+/// Components of a pose state over CAN: `x, y, z, qw, qx, qy, qz`.
+pub const POSE_STATE_LEN: usize = 7;
 
 /// What the bounds check says of a state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -17,15 +21,21 @@ pub enum Check {
 
 /// A velocity policy over runtime-sized slices.
 pub trait Policy {
-    /// State dimension.
+    /// State dimension: components of a state over CAN.
     fn dim(&self) -> usize;
+    /// Components of an answer (`dim` but for pose models, which read a
+    /// 7-component pose and answer a 6-component twist).
+    fn out_dim(&self) -> usize {
+        self.dim()
+    }
     /// Checks a state of `dim` components.
     fn check(&self, x: &[f32]) -> Check;
-    /// Writes `f(x)` into `v` (both `dim` long; otherwise `v` is left as it is).
+    /// Writes `f(x)` into `v` (`x` of `dim`, `v` of `out_dim` components;
+    /// otherwise `v` is left as it is).
     fn velocity(&mut self, x: &[f32], v: &mut [f32]);
     /// The model id (blob payload CRC-32).
     fn model_id(&self) -> u32;
-    /// Lower and upper state bounds.
+    /// Lower and upper state bounds (`dim` each).
     fn bounds(&self) -> (&[f32], &[f32]);
     /// Unit of the state (e.g. `mm`).
     fn unit(&self) -> &str;
@@ -40,6 +50,9 @@ pub struct ModelPolicy<'m, S> {
     scratch: S,
     /// Node batch width the scratch allows (8, 4 or 1).
     lanes: usize,
+    /// A pose model's map and the bounds of its pose states (the
+    /// position's from the blob, `[−1, 1]` for each quaternion component).
+    pose: Option<(PoseMap<f32>, [f32; POSE_STATE_LEN], [f32; POSE_STATE_LEN])>,
 }
 
 impl<'m, S: AsMut<[f32]>> ModelPolicy<'m, S> {
@@ -56,10 +69,19 @@ impl<'m, S: AsMut<[f32]>> ModelPolicy<'m, S> {
         let available = align_start(scratch.as_mut()).len();
         model.check_capacity(available)?;
         let lanes = model.lanes_for::<f32>(available).unwrap_or(1);
+        let pose = model.header().pose.map(|p| {
+            let (lo, hi) = model.bounds();
+            let mut plo = [-1.0f32; POSE_STATE_LEN];
+            let mut phi = [1.0f32; POSE_STATE_LEN];
+            plo[..3].copy_from_slice(&lo[..3]);
+            phi[..3].copy_from_slice(&hi[..3]);
+            (PoseMap::new(&p), plo, phi)
+        });
         Ok(Self {
             model,
             scratch,
             lanes,
+            pose,
         })
     }
 
@@ -89,8 +111,26 @@ impl<'m> ModelPolicy<'m, Vec<f32>> {
     }
 }
 
+impl<S: AsMut<[f32]>> ModelPolicy<'_, S> {
+    /// A pose model's state of the pose `x` (`x, y, z, qw, qx, qy, qz`),
+    /// or why there is none: a quaternion that is not a rotation is out of
+    /// bounds.
+    fn pose_state(&self, x: &[f32]) -> Option<[f32; POSE_DIM]> {
+        let (map, _, _) = self.pose.as_ref()?;
+        let q = pose::unit_quaternion(&[x[3], x[4], x[5], x[6]]).ok()?;
+        Some(map.state(&[x[0], x[1], x[2]], &q))
+    }
+}
+
 impl<S: AsMut<[f32]>> Policy for ModelPolicy<'_, S> {
     fn dim(&self) -> usize {
+        match self.pose {
+            Some(_) => POSE_STATE_LEN,
+            None => self.model.dim(),
+        }
+    }
+
+    fn out_dim(&self) -> usize {
         self.model.dim()
     }
 
@@ -99,6 +139,11 @@ impl<S: AsMut<[f32]>> Policy for ModelPolicy<'_, S> {
             Check::OutOfBounds
         } else if x.iter().any(|c| !c.is_finite()) {
             Check::NonFinite
+        } else if self.pose.is_some() {
+            match self.pose_state(x) {
+                Some(state) if self.model.accepts(&state) => Check::Accepted,
+                _ => Check::OutOfBounds,
+            }
         } else if self.model.accepts(x) {
             Check::Accepted
         } else {
@@ -108,6 +153,20 @@ impl<S: AsMut<[f32]>> Policy for ModelPolicy<'_, S> {
 
     fn velocity(&mut self, x: &[f32], v: &mut [f32]) {
         // Sizes were checked at load and by `check`: an error leaves `v`.
+        if self.pose.is_some() {
+            if x.len() != POSE_STATE_LEN || v.len() != POSE_DIM {
+                return;
+            }
+            let scratch = align_start(self.scratch.as_mut());
+            if let Ok((lin, ang)) =
+                self.model
+                    .pose_twist(&[x[0], x[1], x[2]], &[x[3], x[4], x[5], x[6]], scratch)
+            {
+                v[..3].copy_from_slice(&lin);
+                v[3..].copy_from_slice(&ang);
+            }
+            return;
+        }
         let _ = self
             .model
             .velocity(x, v, align_start(self.scratch.as_mut()));
@@ -118,7 +177,10 @@ impl<S: AsMut<[f32]>> Policy for ModelPolicy<'_, S> {
     }
 
     fn bounds(&self) -> (&[f32], &[f32]) {
-        self.model.bounds()
+        match &self.pose {
+            Some((_, lo, hi)) => (lo, hi),
+            None => self.model.bounds(),
+        }
     }
 
     fn unit(&self) -> &str {

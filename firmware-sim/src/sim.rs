@@ -135,10 +135,15 @@ fn boot<B: Booted>(image: &Path, next: &mut B) -> B::Out {
     match loaded {
         Ok(policy) => {
             eprintln!(
-                "firmware-sim: flash image {shown}: valid, model id {:#010x}, kind {}, dim {}",
+                "firmware-sim: flash image {shown}: valid, model id {:#010x}, kind {}, dim {}{}",
                 policy.model_id(),
                 policy.model().header().kind.name(),
-                policy.dim()
+                policy.model().dim(),
+                if policy.model().header().pose.is_some() {
+                    " (pose: x, y, z, qw, qx, qy, qz in, twist out)"
+                } else {
+                    ""
+                }
             );
             next.start(Ok(policy))
         }

@@ -19,7 +19,7 @@
 //! ball.
 
 use crate::blob::PoseSpec;
-use crate::so3::{self, BallSquash};
+use crate::so3::{self, BallSquash, Libm};
 use crate::{EvalError, Model, Real};
 use core::fmt;
 use nalgebra::{Quaternion, RealField, UnitQuaternion, Vector3};
@@ -76,7 +76,7 @@ fn c<T: RealField + Copy>(x: f64) -> T {
 
 /// `(w, x, y, z)` as a unit quaternion: normalized when its norm is within
 /// [`QUATERNION_NORM_TOLERANCE`] of 1, an error otherwise.
-pub fn unit_quaternion<T: RealField + Copy + Real>(
+pub fn unit_quaternion<T: RealField + Copy + Real + Libm>(
     q: &[T; 4],
 ) -> Result<UnitQuaternion<T>, PoseError> {
     let raw = Quaternion::new(q[0], q[1], q[2], q[3]);
@@ -104,7 +104,7 @@ pub struct PoseMap<T: RealField + Copy> {
     pub rot_scale: T,
 }
 
-impl<T: RealField + Copy + Real> PoseMap<T> {
+impl<T: RealField + Copy + Real + Libm> PoseMap<T> {
     /// The map a blob's pose option describes.
     pub fn new(spec: &PoseSpec) -> Self {
         let [w, x, y, z] = spec.target.map(|v| c::<T>(v as f64));
@@ -156,7 +156,7 @@ impl Model<'_> {
     /// (`q` as `(w, x, y, z)`; see [`crate::pose`] for the frames): `v` in
     /// the position's units per second, `ω` in rad/s in the body frame.
     /// `scratch` as for [`Model::velocity`].
-    pub fn pose_twist<T: RealField + Copy + Real>(
+    pub fn pose_twist<T: RealField + Copy + Real + Libm>(
         &self,
         p: &[T; 3],
         q: &[T; 4],

@@ -28,8 +28,63 @@ fn c<T: RealField + Copy>(x: f64) -> T {
     nalgebra::convert(x)
 }
 
+/// The transcendental functions this module uses, from `libm` on every
+/// target: nalgebra's own methods call the platform's (glibc) on the host
+/// and `libm` on the MCU, whose last bits differ, and the host tools must
+/// answer what the MCU answers bit for bit. Arithmetic and `sqrt` are
+/// IEEE-exact everywhere, so nalgebra's norms and products need no
+/// replacing.
+pub trait Libm: Copy {
+    /// `sin`.
+    fn lsin(self) -> Self;
+    /// `cos`.
+    fn lcos(self) -> Self;
+    /// `atan2(self, x)`.
+    fn latan2(self, x: Self) -> Self;
+    /// `tanh`.
+    fn ltanh(self) -> Self;
+    /// `atanh`.
+    fn latanh(self) -> Self;
+}
+
+impl Libm for f32 {
+    fn lsin(self) -> Self {
+        libm::sinf(self)
+    }
+    fn lcos(self) -> Self {
+        libm::cosf(self)
+    }
+    fn latan2(self, x: Self) -> Self {
+        libm::atan2f(self, x)
+    }
+    fn ltanh(self) -> Self {
+        libm::tanhf(self)
+    }
+    fn latanh(self) -> Self {
+        libm::atanhf(self)
+    }
+}
+
+impl Libm for f64 {
+    fn lsin(self) -> Self {
+        libm::sin(self)
+    }
+    fn lcos(self) -> Self {
+        libm::cos(self)
+    }
+    fn latan2(self, x: Self) -> Self {
+        libm::atan2(self, x)
+    }
+    fn ltanh(self) -> Self {
+        libm::tanh(self)
+    }
+    fn latanh(self) -> Self {
+        libm::atanh(self)
+    }
+}
+
 /// The skew matrix `[r]×` with `[r]× v = r × v`.
-pub fn hat<T: RealField + Copy>(r: &Vector3<T>) -> Matrix3<T> {
+pub fn hat<T: RealField + Copy + Libm>(r: &Vector3<T>) -> Matrix3<T> {
     Matrix3::new(
         T::zero(),
         -r.z,
@@ -45,7 +100,7 @@ pub fn hat<T: RealField + Copy>(r: &Vector3<T>) -> Matrix3<T> {
 
 /// `q` or `−q`, whichever has `w ≥ 0`: the representative whose angle is
 /// in `[0, π]`, which [`log`] needs.
-pub fn canonical<T: RealField + Copy>(q: &UnitQuaternion<T>) -> UnitQuaternion<T> {
+pub fn canonical<T: RealField + Copy + Libm>(q: &UnitQuaternion<T>) -> UnitQuaternion<T> {
     if q.w < T::zero() {
         UnitQuaternion::new_unchecked(-q.into_inner())
     } else {
@@ -54,25 +109,25 @@ pub fn canonical<T: RealField + Copy>(q: &UnitQuaternion<T>) -> UnitQuaternion<T
 }
 
 /// `sin(x)/x`, exact at 0.
-fn sinc<T: RealField + Copy>(x: T) -> T {
+fn sinc<T: RealField + Copy + Libm>(x: T) -> T {
     if x.abs() < c(1e-4) {
         // 1 − x²/6: the next term, x⁴/120, is below f64 rounding here.
         T::one() - x * x / c(6.0)
     } else {
-        x.sin() / x
+        x.lsin() / x
     }
 }
 
 /// `Exp(r)` as a unit quaternion: `(cos(θ/2), sin(θ/2) r/θ)`, `θ = ‖r‖`.
-pub fn exp<T: RealField + Copy>(r: &Vector3<T>) -> UnitQuaternion<T> {
+pub fn exp<T: RealField + Copy + Libm>(r: &Vector3<T>) -> UnitQuaternion<T> {
     let half = r.norm() / c(2.0);
     let k = sinc(half) / c(2.0);
-    UnitQuaternion::new_unchecked(Quaternion::new(half.cos(), k * r.x, k * r.y, k * r.z))
+    UnitQuaternion::new_unchecked(Quaternion::new(half.lcos(), k * r.x, k * r.y, k * r.z))
 }
 
 /// `Log(q)`: the rotation vector of angle in `[0, π]` (of `q`'s canonical
 /// sign), `θ = 2 atan2(‖v‖, w)`.
-pub fn log<T: RealField + Copy>(q: &UnitQuaternion<T>) -> Vector3<T> {
+pub fn log<T: RealField + Copy + Libm>(q: &UnitQuaternion<T>) -> Vector3<T> {
     let q = canonical(q);
     let v = q.imag();
     let s = v.norm();
@@ -82,30 +137,30 @@ pub fn log<T: RealField + Copy>(q: &UnitQuaternion<T>) -> Vector3<T> {
         let t = s / w;
         c::<T>(2.0) / w * (T::one() - t * t / c(3.0))
     } else {
-        c::<T>(2.0) * s.atan2(w) / s
+        c::<T>(2.0) * s.latan2(w) / s
     };
     v * factor
 }
 
 /// `Exp(r)` as a rotation matrix.
-pub fn exp_matrix<T: RealField + Copy>(r: &Vector3<T>) -> Rotation3<T> {
+pub fn exp_matrix<T: RealField + Copy + Libm>(r: &Vector3<T>) -> Rotation3<T> {
     exp(r).to_rotation_matrix()
 }
 
 /// `Log(R)`: through the quaternion of `R` (nalgebra's branch on the
 /// largest diagonal term, accurate near `π` too).
-pub fn log_matrix<T: RealField + Copy>(rot: &Rotation3<T>) -> Vector3<T> {
+pub fn log_matrix<T: RealField + Copy + Libm>(rot: &Rotation3<T>) -> Vector3<T> {
     log(&UnitQuaternion::from_rotation_matrix(rot))
 }
 
 /// The angle between two rotations, `‖Log(a⁻¹ b)‖` (rad, in `[0, π]`).
-pub fn geodesic<T: RealField + Copy>(a: &UnitQuaternion<T>, b: &UnitQuaternion<T>) -> T {
+pub fn geodesic<T: RealField + Copy + Libm>(a: &UnitQuaternion<T>, b: &UnitQuaternion<T>) -> T {
     log(&(a.inverse() * b)).norm()
 }
 
 /// The right Jacobian of `Exp`: `Exp(r + δ) ≈ Exp(r) ⊗ Exp(J_r(r) δ)`,
 /// `J_r = I − (1 − cos θ)/θ² [r]× + (θ − sin θ)/θ³ [r]×²`.
-pub fn right_jacobian<T: RealField + Copy>(r: &Vector3<T>) -> Matrix3<T> {
+pub fn right_jacobian<T: RealField + Copy + Libm>(r: &Vector3<T>) -> Matrix3<T> {
     let th = r.norm();
     let half = sinc(th / c(2.0));
     // (1 − cos θ)/θ² = ½ sinc²(θ/2): no cancellation at any θ.
@@ -115,7 +170,7 @@ pub fn right_jacobian<T: RealField + Copy>(r: &Vector3<T>) -> Matrix3<T> {
         c::<T>(1.0 / 6.0) - t2 / c(120.0) + t2 * t2 / c(5040.0) - t2 * t2 * t2 / c(362880.0)
             + t2 * t2 * t2 * t2 / c(39916800.0)
     } else {
-        (th - th.sin()) / (th * th * th)
+        (th - th.lsin()) / (th * th * th)
     };
     let k = hat(r);
     Matrix3::identity() - k * a + k * k * b
@@ -123,7 +178,7 @@ pub fn right_jacobian<T: RealField + Copy>(r: &Vector3<T>) -> Matrix3<T> {
 
 /// The inverse of [`right_jacobian`], `I + ½ [r]× + (1/θ² − cot(θ/2)/(2θ)) [r]×²`
 /// (finite on the whole closed `π`-ball).
-pub fn right_jacobian_inv<T: RealField + Copy>(r: &Vector3<T>) -> Matrix3<T> {
+pub fn right_jacobian_inv<T: RealField + Copy + Libm>(r: &Vector3<T>) -> Matrix3<T> {
     let th = r.norm();
     let g = if th < c(SERIES_BELOW) {
         let t2 = th * th;
@@ -134,7 +189,7 @@ pub fn right_jacobian_inv<T: RealField + Copy>(r: &Vector3<T>) -> Matrix3<T> {
             + t2 * t2 * t2 * t2 / c(47900160.0)
     } else {
         let half = th / c(2.0);
-        T::one() / (th * th) - half.cos() / (half.sin() * c(2.0) * th)
+        T::one() / (th * th) - half.lcos() / (half.lsin() * c(2.0) * th)
     };
     let k = hat(r);
     Matrix3::<T>::identity() + k * c::<T>(0.5) + k * k * g
@@ -155,16 +210,16 @@ pub struct BallSquash<T> {
 }
 
 /// `tanh(t)/t`, exact at 0.
-fn tanh_over<T: RealField + Copy>(t: T) -> T {
+fn tanh_over<T: RealField + Copy + Libm>(t: T) -> T {
     if t < c(1e-3) {
         let t2 = t * t;
         T::one() - t2 / c(3.0) + t2 * t2 * c(2.0 / 15.0)
     } else {
-        t.tanh() / t
+        t.ltanh() / t
     }
 }
 
-impl<T: RealField + Copy> BallSquash<T> {
+impl<T: RealField + Copy + Libm> BallSquash<T> {
     /// `σ(u)`.
     pub fn squash(&self, u: &Vector3<T>) -> Vector3<T> {
         u * (self.radius * tanh_over(u.norm()))
@@ -186,7 +241,7 @@ impl<T: RealField + Copy> BallSquash<T> {
             let s2 = s * s;
             T::one() + s2 / c(3.0) + s2 * s2 / c(5.0)
         } else {
-            s.atanh() / s
+            s.latanh() / s
         };
         r * (g / self.radius)
     }
@@ -202,7 +257,7 @@ impl<T: RealField + Copy> BallSquash<T> {
                 + t2 * t2 * t2 * c(496.0 / 2835.0)
                 - t2 * t2 * t2 * t2 * c(13820.0 / 155925.0)
         } else {
-            let th = t.tanh();
+            let th = t.ltanh();
             (t * (T::one() - th * th) - th) / (t * t * t)
         };
         (Matrix3::identity() * f + u * u.transpose() * fp_over_t) * self.radius

@@ -38,13 +38,13 @@ fn angles() -> Vec<f64> {
     a
 }
 
-fn cast<T: RealField + Copy>(v: &Vector3<f64>) -> Vector3<T> {
+fn cast<T: RealField + Copy + ncds_embedded::so3::Libm>(v: &Vector3<f64>) -> Vector3<T> {
     v.map(nalgebra::convert)
 }
 
 /// The worst `‖Log(Exp(r)) − r‖ / max(θ, 1e-30)` (relative) and the worst
 /// entry of `Exp(Log(R)) − R`, over the angles and axes, in `T`; panics on NaN.
-fn round_trip_errors<T: RealField + Copy>() -> (f64, f64, f64) {
+fn round_trip_errors<T: RealField + Copy + ncds_embedded::so3::Libm>() -> (f64, f64, f64) {
     let (mut rel, mut abs, mut mat) = (0.0f64, 0.0f64, 0.0f64);
     for th in angles() {
         for axis in axes(24) {

@@ -71,6 +71,12 @@ def model_latent44() -> Path:
 
 
 @pytest.fixture(scope="session")
+def model_pose() -> Path:
+    """A pose model (R³ × SO(3)) on the synthetic pose set."""
+    return env_file("NCDS_HIL_MODEL_POSE")
+
+
+@pytest.fixture(scope="session")
 def shape() -> str:
     return os.environ.get("NCDS_HIL_SHAPE", "Sshape")
 

@@ -43,18 +43,21 @@ class Status:
 
 
 class VectorMessage:
-    """STATE or VELOCITY: the parts and their components, from the DBC."""
+    """STATE or VELOCITY: the parts and their components, from the DBC. The
+    components are every signal but `seq` and `part`, in the layout's order
+    (by part, then by position in the frame): `x1..xD` / `v1..vD`, or a pose
+    model's `x,y,z,qw,qx,qy,qz` / `vx,vy,vz,wx,wy,wz`."""
 
-    def __init__(self, msg: cantools.database.Message, prefix: str):
+    def __init__(self, msg: cantools.database.Message):
         self.msg = msg
         self.parts: dict[int, list[str]] = {}
-        for sig in msg.signals:
-            if re.fullmatch(prefix + r"\d+", sig.name):
-                (part,) = sig.multiplexer_ids
-                self.parts.setdefault(part, []).append(sig.name)
-        self.names = sorted(
-            (n for ns in self.parts.values() for n in ns), key=lambda n: int(n[1:])
-        )
+        comps = [s for s in msg.signals if s.name not in ("seq", "part")]
+        comps.sort(key=lambda s: (s.multiplexer_ids[0], s.start))
+        for sig in comps:
+            (part,) = sig.multiplexer_ids
+            self.parts.setdefault(part, []).append(sig.name)
+        self.names = [s.name for s in comps]
+        self.index = {n: k for k, n in enumerate(self.names)}
         self.dim = len(self.names)
 
     def frames(self, seq: int, values) -> list[can.Message]:
@@ -62,7 +65,7 @@ class VectorMessage:
         for part in sorted(self.parts):
             sig = {"seq": seq, "part": part}
             for name in self.parts[part]:
-                sig[name] = float(values[int(name[1:]) - 1])
+                sig[name] = float(values[self.index[name]])
             data = self.msg.encode(sig, strict=False, padding=True)
             out.append(
                 can.Message(
@@ -81,8 +84,8 @@ class Client:
     def __init__(self, bus: can.BusABC, dbc_path: str):
         self.bus = bus
         self.db = cantools.database.load_file(dbc_path)
-        self.state_msg = VectorMessage(self.db.get_message_by_name("STATE"), "x")
-        self.vel_msg = VectorMessage(self.db.get_message_by_name("VELOCITY"), "v")
+        self.state_msg = VectorMessage(self.db.get_message_by_name("STATE"))
+        self.vel_msg = VectorMessage(self.db.get_message_by_name("VELOCITY"))
         self.status_msg = self.db.get_message_by_name("STATUS")
         self.command_msg = self.db.get_message_by_name("COMMAND")
         self.base = self.command_msg.frame_id
@@ -235,14 +238,14 @@ def closed_loop(client: Client, x0, dt: float, steps: int, seq0: int = 0, push=N
 
 
 def read_rollout(path) -> tuple[dict[int, list[list[float]]], float]:
-    """A `start,t,x1..xD` CSV (`ncds-train rollout`): the states per start,
-    and the step dt."""
+    """A `start,t,x1..xD` CSV (`ncds-train rollout`; a pose model's
+    `start,t,x,y,z,qw,qx,qy,qz`): the states per start, and the step dt."""
     trajs: dict[int, list[list[float]]] = {}
     times: dict[int, list[float]] = {}
     with open(path) as f:
         for row in csv.DictReader(f):
             s = int(row["start"])
-            trajs.setdefault(s, []).append([float(v) for k, v in row.items() if k.startswith("x")])
+            trajs.setdefault(s, []).append([float(v) for k, v in row.items() if k not in ("start", "t")])
             times.setdefault(s, []).append(float(row["t"]))
     first = times[min(times)]
     return trajs, first[1] - first[0]

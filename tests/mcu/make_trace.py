@@ -28,7 +28,7 @@ def main() -> int:
     ap.add_argument("-o", dest="out", required=True)
     a = ap.parse_args()
     db = cantools.database.load_file(a.dbc)
-    state = VectorMessage(db.get_message_by_name("STATE"), "x")
+    state = VectorMessage(db.get_message_by_name("STATE"))
     command = db.get_message_by_name("COMMAND")
     trajs, _ = read_rollout(a.reference)
     lines = []

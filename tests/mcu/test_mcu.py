@@ -181,6 +181,31 @@ def test_latent_7dof_model_on_the_same_image(out):
     _assert_answers_equal_query(model, mcu, states, out, "latent7", 150)
 
 
+def test_pose_model_on_the_same_image(out):
+    # A pose blob (R³ × SO(3)): 7-component pose states in, 6-component
+    # twists out, frame for frame as firmware-sim, twist for twist as
+    # `ncds-train query`; the image is the one that ran the state models.
+    model = HIL / "fixture-pose.ncds"
+    trace = make_trace(model, "", out, "pose", faults=False, starts=1, starts_csv=HIL / "starts-pose.csv")
+    r_sim, r_mcu, sim, mcu = both(model, trace, out, "pose")
+    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
+    assert "dim 6 (pose: x, y, z, qw, qx, qy, qz in, twist out)" in r_mcu.stdout
+    assert sim.read_bytes() == mcu.read_bytes()
+    cols = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+    with open(out / "pose-rollout.csv") as f:
+        poses = [[r[c] for c in cols] for r in csv.DictReader(f)][:150]
+    pts = out / "pose-points.csv"
+    pts.write_text(",".join(cols) + "\n" + "\n".join(",".join(p) for p in poses) + "\n")
+    q = out / "pose-query.csv"
+    run(BIN / "ncds-train", "query", model, pts, "-o", q)
+    with open(q) as f:
+        expected = [[float(r[c]) for c in ("vx", "vy", "vz", "wx", "wy", "wz")] for r in csv.DictReader(f)]
+    got = _velocities(mcu, 6, 6, fd=False)
+    assert len(got) == len(expected) == 150
+    for k, ((seq, v), e) in enumerate(zip(got, expected)):
+        assert seq == k % 256 and v == e, (k, v, e)
+
+
 def test_latent_44d_model_over_fd_on_the_same_image(out):
     # 44 coordinates over CAN FD (3 frames per vector) from a 44-D latent blob.
     model = HIL / "fixture-latent44.ncds"

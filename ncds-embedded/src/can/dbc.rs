@@ -21,8 +21,15 @@ const FD_FRAME_FORMAT: u8 = 14;
 pub struct DbcSpec<'a> {
     /// Base id of the controller's block.
     pub base: u16,
-    /// Vector layout (dimension and bus).
+    /// Vector layout of `STATE` (dimension and bus).
     pub layout: Layout,
+    /// Vector layout of `VELOCITY`: `layout` but for a pose model (7
+    /// components in, 6 out).
+    pub velocity_layout: Layout,
+    /// A pose model: `STATE` is `x, y, z, qw, qx, qy, qz` and `VELOCITY`
+    /// the twist `vx, vy, vz, wx, wy, wz` (rad/s); otherwise `x1…xD` and
+    /// `v1…vD`.
+    pub pose: bool,
     /// Unit of the state components (velocity is `unit/s`).
     pub unit: &'a str,
     /// Lower state bounds (the controller rejects states outside).
@@ -35,6 +42,23 @@ pub struct DbcSpec<'a> {
 
 /// Range written for velocity components (informational).
 const VELOCITY_RANGE: f32 = 1.0e6;
+
+/// Signal names of a pose model's `STATE` components.
+pub const POSE_STATE_SIGNALS: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
+/// Signal names of a pose model's `VELOCITY` components (the twist).
+pub const TWIST_SIGNALS: [&str; 6] = ["vx", "vy", "vz", "wx", "wy", "wz"];
+
+/// The signal name of component `k` of `message`'s vector.
+fn component_name(spec: &DbcSpec, message: Message, k: usize) -> heapless::String<8> {
+    let mut name = heapless::String::<8>::new();
+    let _ = match (spec.pose, message) {
+        (true, Message::State) => name.push_str(POSE_STATE_SIGNALS[k]),
+        (true, _) => name.push_str(TWIST_SIGNALS[k]),
+        (false, Message::State) => write!(name, "x{}", k + 1).map_err(|_| ()),
+        (false, _) => write!(name, "v{}", k + 1).map_err(|_| ()),
+    };
+    name
+}
 
 /// One `SG_` line.
 struct Signal<'s> {
@@ -75,12 +99,14 @@ fn vector_message<W: Write>(
     w: &mut W,
     spec: &DbcSpec,
     message: Message,
-    prefix: char,
     unit: &str,
     sender: &str,
     receiver: &str,
 ) -> fmt::Result {
-    let layout = &spec.layout;
+    let layout = match message {
+        Message::State => &spec.layout,
+        _ => &spec.velocity_layout,
+    };
     writeln!(
         w,
         "BO_ {} {}: {} {sender}",
@@ -100,8 +126,14 @@ fn vector_message<W: Write>(
                 Message::State => (spec.lo[k] as f64, spec.hi[k] as f64),
                 _ => (-VELOCITY_RANGE as f64, VELOCITY_RANGE as f64),
             };
-            let mut name = heapless::String::<8>::new();
-            write!(name, "{prefix}{}", k + 1)?;
+            let name = component_name(spec, message, k);
+            // A pose: quaternion components are unitless, the twist's
+            // angular part rad/s.
+            let unit = match (spec.pose, message, k) {
+                (true, Message::State, 3..) => "",
+                (true, Message::Velocity, 3..) => "rad/s",
+                _ => unit,
+            };
             let mut mux = heapless::String::<8>::new();
             write!(mux, " m{part}")?;
             let start = 8 * (HEADER_LEN + 4 * slot);
@@ -136,8 +168,8 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
 
     let mut vunit = heapless::String::<16>::new();
     write!(vunit, "{}/s", spec.unit)?;
-    vector_message(w, spec, Message::State, 'x', spec.unit, h, c)?;
-    vector_message(w, spec, Message::Velocity, 'v', &vunit, c, h)?;
+    vector_message(w, spec, Message::State, spec.unit, h, c)?;
+    vector_message(w, spec, Message::Velocity, &vunit, c, h)?;
 
     let status = Message::Status.id(spec.base);
     writeln!(w, "BO_ {status} STATUS: {STATUS_LEN} {c}")?;
@@ -187,10 +219,15 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
 
     writeln!(
         w,
-        "CM_ \"NCDS controller at base id {:#x}, model id {:#010x}, dimension {}, {}.\";",
+        "CM_ \"NCDS controller at base id {:#x}, model id {:#010x}, dimension {}{}, {}.\";",
         spec.base,
         spec.model_id,
         spec.layout.dim(),
+        if spec.pose {
+            " (a pose: position and unit quaternion in, twist out)"
+        } else {
+            ""
+        },
         if spec.layout.bus() == Bus::Fd {
             "CAN FD"
         } else {
@@ -223,9 +260,13 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
         write!(w, " {} \"{}\"", s as u8, s.name())?;
     }
     writeln!(w, " ;")?;
-    for (m, prefix) in [(Message::State, 'x'), (Message::Velocity, 'v')] {
-        for k in 0..spec.layout.dim() {
-            writeln!(w, "SIG_VALTYPE_ {} {prefix}{} : 1;", m.id(spec.base), k + 1)?;
+    for (m, layout) in [
+        (Message::State, &spec.layout),
+        (Message::Velocity, &spec.velocity_layout),
+    ] {
+        for k in 0..layout.dim() {
+            let name = component_name(spec, m, k);
+            writeln!(w, "SIG_VALTYPE_ {} {name} : 1;", m.id(spec.base))?;
         }
     }
     Ok(())
@@ -241,6 +282,8 @@ mod tests {
         let spec = DbcSpec {
             base: 0x120,
             layout,
+            velocity_layout: layout,
+            pose: false,
             unit: "mm",
             lo: &[-1.0, -2.0, -3.0],
             hi: &[1.0, 2.0, 3.0],
@@ -254,5 +297,33 @@ mod tests {
         assert!(s.contains("BO_ 288 COMMAND: 1 HOST"));
         assert_eq!(s.matches("\nSIG_VALTYPE_ ").count(), 6);
         assert!(!s.contains("BA_ \"VFrameFormat\""));
+    }
+
+    #[test]
+    fn a_pose_dbc_names_the_pose_and_the_twist() {
+        let spec = DbcSpec {
+            base: 0x120,
+            layout: Layout::new(7, Bus::Classic).unwrap(),
+            velocity_layout: Layout::new(6, Bus::Classic).unwrap(),
+            pose: true,
+            unit: "mm",
+            lo: &[-1.0, -2.0, -3.0, -1.0, -1.0, -1.0, -1.0],
+            hi: &[1.0, 2.0, 3.0, 1.0, 1.0, 1.0, 1.0],
+            model_id: 7,
+        };
+        let mut s = std::string::String::new();
+        write_dbc(&mut s, &spec).unwrap();
+        assert!(
+            s.contains(" SG_ z m2 : 16|32@1- (1,0) [-3|3] \"mm\" NCDS"),
+            "{s}"
+        );
+        assert!(
+            s.contains(" SG_ qw m3 : 16|32@1- (1,0) [-1|1] \"\" NCDS"),
+            "{s}"
+        );
+        assert!(s.contains(" SG_ vx m0 : 16|32@1- (1,0) [-1000000|1000000] \"mm/s\" HOST"));
+        assert!(s.contains(" SG_ wz m5 : 16|32@1- (1,0) [-1000000|1000000] \"rad/s\" HOST"));
+        assert!(!s.contains(" SG_ v7"));
+        assert_eq!(s.matches("\nSIG_VALTYPE_ ").count(), 13);
     }
 }

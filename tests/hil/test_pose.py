@@ -1,0 +1,125 @@
+"""A pose model (R³ × SO(3); tests/fixture-models) runs the closed loop
+over vcan: the robot sends its pose (position and unit quaternion),
+integrates the twist it gets back on SO(3), `q ← q ⊗ Exp(ω Δt)`, and ends
+within 0.5 mm and 0.5° of the target pose, also after a push in
+orientation mid-run. Every twist is `ncds-train query`'s on the same f32
+pose, bit for bit, and the loop follows `ncds-train rollout` (which
+integrates the same way in f64)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import struct
+import subprocess
+
+from ncds_can import Client, read_rollout
+
+DT, STEPS = 0.02, 500  # 10 s
+PUSH_STEP, PUSH = 150, (0.0, 0.6, 0.0)  # a 34° turn about the body y axis
+
+
+def run(*args):
+    subprocess.run([str(a) for a in args], check=True)
+
+
+def qmul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return (w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)
+
+
+def qexp(r):
+    th = math.sqrt(sum(c * c for c in r))
+    k = 0.5 if th < 1e-9 else math.sin(th / 2) / th
+    return (math.cos(th / 2), k * r[0], k * r[1], k * r[2])
+
+
+def canonical(q):
+    n = math.sqrt(sum(c * c for c in q))
+    s = 1.0 if q[0] >= 0 else -1.0
+    return tuple(s * c / n for c in q)
+
+
+def angle(a, b):
+    """Geodesic angle between two unit quaternions (degrees)."""
+    d = min(1.0, abs(sum(x * y for x, y in zip(a, b))))
+    return math.degrees(2 * math.acos(d))
+
+
+def f32(v):
+    return struct.unpack("<f", struct.pack("<f", v))[0]
+
+
+def pose_loop(client, start, seq0=0, push=None):
+    """The robot: send the pose, integrate the twist (position by Euler,
+    orientation on SO(3)); returns the poses and the (sent pose, twist)
+    pairs."""
+    p, q = list(start[:3]), canonical(start[3:])
+    poses, pairs = [list(p) + list(q)], []
+    for k in range(STEPS):
+        if push is not None and k == push[0]:
+            q = canonical(qmul(q, qexp(push[1])))
+        x = list(p) + list(q)
+        seq = (seq0 + k) % 256
+        client.send_state(seq, x)
+        tw = client.velocity(seq)
+        pairs.append(([f32(c) for c in x], tw))
+        p = [a + DT * b for a, b in zip(p, tw[:3])]
+        q = canonical(qmul(q, qexp([DT * w for w in tw[3:]])))
+        poses.append(list(p) + list(q))
+    return poses, pairs
+
+
+def target_pose(model):
+    """The model's target pose, from `ncds-train inspect`."""
+    out = subprocess.run(["ncds-train", "inspect", str(model)], capture_output=True, text=True, check=True).stdout
+    line = next(l for l in out.splitlines() if l.startswith("target pose"))
+    nums = [float(v) for part in line.split("[")[1:] for v in part.split("]")[0].split(",")]
+    return nums[:3], tuple(nums[3:])
+
+
+def test_pose_closed_loop_reaches_the_target_pose_and_recovers_from_a_turn(model_pose, bus, firmware, out_dir):
+    starts = os.environ["NCDS_HIL_STARTS_POSE"]
+    ref_path = out_dir / "pose-rollout.csv"
+    run("ncds-train", "rollout", model_pose, "--starts", starts, "--dt", DT, "--steps", STEPS, "-o", ref_path)
+    ref = read_rollout(ref_path)[0][0]
+    dbc = out_dir / "pose.dbc"
+    run("firmware-sim", "dbc", "--image", model_pose, "--base-id", hex(0x120), "-o", dbc)
+    client = Client(bus, str(dbc))
+    assert client.dim == 7 and client.vel_msg.names == ["vx", "vy", "vz", "wx", "wy", "wz"]
+    with firmware(model_pose, client, timeout_ms=1000) as fw:
+        poses, pairs = pose_loop(client, ref[0])
+        pushed, pushed_pairs = pose_loop(client, ref[0], seq0=STEPS, push=(PUSH_STEP, PUSH))
+        status = client.status()
+        assert "(pose: x, y, z, qw, qx, qy, qz in, twist out)" in fw.stderr()
+    # Every twist is the model's at the pose sent, bit for bit.
+    pts = out_dir / "pose-sent.csv"
+    with open(pts, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["x", "y", "z", "qw", "qx", "qy", "qz"])
+        w.writerows([[repr(c) for c in x] for x, _ in pairs + pushed_pairs])
+    q_out = out_dir / "pose-query.csv"
+    run("ncds-train", "query", model_pose, pts, "-o", q_out)
+    with open(q_out) as f:
+        expected = [[float(r[c]) for c in ("vx", "vy", "vz", "wx", "wy", "wz")] for r in csv.DictReader(f)]
+    assert [tw for _, tw in pairs + pushed_pairs] == expected
+    # The loop follows the rollout (f64 integration on both sides; the
+    # robot's sin/cos are the platform's, the tools' libm's).
+    dev = max(abs(a - b) for x, y in zip(poses, ref) for a, b in zip(x, y))
+    assert dev < 1e-6, f"CAN loop vs rollout: {dev}"
+    p_star, q_star = target_pose(model_pose)
+    for name, tr in (("plain", poses), ("pushed", pushed)):
+        end = tr[-1]
+        dp = math.dist(end[:3], p_star)
+        da = angle(end[3:], q_star)
+        assert dp <= 0.5 and da <= 0.5, f"{name}: ends {dp:.3f} mm and {da:.3f}° from the target pose"
+    # The push turned the tool by 34°, and the loop turned it back.
+    assert angle(pushed[PUSH_STEP][3:], pushed[PUSH_STEP + 1][3:]) > 20
+    assert status.state == "running"
+    status.counters.pop("deadline_misses")
+    assert all(v == 0 for v in status.counters.values()), status.counters
