@@ -95,22 +95,37 @@ def _velocities(log: Path, dim: int, parts: int, fd: bool):
     return got
 
 
-def _assert_answers_equal_query(model, mcu, states, out, name, count):
-    """The `count` D-dimensional velocities the MCU answered (classic CAN,
-    one frame per coordinate, in order) equal `ncds-train query` on
-    `states` (the trace's states as CSV text) bit for bit."""
+def _assert_answers_equal_query(model, mcu, states, out, name, count, cols=None, answer_cols=None):
+    """The `count` velocities the MCU answered (classic CAN, one frame per
+    component, in order) equal `ncds-train query` on `states` (the trace's
+    states as CSV text, columns `cols`, default `x1..xD`) bit for bit; the
+    answer's columns are `answer_cols` (default `v1..vD`)."""
     dim = len(states[0])
+    cols = cols or [f"x{k + 1}" for k in range(dim)]
+    answer_cols = answer_cols or [f"v{k + 1}" for k in range(dim)]
     pts = out / f"{name}-points.csv"
-    cols = [f"x{k + 1}" for k in range(dim)]
     pts.write_text(",".join(cols) + "\n" + "\n".join(",".join(x) for x in states) + "\n")
     q = out / f"{name}-query.csv"
     run(BIN / "ncds-train", "query", model, pts, "-o", q)
     with open(q) as f:
-        expected = [[float(r[f"v{k + 1}"]) for k in range(dim)] for r in csv.DictReader(f)]
-    got = _velocities(mcu, dim, dim, fd=False)
+        expected = [[float(r[c]) for c in answer_cols] for r in csv.DictReader(f)]
+    got = _velocities(mcu, len(answer_cols), len(answer_cols), fd=False)
     assert len(states) == len(got) == len(expected) == count
     for k, ((seq, v), e) in enumerate(zip(got, expected)):
         assert seq == k % 256 and v == e, (k, v, e)
+
+
+def _replay_from_starts(model, out, name, starts_csv, boot_text):
+    """One start of `starts_csv` rolled out, sent as a trace to firmware-sim
+    and the MCU: the same frames, and `boot_text` in the MCU's boot line.
+    Returns the MCU log and the trace's first 150 rollout rows."""
+    trace = make_trace(model, "", out, name, faults=False, starts=1, starts_csv=starts_csv)
+    r_sim, r_mcu, sim, mcu = both(model, trace, out, name)
+    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
+    assert boot_text in r_mcu.stdout
+    assert sim.read_bytes() == mcu.read_bytes()
+    with open(out / f"{name}-rollout.csv") as f:
+        return mcu, list(csv.DictReader(f))[:150]
 
 
 def test_mcu_velocities_equal_query_bit_for_bit(out):
@@ -171,13 +186,8 @@ def test_latent_7dof_model_on_the_same_image(out):
     # The latent option is a header field, not a build: the image reads d
     # and k from the blob and decodes the 7 joint velocities.
     model = HIL / "fixture-latent7.ncds"
-    trace = make_trace(model, "", out, "latent7", faults=False, starts=1, starts_csv=HIL / "starts-panda.csv")
-    r_sim, r_mcu, sim, mcu = both(model, trace, out, "latent7")
-    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
-    assert "dim 7" in r_mcu.stdout
-    assert sim.read_bytes() == mcu.read_bytes()
-    with open(out / "latent7-rollout.csv") as f:
-        states = [[r[f"x{k + 1}"] for k in range(7)] for r in csv.DictReader(f)][:150]
+    mcu, rows = _replay_from_starts(model, out, "latent7", HIL / "starts-panda.csv", "dim 7")
+    states = [[r[f"x{k + 1}"] for k in range(7)] for r in rows]
     _assert_answers_equal_query(model, mcu, states, out, "latent7", 150)
 
 
@@ -186,24 +196,11 @@ def test_pose_model_on_the_same_image(out):
     # twists out, frame for frame as firmware-sim, twist for twist as
     # `ncds-train query`; the image is the one that ran the state models.
     model = HIL / "fixture-pose.ncds"
-    trace = make_trace(model, "", out, "pose", faults=False, starts=1, starts_csv=HIL / "starts-pose.csv")
-    r_sim, r_mcu, sim, mcu = both(model, trace, out, "pose")
-    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
-    assert "dim 6 (pose: x, y, z, qw, qx, qy, qz in, twist out)" in r_mcu.stdout
-    assert sim.read_bytes() == mcu.read_bytes()
+    mcu, rows = _replay_from_starts(model, out, "pose", HIL / "starts-pose.csv",
+                                    "dim 6 (pose: x, y, z, qw, qx, qy, qz in, twist out)")
     cols = ["x", "y", "z", "qw", "qx", "qy", "qz"]
-    with open(out / "pose-rollout.csv") as f:
-        poses = [[r[c] for c in cols] for r in csv.DictReader(f)][:150]
-    pts = out / "pose-points.csv"
-    pts.write_text(",".join(cols) + "\n" + "\n".join(",".join(p) for p in poses) + "\n")
-    q = out / "pose-query.csv"
-    run(BIN / "ncds-train", "query", model, pts, "-o", q)
-    with open(q) as f:
-        expected = [[float(r[c]) for c in ("vx", "vy", "vz", "wx", "wy", "wz")] for r in csv.DictReader(f)]
-    got = _velocities(mcu, 6, 6, fd=False)
-    assert len(got) == len(expected) == 150
-    for k, ((seq, v), e) in enumerate(zip(got, expected)):
-        assert seq == k % 256 and v == e, (k, v, e)
+    _assert_answers_equal_query(model, mcu, [[r[c] for c in cols] for r in rows], out, "pose", 150,
+                                cols=cols, answer_cols=["vx", "vy", "vz", "wx", "wy", "wz"])
 
 
 def test_latent_44d_model_over_fd_on_the_same_image(out):
