@@ -5,7 +5,8 @@ them: end-effector paths drawn on a table plane, mapped to joint
 trajectories by inverse kinematics with a null-space posture term.
 
 Usage: scripts/make_panda_demos.py --shape V|lasa:NAME [--demos N]
-           [--samples N] [--seed S] -o DEMOS.csv [--ee EE.csv] [--report REPORT.json]
+           [--samples N] [--seed S] [--heading] -o DEMOS.csv [--ee EE.csv]
+           [--pose POSE.csv] [--report REPORT.json]
 
 - The plane is horizontal, 0.35 m above the base, the tool pointing
   straight down; every demo of a set ends at one target point (0.45, 0.15)
@@ -15,6 +16,12 @@ Usage: scripts/make_panda_demos.py --shape V|lasa:NAME [--demos N]
   variation from the seed: size (±12 %), start (±1.5 cm), duration
   (4–6 s) and speed profile (a random monotone time warp); LASA demos
   bring their own.
+- `--heading` (the paper's robot task): the tool also turns about the
+  vertical so that its x axis faces the direction of motion in the plane,
+  `yaw = atan2(dy, dx)` of the path's next step, unwrapped and averaged
+  over a fifth of the demo, so the tool turns through the apex over that
+  stretch rather than at the corner; at the target, where the motion
+  stops, it keeps the last step's heading (the approach direction).
 - Each demo is solved backwards from the target, each sample's IK seeded
   with the previous solution moved in the Jacobian's null space toward the
   ready pose (`q ← q + (I − J⁺J) α (q_ready − q)`, α = 0.2), so a demo is
@@ -25,8 +32,10 @@ Usage: scripts/make_panda_demos.py --shape V|lasa:NAME [--demos N]
   the Panda's published limits.
 
 DEMOS.csv: `demo,t,x1..x7` (joint angles, rad), what `ncds-train train
---csv` reads. EE.csv: `demo,t,x1,x2,x3` (the path, m). The data is not
-committed: it is made from the seed in seconds.
+--csv` reads. EE.csv: `demo,t,x1,x2,x3` (the path, m). POSE.csv:
+`demo,t,x,y,z,qw,qx,qy,qz`, the tool's pose by forward kinematics of the
+joint solution (position in mm), what `train --csv` reads as a pose
+model. The data is not committed: it is made from the seed in seconds.
 """
 import argparse
 import csv
@@ -36,7 +45,7 @@ import sys
 
 import numpy as np
 import roboticstoolbox as rtb
-from spatialmath import SE3
+from spatialmath import SE3, UnitQuaternion
 
 PLANE_Z = 0.35
 TARGET = np.array([0.45, 0.15])
@@ -99,10 +108,31 @@ def time_stamps(rng, samples, vary):
     return duration * warp
 
 
-def pose(p):
-    """The tool pose at plane point p (relative to the target), pointing down."""
+def pose(p, yaw=0.0):
+    """The tool pose at plane point p (relative to the target), pointing
+    down, its x axis at `yaw` in the plane."""
     x, y = TARGET + p
-    return SE3.Trans(x, y, PLANE_Z) * SE3.Rx(math.pi)
+    return SE3.Trans(x, y, PLANE_Z) * SE3.Rz(yaw) * SE3.Rx(math.pi)
+
+
+HEADING_WINDOW = 0.2  # share of a demo's samples the heading is averaged over
+
+
+def headings(path):
+    """The direction of motion at each sample (rad, unwrapped): the next
+    step's, averaged over a window of HEADING_WINDOW of the demo (so the
+    tool turns through the apex over a fifth of the demo, at a speed the
+    wrist allows, instead of at the corner); the last sample keeps the
+    last step's, and the window shrinks toward both ends."""
+    d = np.diff(path, axis=0)
+    yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    yaw = np.append(yaw, yaw[-1])
+    h = max(1, int(HEADING_WINDOW * len(yaw) / 2))
+    out = np.empty_like(yaw)
+    for k in range(len(yaw)):
+        r = min(h, k, len(yaw) - 1 - k)
+        out[k] = yaw[k - r:k + r + 1].mean()
+    return out
 
 
 def solve(robot, T, q0):
@@ -132,6 +162,8 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("-o", "--output", required=True)
     ap.add_argument("--ee")
+    ap.add_argument("--pose")
+    ap.add_argument("--heading", action="store_true")
     ap.add_argument("--report")
     a = ap.parse_args()
     rng = np.random.default_rng(a.seed)
@@ -145,32 +177,47 @@ def main():
         sys.exit(f"--shape: `{a.shape}` is neither V nor lasa:NAME")
     robot = rtb.models.DH.Panda()
     q_rest = robot.qr
-    q_star, ok = solve(robot, pose(np.zeros(2)), q_rest)
-    if not ok:
-        sys.exit("make_panda_demos: no IK solution at the target")
     lo, hi = robot.qlim
-    rows, ee_rows = [], []
+    rows, ee_rows, pose_rows = [], [], []
     worst = {"position_m": 0.0, "angle_rad": 0.0, "limit_margin_rad": math.inf,
              "step_rad": 0.0, "speed_share": 0.0}
+    # With --heading each demo arrives from its own direction: its final
+    # configuration is solved from the ready pose for its own final yaw.
+    yaws = [headings(p) if a.heading else np.zeros(len(p)) for p in paths]
+    q_star, ok = solve(robot, pose(np.zeros(2), yaws[0][-1]), q_rest)
+    if not ok:
+        sys.exit("make_panda_demos: no IK solution at the target")
     for d, path in enumerate(paths):
         t = time_stamps(rng, len(path), vary)
-        qs = [q_star]
-        # Backwards from the target: every demo ends exactly on q*.
+        yaw = yaws[d]
+        q_end = q_star
+        if a.heading:
+            q_end, ok = solve(robot, pose(path[-1], yaw[-1]), q_star)
+            if not ok:
+                sys.exit(f"make_panda_demos: demo {d}: no IK solution at the target")
+        qs = [q_end]
+        # Backwards from the target: every demo ends exactly on q* (with
+        # --heading, on its own final configuration).
         for k in range(len(path) - 2, -1, -1):
-            T = pose(path[k])
+            T = pose(path[k], yaw[k])
             q, ok = solve(robot, T, null_step(robot, qs[-1], q_rest))
             if not ok:
                 sys.exit(f"make_panda_demos: demo {d} sample {k}: IK failed")
             qs.append(q)
         qs = np.array(qs[::-1])
         for k, q in enumerate(qs):
-            dp, ang = residual(robot, q, pose(path[k]))
+            dp, ang = residual(robot, q, pose(path[k], yaw[k]))
             worst["position_m"] = max(worst["position_m"], dp)
             worst["angle_rad"] = max(worst["angle_rad"], ang)
             worst["limit_margin_rad"] = min(worst["limit_margin_rad"], float(np.min(np.minimum(q - lo, hi - q))))
             rows.append([f"d{d}", f"{t[k]:.6f}", *(f"{v:.9f}" for v in q)])
             x, y = TARGET + path[k]
             ee_rows.append([f"d{d}", f"{t[k]:.6f}", f"{x:.6f}", f"{y:.6f}", f"{PLANE_Z:.6f}"])
+            if a.pose:
+                E = robot.fkine(q)
+                quat = UnitQuaternion(E.R).vec  # (w, x, y, z)
+                pose_rows.append([f"d{d}", f"{t[k]:.6f}", *(f"{1000 * v:.6f}" for v in E.t),
+                                  *(f"{v:.9f}" for v in quat)])
         dq = np.abs(np.diff(qs, axis=0))
         dt = np.diff(t)[:, None]
         worst["step_rad"] = max(worst["step_rad"], float(dq.max()))
@@ -196,6 +243,11 @@ def main():
             w = csv.writer(f)
             w.writerow(["demo", "t", "x1", "x2", "x3"])
             w.writerows(ee_rows)
+    if a.pose:
+        with open(a.pose, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["demo", "t", "x", "y", "z", "qw", "qx", "qy", "qz"])
+            w.writerows(pose_rows)
     text = json.dumps(worst, indent=2)
     if a.report:
         with open(a.report, "w") as f:

@@ -80,3 +80,35 @@ def test_lift_is_injective_ends_on_the_target_and_adds_its_noise(tmp_path):
               "-o", tmp_path / "bad.csv", check=False)
     assert bad.returncode != 0 and "--dim" in bad.stderr
     run(BIN, "train", "--csv", out, "--epochs", "2", "--fit-retries", "0", "--quiet", "-o", tmp_path / "l.ncds")
+
+
+def _rotate_x_axis(q):
+    """The tool's x axis in the world: the first column of R(q)."""
+    w, x, y, z = q
+    return [1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)]
+
+
+def test_panda_heading_poses_face_the_motion_and_train_a_pose_model(tmp_path):
+    out, poses, report = tmp_path / "h.csv", tmp_path / "pose.csv", tmp_path / "h.json"
+    run(sys.executable, REPO / "scripts/make_panda_demos.py", "--shape", "V", "--heading", "--demos", "2",
+        "--samples", "200", "--seed", "3", "-o", out, "--pose", poses, "--report", report)
+    r = json.loads(report.read_text())
+    assert r["position_m"] < 1e-6 and r["angle_rad"] < 1e-6
+    assert r["step_rad"] < 0.05 and r["speed_share"] < 1
+    header, by = demos(poses)
+    assert header == ["demo", "t", "x", "y", "z", "qw", "qx", "qy", "qz"]
+    for d in by.values():
+        for a, b in zip(d, d[1:]):
+            q = a[4:8]
+            assert abs(sum(c * c for c in q) - 1) < 1e-6
+            # The tool points down, its x axis along the motion (away from
+            # the apex, where the heading is averaged through the turn).
+            ax = _rotate_x_axis(q)
+            step = [b[1] - a[1], b[2] - a[2]]
+            n = (step[0] ** 2 + step[1] ** 2) ** 0.5
+            assert abs(ax[2]) < 1e-6 and abs(b[3] - 350.0) < 1e-3
+            if n > 1e-9:
+                assert ax[0] * step[0] / n + ax[1] * step[1] / n > 0.5, (a, b)
+    run(BIN, "train", "--csv", poses, "--epochs", "2", "--fit-retries", "0", "--quiet", "-o", tmp_path / "p.ncds")
+    info = run(BIN, "inspect", tmp_path / "p.ncds").stdout
+    assert "pose            state" in info
