@@ -19,6 +19,7 @@ pub mod net;
 pub mod nn;
 pub mod ood;
 pub mod plot;
+pub mod plot_pose;
 pub mod pose_data;
 pub mod quadrature;
 pub mod seds;

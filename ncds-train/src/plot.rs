@@ -162,7 +162,8 @@ fn check_2d(m: &Deployed, ds: &Dataset) -> Result<()> {
     Ok(())
 }
 
-fn fonts_or_warn() -> bool {
+/// Registers a TrueType font for labels, or warns that the figure has none.
+pub(crate) fn fonts_or_warn() -> bool {
     let labels = register_font();
     if !labels {
         eprintln!("ncds-train: no TrueType font found (set NCDS_FONT or install fonts-dejavu-core); drawing without labels");

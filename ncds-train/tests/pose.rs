@@ -150,6 +150,42 @@ fn pose_models_train_deterministically_and_answer_twists_and_pose_rollouts() {
         assert!(p[key].as_f64().unwrap().is_finite(), "{key}: {p}");
     }
     assert!(p["final_angle_deg_max"].as_f64().unwrap() < 0.5, "{p}");
+    // plot draws the positions in 3-D with the tool's frames: red, green
+    // and blue strokes on white.
+    let png = tmp("pose.png");
+    run_ok(
+        bin()
+            .arg("plot")
+            .arg(&a)
+            .arg("--csv")
+            .arg(&csv)
+            .arg("-o")
+            .arg(&png),
+    );
+    let img = image::open(&png).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (900, 900));
+    let count = |f: fn(&image::Rgb<u8>) -> bool| img.pixels().filter(|p| f(p)).count();
+    assert!(count(|p| p[0] > 180 && p[1] < 80 && p[2] < 80) > 200, "red");
+    assert!(
+        count(|p| p[1] > 130 && p[0] < 80 && p[2] < 80) > 50,
+        "green frames"
+    );
+    assert!(
+        count(|p| p[2] > 180 && p[0] < 80 && p[1] < 100) > 50,
+        "blue frames"
+    );
+    let err = run_err(
+        bin()
+            .arg("plot")
+            .arg(&a)
+            .arg("--csv")
+            .arg(&csv)
+            .arg("--trajectories")
+            .arg(&r)
+            .arg("-o")
+            .arg(&png),
+    );
+    assert!(err.contains("pose rollouts"), "{err}");
     assert!(e["v_rate_max"].as_f64().unwrap() <= 0.99 * e["v_rate_bound"].as_f64().unwrap());
 }
 

@@ -1,9 +1,10 @@
-//! `ncds-train plot`: the LASA figure of a model.
+//! `ncds-train plot`: the LASA figure of a model (a pose model: its
+//! positions in 3-D with orientation frames, [`crate::plot_pose`]).
 
 use super::demo_args::DemoSet;
 use crate::deployed;
 use crate::plot::{self, Overlay};
-use anyhow::Result;
+use anyhow::{bail, Result};
 use std::path::PathBuf;
 
 /// The arguments of `plot`.
@@ -26,6 +27,20 @@ pub struct PlotArgs {
 pub fn run(a: PlotArgs) -> Result<()> {
     let m = deployed::load(&a.model)?;
     let ds = a.demos.load(m.dim())?;
+    if let Some(spec) = m.header().pose {
+        if a.trajectories.is_some() {
+            bail!("--trajectories draws state trajectories; a pose model's plot draws its own pose rollouts");
+        }
+        if ds.pose.is_none() {
+            bail!(
+                "{} is a pose model: plot it on pose demonstrations",
+                a.model.display()
+            );
+        }
+        crate::plot_pose::plot_pose(&m, &crate::pose_data::with_spec(ds, spec), &a.output)?;
+        eprintln!("wrote {}", a.output.display());
+        return Ok(());
+    }
     let extra = match &a.trajectories {
         Some(p) => Some(plot::read_trajectories(p)?),
         None => None,
