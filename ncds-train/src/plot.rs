@@ -171,7 +171,8 @@ pub(crate) fn fonts_or_warn() -> bool {
     labels
 }
 
-fn write_png(w: u32, h: u32, pixels: Vec<u8>, out: &Path) -> Result<()> {
+/// Encodes an RGB buffer of `w`×`h` pixels as PNG into `out`, whole or not at all.
+pub(crate) fn write_png(w: u32, h: u32, pixels: Vec<u8>, out: &Path) -> Result<()> {
     let image = image::RgbImage::from_raw(w, h, pixels).expect("the buffer is w·h RGB");
     let mut png = std::io::Cursor::new(Vec::new());
     image

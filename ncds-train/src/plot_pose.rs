@@ -102,11 +102,5 @@ pub fn plot_pose(m: &Deployed, ds: &Dataset, out: &Path) -> Result<()> {
         }
         root.present()?;
     }
-    let image = image::RgbImage::from_raw(SIDE, SIDE, pixels).expect("the buffer is w·h RGB");
-    let mut png = std::io::Cursor::new(Vec::new());
-    image
-        .write_to(&mut png, image::ImageFormat::Png)
-        .context("cannot encode the plot as PNG")?;
-    ncds_output::write_atomic(out, png.get_ref())?;
-    Ok(())
+    crate::plot::write_png(SIDE, SIDE, pixels, out)
 }
