@@ -69,6 +69,12 @@ pub fn m4f_1khz_coupling(dim: usize) -> Coupling {
 /// Spline bins of `--preset m4f-1khz` in 2-D.
 pub const M4F_1KHZ_SPLINE_BINS: u8 = 4;
 
+/// Coupling layers of `--preset m4f-1khz` for pose models: their twist
+/// (Log, the squash, `J_r`) and 7 + 6 CAN frames cost what 2 couplings
+/// do, and 8 couplings take 126 k instructions per control step; 6 take
+/// 108 k (docs/mcu.md).
+pub const M4F_1KHZ_POSE_FLOW_LAYERS: usize = 6;
+
 /// Everything that fixes a model's structure.
 #[derive(Clone, Debug)]
 pub struct ModelSpec {
@@ -152,6 +158,15 @@ impl ModelSpec {
             flow_hidden,
             coupling: m4f_1khz_coupling(self.dim),
             ..self
+        }
+    }
+
+    /// [`Self::m4f_1khz`] for a pose model: [`M4F_1KHZ_POSE_FLOW_LAYERS`]
+    /// couplings.
+    pub fn m4f_1khz_pose(self) -> Self {
+        Self {
+            flow_layers: M4F_1KHZ_POSE_FLOW_LAYERS,
+            ..self.m4f_1khz()
         }
     }
 

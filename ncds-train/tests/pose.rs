@@ -71,6 +71,24 @@ fn pose_models_train_deterministically_and_answer_twists_and_pose_rollouts() {
         );
     }
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    // The M4F preset sizes a pose model with 6 couplings.
+    let preset = tmp("preset.ncds");
+    run_ok(
+        bin()
+            .args(["train", "--csv"])
+            .arg(&csv)
+            .args(["--preset", "m4f-1khz", "--epochs", "1", "--quiet", "-o"])
+            .arg(&preset),
+    );
+    let info = run_ok(bin().arg("inspect").arg(&preset));
+    assert!(
+        info.contains("flow            6 affine couplings, hidden 16,"),
+        "{info}"
+    );
+    assert!(
+        info.contains("quadrature      Gauss-Legendre, 4 nodes"),
+        "{info}"
+    );
     let report = run_ok(bin().arg("inspect").arg(&a));
     assert!(report.contains("dim             6"), "{report}");
     assert!(

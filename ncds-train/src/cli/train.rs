@@ -60,7 +60,8 @@ enum CouplingArg {
 pub(super) enum PresetArg {
     /// A 1 kHz control loop on a 168 MHz Cortex-M4F: the default kind with
     /// H = 32, Q = 4 and 8 couplings × 16, spline couplings of 4 bins for
-    /// 2-D data and affine ones above (docs/mcu.md).
+    /// 2-D data and affine ones above, 6 couplings for pose models
+    /// (docs/mcu.md).
     #[value(name = "m4f-1khz")]
     M4f1khz,
 }
@@ -81,8 +82,8 @@ pub struct TrainArgs {
     hidden: Option<usize>,
     /// A named structure for a deployment target: `m4f-1khz`, the default
     /// kind sized for a 1 kHz loop on a 168 MHz Cortex-M4F (H = 32, Q = 4,
-    /// 8 couplings × 16; spline couplings of 4 bins for 2-D data, affine
-    /// above; docs/mcu.md). Replaces --hidden, --quadrature, --flow-layers,
+    /// 8 couplings × 16, 6 for pose models; spline couplings of 4 bins for
+    /// 2-D data, affine above; docs/mcu.md). Replaces --hidden, --quadrature, --flow-layers,
     /// --flow-hidden, --coupling and --spline-bins.
     #[arg(long, value_enum, conflicts_with_all = ["hidden", "quadrature", "flow_layers", "flow_hidden", "coupling", "spline_bins"])]
     preset: Option<PresetArg>,
@@ -298,11 +299,13 @@ impl TrainArgs {
         self.kind.into()
     }
 
-    /// The model's structure for data of dimension `dim`.
-    fn spec(&self, dim: usize) -> ModelSpec {
+    /// The model's structure for data of dimension `dim` (`pose`: pose
+    /// demonstrations).
+    fn spec(&self, dim: usize, pose: bool) -> ModelSpec {
         let kind = self.kind();
         let spec = self.spec_flags(dim, kind);
         match self.preset {
+            Some(PresetArg::M4f1khz) if pose => spec.m4f_1khz_pose(),
             Some(PresetArg::M4f1khz) => spec.m4f_1khz(),
             None => spec,
         }
@@ -409,7 +412,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     if matches!(a.kind, KindArg::Seds) {
         return run_seds(&a, &ds);
     }
-    let spec = a.spec(ds.dim());
+    let spec = a.spec(ds.dim(), ds.pose.is_some());
     if spec.coupling == Coupling::Affine
         && (a.spline_bins.is_some() || a.spline_bound != spec::DEFAULT_SPLINE_BOUND)
     {
