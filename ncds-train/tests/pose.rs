@@ -89,6 +89,36 @@ fn pose_models_train_deterministically_and_answer_twists_and_pose_rollouts() {
         info.contains("quadrature      Gauss-Legendre, 4 nodes"),
         "{info}"
     );
+    // The latent option on a pose model: the field on 3 of the 6 flow
+    // coordinates; eval checks its rate, every start reaches the target.
+    let latent = tmp("latent.ncds");
+    run_ok(
+        bin()
+            .args(["train", "--csv"])
+            .arg(&csv)
+            .args([
+                "--latent",
+                "3",
+                "--epochs",
+                "40",
+                "--fit-retries",
+                "0",
+                "--quiet",
+                "-o",
+            ])
+            .arg(&latent),
+    );
+    let info = run_ok(bin().arg("inspect").arg(&latent));
+    assert!(
+        info.contains("latent          d = 3 of D = 6") && info.contains("pose  "),
+        "{info}"
+    );
+    let (_, le) = eval_csv(&latent, &csv, &tmp("latent-eval.json"));
+    assert!(le["v_rate_max"].as_f64().unwrap() <= 0.99 * le["v_rate_bound"].as_f64().unwrap());
+    assert!(
+        le["pose"]["final_angle_deg_max"].as_f64().unwrap() < 0.5,
+        "{le}"
+    );
     let report = run_ok(bin().arg("inspect").arg(&a));
     assert!(report.contains("dim             6"), "{report}");
     assert!(
@@ -271,8 +301,9 @@ fn bad_quaternions_and_mismatched_inputs_are_errors_naming_the_line() {
 }
 
 /// A random 6-D pose model (weights rounded to f32).
-fn random_pose_model(kind: ModelKind, seed: u64) -> Vec<u8> {
-    let mut t = random_model(&spec(kind, 6), seed);
+/// A random 6-D pose model of `spec` (weights rounded to f32).
+fn random_pose_model_of(spec: &ncds_train::spec::ModelSpec, seed: u64) -> Vec<u8> {
+    let mut t = random_model(spec, seed);
     let q = target();
     t.net.header.pose = Some(PoseSpec {
         target: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
@@ -282,14 +313,23 @@ fn random_pose_model(kind: ModelKind, seed: u64) -> Vec<u8> {
     t.to_blob()
 }
 
+/// A random 6-D pose model of `kind`.
+fn random_pose_model(kind: ModelKind, seed: u64) -> Vec<u8> {
+    random_pose_model_of(&spec(kind, 6), seed)
+}
+
 #[test]
 fn the_f32_twist_matches_the_f64_twist_on_the_same_weights() {
-    for (kind, seed) in [
-        (ModelKind::Metric, 1),
-        (ModelKind::Anchored, 2),
-        (ModelKind::Metric, 3),
-    ] {
-        let m = load_bytes(&random_pose_model(kind, seed), "pose").unwrap();
+    // The default kind, the flow-free kind, and the latent option (the
+    // field on 3 of the 6 flow coordinates, the rest decaying).
+    let blobs = [
+        random_pose_model(ModelKind::Metric, 1),
+        random_pose_model(ModelKind::Anchored, 2),
+        random_pose_model(ModelKind::Metric, 3),
+        random_pose_model_of(&latent_spec(6, 3, 2.0), 4),
+    ];
+    for (seed, blob) in (1u64..).zip(&blobs) {
+        let m = load_bytes(blob, "pose").unwrap();
         let core = m.model();
         let mut s32 = vec![0.0f32; core.scratch_len::<f32>()];
         let mut s64 = vec![0.0f64; core.scratch_len::<f64>()];
@@ -313,7 +353,10 @@ fn the_f32_twist_matches_the_f64_twist_on_the_same_weights() {
             }
         }
         // ω in rad/s against v in mm/s: compared at λ = 40 mm per unit.
-        assert!(worst <= 1e-4 * largest, "{kind:?}: {worst} of {largest}");
+        assert!(
+            worst <= 1e-4 * largest,
+            "model {seed}: {worst} of {largest}"
+        );
     }
 }
 
