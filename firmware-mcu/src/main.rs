@@ -146,7 +146,7 @@ fn main() -> ! {
                 policy.model().header().kind.name(),
                 policy.model().dim(),
                 if policy.model().header().pose.is_some() {
-                    " (pose: x, y, z, qw, qx, qy, qz in, twist out)"
+                    firmware_sim::policy::POSE_BOOT_NOTE
                 } else {
                     ""
                 },

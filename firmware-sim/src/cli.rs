@@ -152,8 +152,8 @@ fn dbc(a: &DbcArgs) -> Result<i32> {
     };
     let (mut lo, mut hi) = (header.bounds_lo.to_vec(), header.bounds_hi.to_vec());
     if pose {
-        lo = lo[..3].iter().copied().chain([-1.0; 4]).collect();
-        hi = hi[..3].iter().copied().chain([1.0; 4]).collect();
+        let (plo, phi) = ncds_embedded::pose::pose_bounds(&lo, &hi);
+        (lo, hi) = (plo.to_vec(), phi.to_vec());
     }
     let mut text = String::new();
     write_dbc(

@@ -6,7 +6,10 @@ use ncds_embedded::scratch::align_start;
 use ncds_embedded::{BlobError, Model};
 
 /// Components of a pose state over CAN: `x, y, z, qw, qx, qy, qz`.
-pub const POSE_STATE_LEN: usize = 7;
+pub use ncds_embedded::pose::POSE_LEN as POSE_STATE_LEN;
+
+/// What the boot line says after a pose model's dimension.
+pub const POSE_BOOT_NOTE: &str = " (pose: x, y, z, qw, qx, qy, qz in, twist out)";
 
 /// What the bounds check says of a state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -71,10 +74,7 @@ impl<'m, S: AsMut<[f32]>> ModelPolicy<'m, S> {
         let lanes = model.lanes_for::<f32>(available).unwrap_or(1);
         let pose = model.header().pose.map(|p| {
             let (lo, hi) = model.bounds();
-            let mut plo = [-1.0f32; POSE_STATE_LEN];
-            let mut phi = [1.0f32; POSE_STATE_LEN];
-            plo[..3].copy_from_slice(&lo[..3]);
-            phi[..3].copy_from_slice(&hi[..3]);
+            let (plo, phi) = pose::pose_bounds(lo, hi);
             (PoseMap::new(&p), plo, phi)
         });
         Ok(Self {

@@ -140,7 +140,7 @@ fn boot<B: Booted>(image: &Path, next: &mut B) -> B::Out {
                 policy.model().header().kind.name(),
                 policy.model().dim(),
                 if policy.model().header().pose.is_some() {
-                    " (pose: x, y, z, qw, qx, qy, qz in, twist out)"
+                    firmware_sim::policy::POSE_BOOT_NOTE
                 } else {
                     ""
                 }

@@ -27,6 +27,28 @@ use nalgebra::{Quaternion, RealField, UnitQuaternion, Vector3};
 /// The state dimension of a pose model.
 pub const POSE_DIM: usize = 6;
 
+/// The components of a pose, in the order every interface uses (the CSV
+/// columns of the tools, the `STATE` signals of the DBC): position, then
+/// the unit quaternion `(w, x, y, z)`.
+pub const POSE_COMPONENTS: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
+
+/// Components of a pose: [`POSE_COMPONENTS`]`.len()`.
+pub const POSE_LEN: usize = POSE_COMPONENTS.len();
+
+/// The components of a twist: linear velocity, then the body-frame
+/// angular velocity (rad/s).
+pub const TWIST_COMPONENTS: [&str; POSE_DIM] = ["vx", "vy", "vz", "wx", "wy", "wz"];
+
+/// Bounds of a pose from a pose model's state bounds `lo`, `hi`: the
+/// position's, and `[−1, 1]` for each quaternion component.
+pub fn pose_bounds(lo: &[f32], hi: &[f32]) -> ([f32; POSE_LEN], [f32; POSE_LEN]) {
+    let mut plo = [-1.0f32; POSE_LEN];
+    let mut phi = [1.0f32; POSE_LEN];
+    plo[..3].copy_from_slice(&lo[..3]);
+    phi[..3].copy_from_slice(&hi[..3]);
+    (plo, phi)
+}
+
 /// The largest share of the squash radius a rotation is mapped to: the
 /// state of a rotation farther out is that of the rotation moved radially
 /// to it (`atanh(0.999)` ≈ 3.8 in `u`).

@@ -12,11 +12,12 @@ use ncds_embedded::pose::{self, PoseMap, MAX_SHARE};
 use ncds_embedded::so3;
 
 /// The pose columns after `demo,t` (demonstrations), `start,t` (rollouts)
-/// or alone (points): a contract.
-pub const POSE_COLUMNS: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
+/// or alone (points): a contract, the DBC's `STATE` signal names too.
+pub use ncds_embedded::pose::POSE_COMPONENTS as POSE_COLUMNS;
 
-/// The columns of a pose model's `query` answer: a contract.
-pub const TWIST_COLUMNS: [&str; 6] = ["vx", "vy", "vz", "wx", "wy", "wz"];
+/// The columns of a pose model's `query` answer: a contract, the DBC's
+/// `VELOCITY` signal names too.
+pub use ncds_embedded::pose::TWIST_COMPONENTS as TWIST_COLUMNS;
 
 /// Radius `ρ` of the ball a pose model's rotation vectors live in (rad):
 /// 8° short of `π`, so `Exp` is injective with a margin and rotations up

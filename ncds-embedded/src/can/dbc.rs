@@ -8,6 +8,7 @@ use super::command::{Command, COMMAND_LEN};
 use super::status::{ControllerState, STATUS_LEN, STATUS_PAGES};
 use super::vector::{Bus, Layout, HEADER_LEN};
 use super::Message;
+use crate::pose::{POSE_COMPONENTS, TWIST_COMPONENTS};
 
 /// Node name of the controller in the DBC.
 pub const CONTROLLER_NODE: &str = "NCDS";
@@ -43,17 +44,12 @@ pub struct DbcSpec<'a> {
 /// Range written for velocity components (informational).
 const VELOCITY_RANGE: f32 = 1.0e6;
 
-/// Signal names of a pose model's `STATE` components.
-pub const POSE_STATE_SIGNALS: [&str; 7] = ["x", "y", "z", "qw", "qx", "qy", "qz"];
-/// Signal names of a pose model's `VELOCITY` components (the twist).
-pub const TWIST_SIGNALS: [&str; 6] = ["vx", "vy", "vz", "wx", "wy", "wz"];
-
 /// The signal name of component `k` of `message`'s vector.
 fn component_name(spec: &DbcSpec, message: Message, k: usize) -> heapless::String<8> {
     let mut name = heapless::String::<8>::new();
     let _ = match (spec.pose, message) {
-        (true, Message::State) => name.push_str(POSE_STATE_SIGNALS[k]),
-        (true, _) => name.push_str(TWIST_SIGNALS[k]),
+        (true, Message::State) => name.push_str(POSE_COMPONENTS[k]),
+        (true, _) => name.push_str(TWIST_COMPONENTS[k]),
         (false, Message::State) => write!(name, "x{}", k + 1).map_err(|_| ()),
         (false, _) => write!(name, "v{}", k + 1).map_err(|_| ()),
     };
