@@ -264,8 +264,16 @@ pub fn read_points_csv(
     path: &Path,
     id_column: Option<&str>,
 ) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
+    read_csv_columns(path, id_column).map(|(l, r, _)| (l, r))
+}
+
+/// [`read_points_csv`], also accepting the pose columns ([`parse_csv_columns`]).
+pub fn read_csv_columns(
+    path: &Path,
+    id_column: Option<&str>,
+) -> Result<(Vec<String>, Vec<Vec<f64>>, bool)> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot open", path.display()))?;
-    parse_points_csv(&bytes, &path.display().to_string(), id_column)
+    parse_csv_columns(&bytes, &path.display().to_string(), id_column)
 }
 
 /// [`read_points_csv`] on the bytes of a file called `name` (for errors).

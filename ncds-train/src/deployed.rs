@@ -154,6 +154,24 @@ impl Deployed {
         self.model.accepts(x)
     }
 
+    /// The twist `(vx, vy, vz, wx, wy, wz)` a pose model answers at the pose
+    /// `(x, y, z, qw, qx, qy, qz)`, in `f32` as the firmware computes it; an
+    /// error for a model without the pose option or a bad quaternion.
+    pub fn twist(&self, pose: &[f32]) -> Result<[f32; 6]> {
+        let n = self.model.scratch_len::<f32>();
+        let answer = with_scratch(&SCRATCH_F32, n, |s| {
+            self.model.pose_twist(
+                &[pose[0], pose[1], pose[2]],
+                &[pose[3], pose[4], pose[5], pose[6]],
+                s,
+            )
+        });
+        match answer {
+            Ok((v, w)) => Ok([v[0], v[1], v[2], w[0], w[1], w[2]]),
+            Err(e) => anyhow::bail!("{e}"),
+        }
+    }
+
     /// `f(x)` through the same generic code in `f64` (reference).
     pub fn velocity_f64(&self, x: &[f64]) -> Vec<f64> {
         let mut v = vec![0.0f64; self.dim()];

@@ -50,11 +50,10 @@ fn aligned(q: &UnitQuaternion<f64>, reference: &UnitQuaternion<f64>) -> Quaterni
 /// the state `(p, λ σ⁻¹(Log(q*⁻¹ q)))`. A sample farther than the ball
 /// allows from `q*` is an error naming the demo and sample.
 pub fn pose_dataset(raw: Dataset) -> Result<Dataset> {
-    let quat = |x: &[f64]| UnitQuaternion::new_normalize(Quaternion::new(x[3], x[4], x[5], x[6]));
     let finals: Vec<UnitQuaternion<f64>> = raw
         .demos
         .iter()
-        .map(|d| quat(d.x.last().expect("non-empty demo")))
+        .map(|d| quaternion_of(d.x.last().expect("non-empty demo")))
         .collect();
     let sum = finals
         .iter()
@@ -65,41 +64,28 @@ pub fn pose_dataset(raw: Dataset) -> Result<Dataset> {
         bail!("the demonstrations' final orientations cancel out: no common target orientation");
     }
     let target = so3::canonical(&UnitQuaternion::new_normalize(sum));
-    let p_target: Vec<f64> = (0..3)
-        .map(|k| {
-            raw.demos
-                .iter()
-                .map(|d| d.x.last().expect("non-empty")[k])
-                .sum::<f64>()
-                / raw.demos.len() as f64
-        })
-        .collect();
+    // The mean final position (the first three of the mean final sample).
+    let p_target = raw.target();
     let radius = POSE_RADIUS as f64;
     let squash = so3::BallSquash { radius };
     let (mut pos_scale, mut u_max) = (0.0f64, 0.0f64);
-    let mut us: Vec<Vec<Vector3<f64>>> = Vec::new();
     for (i, d) in raw.demos.iter().enumerate() {
-        let mut row = Vec::with_capacity(d.x.len());
         for (j, x) in d.x.iter().enumerate() {
-            let r = so3::log(&(target.inverse() * quat(x)));
+            let r = so3::log(&(target.inverse() * quaternion_of(x)));
             if r.norm() >= MAX_SHARE * radius {
                 bail!(
-                    "demo {} (the {}-th in the file), sample {}: {:.1}° from the target orientation, beyond the {:.1}° a pose model covers",
-                    i + 1,
+                    "demo number {} in the file, sample {}: {:.1}° from the target orientation, beyond the {:.1}° a pose model covers",
                     i + 1,
                     j + 1,
                     r.norm().to_degrees(),
                     (MAX_SHARE * radius).to_degrees()
                 );
             }
-            let u = squash.unsquash(&r, MAX_SHARE);
-            u_max = u_max.max(u.norm());
+            u_max = u_max.max(squash.unsquash(&r, MAX_SHARE).norm());
             for k in 0..3 {
                 pos_scale = pos_scale.max((x[k] - p_target[k]).abs());
             }
-            row.push(u);
         }
-        us.push(row);
     }
     let rot_scale = if u_max > 1e-9 && pos_scale > 1e-9 {
         pos_scale / u_max
@@ -124,7 +110,7 @@ pub fn pose_dataset(raw: Dataset) -> Result<Dataset> {
         .into_iter()
         .map(|mut d| {
             for x in d.x.iter_mut() {
-                *x = map.state(&[x[0], x[1], x[2]], &quat(x)).to_vec();
+                *x = map.state(&[x[0], x[1], x[2]], &quaternion_of(x)).to_vec();
             }
             d
         })
@@ -166,22 +152,6 @@ pub fn state_of(spec: &PoseSpec, pose: &[f64]) -> Result<Vec<f64>> {
         .to_vec())
 }
 
-impl Deployed {
-    /// The twist `(vx, vy, vz, wx, wy, wz)` a pose model answers at the pose
-    /// `(x, y, z, qw, qx, qy, qz)`, in `f32` as the firmware computes it.
-    pub fn twist(&self, pose: &[f32]) -> Result<[f32; 6]> {
-        let mut scratch = vec![0.0f32; self.model().scratch_len::<f32>()];
-        match self.model().pose_twist(
-            &[pose[0], pose[1], pose[2]],
-            &[pose[3], pose[4], pose[5], pose[6]],
-            &mut scratch,
-        ) {
-            Ok((v, w)) => Ok([v[0], v[1], v[2], w[0], w[1], w[2]]),
-            Err(e) => bail!("{e}"),
-        }
-    }
-}
-
 /// A pose rollout from `start` (`x, y, z, qw, qx, qy, qz`): each step asks
 /// the model for its twist at the `f32` pose and integrates position by
 /// Euler, `p ← p + Δt v`, and orientation on SO(3), `q ← q ⊗ Exp(Δt ω)`
@@ -196,8 +166,7 @@ pub fn rollout_pose(m: &Deployed, start: &[f64], dt: f64, steps: usize) -> Resul
     };
     out.push(row(&p, &q));
     for _ in 0..steps {
-        let pose: Vec<f32> = row(&p, &q).iter().map(|&v| v as f32).collect();
-        let tw = m.twist(&pose)?;
+        let tw = m.twist(&row(&p, &q).map(|v| v as f32))?;
         for k in 0..3 {
             p[k] += dt * tw[k] as f64;
         }
@@ -245,19 +214,8 @@ pub const RANDOM_MAX_ANGLE_DEG: f64 = 150.0;
 /// [`RANDOM_MAX_ANGLE_DEG`], `q*` the model's target orientation.
 pub fn random_poses(ds: &Dataset, target: &[f64; 7], seed: u64) -> Vec<[f64; 7]> {
     use rand::{Rng, SeedableRng};
-    let spec = ds.pose.expect("a pose dataset");
-    let poses: Vec<[f64; 7]> = ds
-        .demos
-        .iter()
-        .flat_map(|d| d.x.iter().map(|x| pose_of(&spec, x)))
-        .collect();
-    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-    for p in &poses {
-        for k in 0..3 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
+    // A pose state's first three coordinates are the position.
+    let (lo, hi) = ds.margin_box(0.5);
     let q_target =
         UnitQuaternion::new_normalize(Quaternion::new(target[3], target[4], target[5], target[6]));
     let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -265,8 +223,7 @@ pub fn random_poses(ds: &Dataset, target: &[f64; 7], seed: u64) -> Vec<[f64; 7]>
         .map(|_| {
             let mut s = [0.0; 7];
             for k in 0..3 {
-                let m = 0.5 * (hi[k] - lo[k]);
-                s[k] = r.gen_range(lo[k] - m..=hi[k] + m);
+                s[k] = r.gen_range(lo[k]..=hi[k]);
             }
             let axis = loop {
                 let v = Vector3::new(
@@ -330,10 +287,7 @@ pub fn evaluate_pose(m: &Deployed, ds: &Dataset) -> PoseReport {
         .par_iter()
         .map(|s| {
             let end = *rollout_or_nan(m, s, dt, steps).last().expect("non-empty");
-            let dp = (0..3)
-                .map(|k| (end[k] - target[k]).powi(2))
-                .sum::<f64>()
-                .sqrt();
+            let dp = crate::data::dist(&end[..3], &target[..3]);
             let da = so3::geodesic(&quaternion_of(&end), &q_target).to_degrees();
             (dp, da)
         })

@@ -35,9 +35,7 @@ pub fn read_states(path: &Path, d: usize) -> Result<Vec<Vec<f64>>> {
 /// Reads an `x,y,z,qw,qx,qy,qz` CSV (poses; every quaternion checked,
 /// errors naming the line).
 pub fn read_poses(path: &Path) -> Result<Vec<Vec<f64>>> {
-    let bytes =
-        std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: cannot open: {e}", path.display()))?;
-    let (_, rows, pose) = data::parse_csv_columns(&bytes, &path.display().to_string(), None)?;
+    let (_, rows, pose) = data::read_csv_columns(path, None)?;
     if !pose {
         bail!(
             "{}: a pose model reads poses, header `{}`",
