@@ -30,13 +30,6 @@ fn demo_csv() -> String {
     s
 }
 
-/// `ncds-train train --csv CSV -o OUT`, for more arguments.
-fn train_csv(csv: &Path, out: &Path) -> Command {
-    let mut c = bin();
-    c.args(["train", "--csv"]).arg(csv).arg("-o").arg(out);
-    c
-}
-
 /// A 3-epoch train on `csv` of a small model (H = 16, two couplings of 8),
 /// with `extra` flags; its stdout.
 fn train_tiny(csv: &Path, out: &Path, extra: &[&str]) -> String {

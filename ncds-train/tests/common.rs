@@ -141,3 +141,10 @@ pub fn rollout_csv(
     );
     std::fs::read_to_string(out).unwrap()
 }
+
+/// `ncds-train train --csv CSV -o OUT`, for more arguments.
+pub fn train_csv(csv: &std::path::Path, out: &std::path::Path) -> std::process::Command {
+    let mut c = bin();
+    c.args(["train", "--csv"]).arg(csv).arg("-o").arg(out);
+    c
+}

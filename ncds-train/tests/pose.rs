@@ -19,13 +19,7 @@ fn tmp(name: &str) -> PathBuf {
 
 /// `ncds-train train --csv CSV`, which must fail: its stderr.
 fn train_err(csv: &std::path::Path) -> String {
-    run_err(
-        bin()
-            .args(["train", "--csv"])
-            .arg(csv)
-            .arg("-o")
-            .arg(tmp("bad.ncds")),
-    )
+    run_err(&mut train_csv(csv, &tmp("bad.ncds")))
 }
 
 /// The target orientation of [`pose_csv`].
@@ -62,24 +56,12 @@ fn pose_models_train_deterministically_and_answer_twists_and_pose_rollouts() {
     std::fs::write(&csv, pose_csv()).unwrap();
     let (a, b) = (tmp("a.ncds"), tmp("b.ncds"));
     for out in [&a, &b] {
-        run_ok(
-            bin()
-                .args(["train", "--csv"])
-                .arg(&csv)
-                .args(["--epochs", "40", "--fit-retries", "0", "--quiet", "-o"])
-                .arg(out),
-        );
+        run_ok(train_csv(&csv, out).args(["--epochs", "40", "--fit-retries", "0", "--quiet"]));
     }
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     // The M4F preset sizes a pose model with 6 couplings.
     let preset = tmp("preset.ncds");
-    run_ok(
-        bin()
-            .args(["train", "--csv"])
-            .arg(&csv)
-            .args(["--preset", "m4f-1khz", "--epochs", "1", "--quiet", "-o"])
-            .arg(&preset),
-    );
+    run_ok(train_csv(&csv, &preset).args(["--preset", "m4f-1khz", "--epochs", "1", "--quiet"]));
     let info = run_ok(bin().arg("inspect").arg(&preset));
     assert!(
         info.contains("flow            6 affine couplings, hidden 16,"),
@@ -92,22 +74,15 @@ fn pose_models_train_deterministically_and_answer_twists_and_pose_rollouts() {
     // The latent option on a pose model: the field on 3 of the 6 flow
     // coordinates; eval checks its rate, every start reaches the target.
     let latent = tmp("latent.ncds");
-    run_ok(
-        bin()
-            .args(["train", "--csv"])
-            .arg(&csv)
-            .args([
-                "--latent",
-                "3",
-                "--epochs",
-                "40",
-                "--fit-retries",
-                "0",
-                "--quiet",
-                "-o",
-            ])
-            .arg(&latent),
-    );
+    run_ok(train_csv(&csv, &latent).args([
+        "--latent",
+        "3",
+        "--epochs",
+        "40",
+        "--fit-retries",
+        "0",
+        "--quiet",
+    ]));
     let info = run_ok(bin().arg("inspect").arg(&latent));
     assert!(
         info.contains("latent          d = 3 of D = 6") && info.contains("pose  "),
@@ -270,13 +245,7 @@ fn bad_quaternions_and_mismatched_inputs_are_errors_naming_the_line() {
     let good_csv = tmp("good.csv");
     std::fs::write(&good_csv, good).unwrap();
     let m = tmp("m.ncds");
-    run_ok(
-        bin()
-            .args(["train", "--csv"])
-            .arg(&good_csv)
-            .args(["--epochs", "2", "--fit-retries", "0", "--quiet", "-o"])
-            .arg(&m),
-    );
+    run_ok(train_csv(&good_csv, &m).args(["--epochs", "2", "--fit-retries", "0", "--quiet"]));
     let states = tmp("states.csv");
     std::fs::write(&states, "x1,x2,x3,x4,x5,x6\n0,0,0,0,0,0\n").unwrap();
     let e = run_err(
