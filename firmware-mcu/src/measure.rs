@@ -5,7 +5,6 @@ use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m::peripheral::SYST;
 use firmware_sim::clock::ManualClock;
 use firmware_sim::controller::RxFrame;
-use firmware_sim::policy::POSE_STATE_LEN;
 use firmware_sim::{Config, Controller, Policy};
 use ncds_embedded::can::vector::MAX_FRAME_LEN;
 use ncds_embedded::can::{Layout, Message};
@@ -160,11 +159,7 @@ pub fn control_step<P: Policy>(
             let u = 0.25 + 0.5 * lcg(&mut seed);
             s[k] = lo[k] + u * (hi[k] - lo[k]);
         }
-        // A pose model (7 components in, 6 out): its quaternion made unit.
-        if d == POSE_STATE_LEN && d_out == d - 1 {
-            let n = ncds_embedded::Real::sqrt(s[3..7].iter().map(|c| c * c).sum::<f32>()).max(1e-3);
-            s[3..7].iter_mut().for_each(|c| *c /= n);
-        }
+        policy.to_valid_state(&mut s[..d]);
     }
     let mut f_ticks = [0u32; N];
     let mut v = [0.0f32; MAX_DIM];

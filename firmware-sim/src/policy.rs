@@ -40,6 +40,10 @@ pub trait Policy {
     fn model_id(&self) -> u32;
     /// Lower and upper state bounds (`dim` each).
     fn bounds(&self) -> (&[f32], &[f32]);
+    /// Moves a state drawn inside [`Self::bounds`] onto one the policy
+    /// answers: a pose's quaternion made unit. State models take any
+    /// state inside their bounds, so the default leaves `x` as it is.
+    fn to_valid_state(&self, _x: &mut [f32]) {}
     /// Unit of the state (e.g. `mm`).
     fn unit(&self) -> &str;
 }
@@ -180,6 +184,13 @@ impl<S: AsMut<[f32]>> Policy for ModelPolicy<'_, S> {
         match &self.pose {
             Some((_, lo, hi)) => (lo, hi),
             None => self.model.bounds(),
+        }
+    }
+
+    fn to_valid_state(&self, x: &mut [f32]) {
+        if self.pose.is_some() && x.len() == POSE_STATE_LEN {
+            let n = ncds_embedded::Real::sqrt(x[3..].iter().map(|c| c * c).sum::<f32>()).max(1e-3);
+            x[3..].iter_mut().for_each(|c| *c /= n);
         }
     }
 
