@@ -139,6 +139,24 @@ impl<T: Real, const N: usize> Real for Dual<T, N> {
         let r = self.v.sqrt();
         self.chain(r, T::from_f32(0.5) / r)
     }
+    fn sin(self) -> Self {
+        self.chain(self.v.sin(), self.v.cos())
+    }
+    fn cos(self) -> Self {
+        self.chain(self.v.cos(), -self.v.sin())
+    }
+    fn atan2(self, x: Self) -> Self {
+        // d atan2(y, x) = (x dy − y dx) / (x² + y²)
+        let r2 = x.v * x.v + self.v * self.v;
+        let mut d = self.d;
+        for (a, b) in d.iter_mut().zip(x.d.iter()) {
+            *a = (x.v * *a - self.v * *b) / r2;
+        }
+        Self {
+            v: self.v.atan2(x.v),
+            d,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -148,7 +166,10 @@ mod tests {
     #[test]
     fn derivatives_match_finite_differences() {
         let f = |x: Dual<f64, 1>| {
-            (x * x).tanh() / (x.exp() + x.sigmoid()) - x.softplus() + (x * x + x.exp()).sqrt()
+            (x * x).tanh() / (x.exp() + x.sigmoid()) - x.softplus()
+                + (x * x + x.exp()).sqrt()
+                + x.sin() * (x * x).cos()
+                + (x - Dual::constant(0.4)).atan2(x * x + Dual::constant(-0.5))
         };
         for &x0 in &[-1.3f64, 0.2, 0.9, 2.5] {
             let got = f(Dual::variable(x0, 0)).d[0];

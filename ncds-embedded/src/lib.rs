@@ -35,6 +35,7 @@ pub mod flow;
 pub mod gmr;
 pub mod mlp;
 pub mod model;
+pub mod obstacle;
 pub mod pose;
 pub mod quadrature;
 pub mod real;
@@ -65,5 +66,10 @@ impl TestRng {
     pub(crate) fn next_f32(&mut self) -> f32 {
         self.0 = self.0.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
         (self.0 >> 8) as f32 / (1 << 23) as f32 - 1.0
+    }
+
+    /// The next value, uniform on `[lo, hi)`.
+    pub(crate) fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + 0.5 * (self.next_f32() + 1.0) * (hi - lo)
     }
 }

@@ -31,6 +31,12 @@ pub trait Real:
     fn softplus(self) -> Self;
     /// Square root (of a non-negative value).
     fn sqrt(self) -> Self;
+    /// Sine (obstacle modulation's direction averaging).
+    fn sin(self) -> Self;
+    /// Cosine.
+    fn cos(self) -> Self;
+    /// `atan2(self, x)`: the angle of the point `(x, self)`, in `[−π, π]`.
+    fn atan2(self, x: Self) -> Self;
     /// Whether the field evaluates quadrature nodes in batches of this
     /// scalar (`[Self; 8]` per hidden unit). Only `f32`, the deployed path,
     /// does: dual numbers would need too much stack, and the `f64`
@@ -78,6 +84,18 @@ impl Real for f32 {
     fn sqrt(self) -> Self {
         libm::sqrtf(self)
     }
+    #[inline(always)]
+    fn sin(self) -> Self {
+        libm::sinf(self)
+    }
+    #[inline(always)]
+    fn cos(self) -> Self {
+        libm::cosf(self)
+    }
+    #[inline(always)]
+    fn atan2(self, x: Self) -> Self {
+        libm::atan2f(self, x)
+    }
 }
 
 impl Real for f64 {
@@ -116,5 +134,17 @@ impl Real for f64 {
     #[inline(always)]
     fn sqrt(self) -> Self {
         libm::sqrt(self)
+    }
+    #[inline(always)]
+    fn sin(self) -> Self {
+        libm::sin(self)
+    }
+    #[inline(always)]
+    fn cos(self) -> Self {
+        libm::cos(self)
+    }
+    #[inline(always)]
+    fn atan2(self, x: Self) -> Self {
+        libm::atan2(self, x)
     }
 }
