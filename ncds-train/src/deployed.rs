@@ -89,6 +89,18 @@ impl Deployed {
         j
     }
 
+    /// `f(x)` on dual numbers: the value and its derivatives along the
+    /// seeds of `x` (the exact Jacobian of a field built on `f`, such as
+    /// the obstacle-modulated one).
+    pub fn velocity_dual(&self, x: &[JacobianDual]) -> Vec<JacobianDual> {
+        let mut v = vec![JacobianDual::constant(0.0); self.dim()];
+        let n = self.model.scratch_len::<JacobianDual>();
+        with_scratch(&SCRATCH_JACOBIAN, n, |s| {
+            sized(self.model.velocity(x, &mut v, s))
+        });
+        v
+    }
+
     /// `ψ(x)` in model coordinates (metric kind) or the normalized state.
     pub fn latent(&self, x: &[f32]) -> Vec<f32> {
         let mut z = vec![0.0f32; self.dim()];

@@ -7,6 +7,7 @@
 // ndarray arithmetic takes references on purpose (no copies of the operands).
 #![allow(clippy::op_ref)]
 
+pub mod avoid;
 pub mod bench;
 pub mod cli;
 pub mod data;
@@ -17,6 +18,7 @@ pub mod flow;
 pub mod mat;
 pub mod net;
 pub mod nn;
+pub mod obstacles;
 pub mod ood;
 pub mod plot;
 pub mod plot_pose;

@@ -1,15 +1,18 @@
 //! The LASA figure: streamlines of the deployed field over the 50 % margin
 //! box, the demonstrations, rollouts from the demo starts and the box
-//! corners, and optionally other trajectories (e.g. the CAN closed loop).
-//! 2-D models only.
+//! corners, and optionally other trajectories (e.g. the CAN closed loop)
+//! and obstacles (the field, streamlines and rollouts then modulated,
+//! [`crate::avoid`]). 2-D models only.
 
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use plotters::prelude::*;
 
+use crate::avoid;
 use crate::data::{read_points_csv, Dataset};
-use crate::deployed::{rollout, Deployed};
+use crate::deployed::Deployed;
+use ncds_embedded::obstacle::ObstacleSet;
 
 /// Standard places of a TrueType font for labels (`NCDS_FONT` overrides).
 const FONT_PATHS: [&str; 3] = [
@@ -49,11 +52,11 @@ const SEEDS: usize = 18;
 /// Points per streamline.
 const STREAM_STEPS: usize = 60;
 
-fn streamline(m: &Deployed, seed: [f64; 2], step_len: f64) -> Vec<(f64, f64)> {
+fn streamline(m: &Deployed, obs: &ObstacleSet, seed: [f64; 2], step_len: f64) -> Vec<(f64, f64)> {
     let mut x = seed;
     let mut line = vec![(x[0], x[1])];
     for _ in 0..STREAM_STEPS {
-        let v = m.velocity(&[x[0] as f32, x[1] as f32]);
+        let v = avoid::velocity(m, obs, &[x[0] as f32, x[1] as f32]);
         let speed = ((v[0] as f64).powi(2) + (v[1] as f64).powi(2)).sqrt();
         if !speed.is_finite() || speed < 1e-9 {
             break;
@@ -67,8 +70,15 @@ fn streamline(m: &Deployed, seed: [f64; 2], step_len: f64) -> Vec<(f64, f64)> {
     line
 }
 
-/// Draws the figure into `out` (PNG, 900×900).
-pub fn plot(m: &Deployed, ds: &Dataset, overlay: Option<Overlay>, out: &Path) -> Result<()> {
+/// Draws the figure into `out` (PNG, 900×900), around `obstacles` (an
+/// empty set: the model alone).
+pub fn plot(
+    m: &Deployed,
+    ds: &Dataset,
+    overlay: Option<Overlay>,
+    obstacles: &ObstacleSet,
+    out: &Path,
+) -> Result<()> {
     check_2d(m, ds)?;
     let labels = fonts_or_warn();
     const SIDE: u32 = 900;
@@ -84,7 +94,7 @@ pub fn plot(m: &Deployed, ds: &Dataset, overlay: Option<Overlay>, out: &Path) ->
             demo: 3,
             axes: true,
         };
-        draw_panel(&root, m, ds, overlay, &caption, style)?;
+        draw_panel(&root, m, ds, overlay, obstacles, &caption, style)?;
         root.present()?;
     }
     write_png(SIDE, SIDE, pixels, out)
@@ -131,7 +141,15 @@ pub fn plot_grid(panels: &[Panel], cols: usize, out: &Path) -> Result<()> {
             axes: false,
         };
         for (cell, p) in cells.iter().zip(panels) {
-            draw_panel(cell, p.model, p.data, None, &p.title, style)?;
+            draw_panel(
+                cell,
+                p.model,
+                p.data,
+                None,
+                &ObstacleSet::new(),
+                &p.title,
+                style,
+            )?;
         }
         root.present()?;
     }
@@ -205,6 +223,7 @@ fn draw_panel(
     m: &Deployed,
     ds: &Dataset,
     overlay: Option<Overlay>,
+    obstacles: &ObstacleSet,
     caption: &str,
     style: PanelStyle,
 ) -> Result<()> {
@@ -227,7 +246,7 @@ fn draw_panel(
             .light_line_style(WHITE)
             .draw()?;
     }
-    draw_content(&mut chart, m, ds, overlay, style)?;
+    draw_content(&mut chart, m, ds, overlay, obstacles, style)?;
     if framed {
         chart
             .configure_series_labels()
@@ -253,9 +272,11 @@ fn draw_content(
     m: &Deployed,
     ds: &Dataset,
     overlay: Option<Overlay>,
+    obstacles: &ObstacleSet,
     style: PanelStyle,
 ) -> Result<()> {
     let (x0, x1, y0, y1, span) = view(ds);
+    draw_obstacles(chart, obstacles, style.axes && style.labels)?;
     // Legend entries only where a legend is drawn.
     let labels = style.labels && style.axes;
     let stream = RGBColor(170, 190, 215);
@@ -265,7 +286,7 @@ fn draw_content(
                 x0 + (i as f64 + 0.5) / SEEDS as f64 * span,
                 y0 + (j as f64 + 0.5) / SEEDS as f64 * span,
             ];
-            let line = streamline(m, seed, span / 300.0);
+            let line = streamline(m, obstacles, seed, span / 300.0);
             chart.draw_series(std::iter::once(PathElement::new(
                 line,
                 stream.stroke_width(style.stroke),
@@ -295,7 +316,7 @@ fn draw_content(
     }
     let roll = RGBColor(210, 40, 40);
     for (k, s) in starts.iter().enumerate() {
-        let traj = rollout(m, s, dt, steps);
+        let traj = avoid::rollout(m, obstacles, s, dt, steps).states;
         let series = chart.draw_series(std::iter::once(PathElement::new(
             traj.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
             roll.stroke_width(style.stroke + 1),
@@ -329,6 +350,58 @@ fn draw_content(
         6,
         BLACK.stroke_width(style.stroke + 2),
     )))?;
+    Ok(())
+}
+
+/// Points on the ellipse of semi-axes `axes` of obstacle `o` (centre,
+/// yaw), closed.
+fn ellipse_outline(o: &ncds_embedded::obstacle::Obstacle, axes: [f64; 2]) -> Vec<(f64, f64)> {
+    let (c, yaw) = (o.center(), o.yaw() as f64);
+    (0..=72)
+        .map(|i| {
+            let t = i as f64 / 72.0 * std::f64::consts::TAU;
+            let (u, v) = (axes[0] * t.cos(), axes[1] * t.sin());
+            (
+                c[0] as f64 + u * yaw.cos() - v * yaw.sin(),
+                c[1] as f64 + u * yaw.sin() + v * yaw.cos(),
+            )
+        })
+        .collect()
+}
+
+/// The obstacles at their start position: the body filled, the margin's
+/// surface (`Γ = 1`) outlined, a moving one's velocity as a 1 s arrow.
+fn draw_obstacles(chart: &mut Chart, obstacles: &ObstacleSet, labels: bool) -> Result<()> {
+    let body = RGBColor(176, 124, 124);
+    for (k, (_, o)) in obstacles.iter().enumerate() {
+        let core: Vec<f64> = o.semi_axes().map(f64::from).collect();
+        let with_margin = o.axes_with_margin();
+        let s = chart.draw_series(std::iter::once(Polygon::new(
+            ellipse_outline(o, [core[0], core[1]]),
+            body.mix(0.8).filled(),
+        )))?;
+        if k == 0 && labels {
+            s.label("obstacles (margin dashed)")
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], body.filled()));
+        }
+        let outline = ellipse_outline(o, [with_margin[0] as f64, with_margin[1] as f64]);
+        chart.draw_series(
+            outline
+                .chunks(2)
+                .filter(|p| p.len() == 2)
+                .map(|p| PathElement::new(vec![p[0], p[1]], BLACK.stroke_width(1))),
+        )?;
+        let (c, v) = (o.center(), o.velocity());
+        if v.iter().any(|&vk| vk != 0.0) {
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![
+                    (c[0] as f64, c[1] as f64),
+                    ((c[0] + v[0]) as f64, (c[1] + v[1]) as f64),
+                ],
+                BLACK.stroke_width(2),
+            )))?;
+        }
+    }
     Ok(())
 }
 

@@ -8,6 +8,7 @@ use crate::deployed::Deployed;
 use anyhow::{bail, Result};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use ncds_embedded::blob::PoseSpec;
+use ncds_embedded::obstacle::ObstacleSet;
 use ncds_embedded::pose::{self, PoseMap, MAX_SHARE};
 use ncds_embedded::so3;
 
@@ -157,6 +158,20 @@ pub fn state_of(spec: &PoseSpec, pose: &[f64]) -> Result<Vec<f64>> {
 /// Euler, `p ← p + Δt v`, and orientation on SO(3), `q ← q ⊗ Exp(Δt ω)`
 /// (body-frame `ω`), in `f64`. Returns `steps + 1` poses.
 pub fn rollout_pose(m: &Deployed, start: &[f64], dt: f64, steps: usize) -> Result<Vec<[f64; 7]>> {
+    rollout_pose_avoiding(m, &ObstacleSet::new(), start, dt, steps)
+}
+
+/// [`rollout_pose`] with obstacles in position space: the twist's linear
+/// part is modulated ([`ncds_embedded::obstacle`]), the angular part is
+/// the model's; the obstacles move by their velocity every step.
+pub fn rollout_pose_avoiding(
+    m: &Deployed,
+    obstacles: &ObstacleSet,
+    start: &[f64],
+    dt: f64,
+    steps: usize,
+) -> Result<Vec<[f64; 7]>> {
+    let mut obs = obstacles.clone();
     let mut p = [start[0], start[1], start[2]];
     let mut q = check_quaternion(&start[3..7])?;
     let mut out = Vec::with_capacity(steps + 1);
@@ -166,12 +181,20 @@ pub fn rollout_pose(m: &Deployed, start: &[f64], dt: f64, steps: usize) -> Resul
     };
     out.push(row(&p, &q));
     for _ in 0..steps {
-        let tw = m.twist(&row(&p, &q).map(|v| v as f32))?;
+        let pose = row(&p, &q).map(|v| v as f32);
+        let mut tw = m.twist(&pose)?;
+        if !obs.is_empty() {
+            let mut lin = [0.0f32; 3];
+            obs.modulate(&pose[..3], &tw[..3], &mut lin)
+                .map_err(|e| anyhow::anyhow!("obstacles: {e}"))?;
+            tw[..3].copy_from_slice(&lin);
+        }
         for k in 0..3 {
             p[k] += dt * tw[k] as f64;
         }
         let w = Vector3::new(tw[3] as f64, tw[4] as f64, tw[5] as f64);
         q = UnitQuaternion::new_normalize((q * so3::exp(&(w * dt))).into_inner());
+        obs.advance(dt as f32);
         out.push(row(&p, &q));
     }
     Ok(out)

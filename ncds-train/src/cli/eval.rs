@@ -1,7 +1,8 @@
 //! `ncds-train eval`: the metrics of a model against LASA demonstrations.
 
 use super::demo_args::DemoSet;
-use crate::{deployed, eval};
+use crate::obstacles::read_obstacles;
+use crate::{avoid, deployed, eval};
 use anyhow::{bail, Result};
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -14,6 +15,20 @@ pub struct EvalArgs {
     demos: DemoSet,
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Also roll out around the obstacles of this CSV (`x1..xD,r1..rD,margin`,
+    /// optionally `v1..vD,yaw_deg`) and measure the modulated field.
+    #[arg(long)]
+    obstacles: Option<PathBuf>,
+}
+
+/// The JSON `eval --json` writes: the report, and the obstacle block when
+/// `--obstacles` is given.
+#[derive(serde::Serialize)]
+struct EvalJson<'a> {
+    #[serde(flatten)]
+    report: &'a eval::Report,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    obstacles: Option<&'a avoid::ObstacleReport>,
 }
 
 /// Prints the metrics table (and writes the report as JSON).
@@ -32,12 +47,107 @@ pub fn run(a: EvalArgs) -> Result<()> {
             a.model.display()
         ),
     };
+    let obstacles = match &a.obstacles {
+        Some(_) if m.header().pose.is_some() => bail!(
+            "eval --obstacles measures state models; for a pose model, `rollout --obstacles` avoids them with the position"
+        ),
+        Some(p) => Some(read_obstacles(p, m.dim())?),
+        None => None,
+    };
     let r = eval::evaluate(&m, &ds);
     print!("{}", eval_table(&r, &ds.unit, m.header().latent.is_some()));
+    let avoidance = obstacles.as_ref().map(|o| avoid::evaluate(&m, &ds, o));
+    if let Some(o) = &avoidance {
+        print!("{}", obstacle_table(o, &ds.unit));
+    }
     if let Some(p) = &a.json {
-        ncds_output::write_atomic(p, serde_json::to_string_pretty(&r)?.as_bytes())?;
+        let j = EvalJson {
+            report: &r,
+            obstacles: avoidance.as_ref(),
+        };
+        ncds_output::write_atomic(p, serde_json::to_string_pretty(&j)?.as_bytes())?;
     }
     Ok(())
+}
+
+/// The obstacle block of `eval --obstacles`.
+fn obstacle_table(o: &avoid::ObstacleReport, unit: &str) -> String {
+    let u = if unit.is_empty() {
+        String::new()
+    } else {
+        format!(" {unit}")
+    };
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "obstacles                      {} ({} rollouts: demo starts and {} random starts outside them)",
+        o.obstacles,
+        o.starts,
+        avoid::RANDOM_STARTS
+    );
+    let _ = writeln!(
+        s,
+        "  reaching the target          {} of {}; stalled {}",
+        o.reached,
+        o.starts,
+        o.stalled.len()
+    );
+    for st in &o.stalled {
+        let _ = writeln!(
+            s,
+            "    stalled: {} ends {:.3}{u} from the target at Gamma {:.4}{}",
+            st.start,
+            st.distance,
+            st.gamma,
+            if st.gamma < 1.05 {
+                " (on a surface: a saddle)"
+            } else {
+                ""
+            }
+        );
+    }
+    let _ = writeln!(
+        s,
+        "  inside an obstacle           {} rollouts (inside a margin: {}); min Gamma {:.4} with margin, {:.4} without",
+        o.entered, o.entered_margin, o.min_gamma, o.min_gamma_without_margin
+    );
+    let _ = writeln!(
+        s,
+        "  DTWD around them (per point) {:.3}{u} from the demo starts",
+        o.dtwd_point_mean
+    );
+    let _ = writeln!(
+        s,
+        "  contraction where modulated  {:.1} % of {} points >= 0 (without obstacles {:.1} %); max eig sym(J) {:+.3} 1/s at {:?}",
+        100.0 * o.modulated_frac_nonneg,
+        o.modulated_points,
+        100.0 * o.nominal_frac_nonneg,
+        o.modulated_max_eig,
+        o.modulated_max_eig_at.iter().map(|v| (v * 1000.0).round() / 1000.0).collect::<Vec<_>>()
+    );
+    if let (Some(frac), Some(rate)) = (o.v_increasing_frac, o.v_rate_max) {
+        let _ = writeln!(
+            s,
+            "  V = |psi(x)-psi(x*)|^2        grows at {:.1} % of those points under modulation; max dV/dt / V {rate:+.3} 1/s",
+            100.0 * frac
+        );
+    }
+    if o.saddles_searched {
+        let _ = writeln!(
+            s,
+            "  saddles on the surfaces      {} (where the flow points at a centre)",
+            o.saddles.len()
+        );
+    }
+    for sd in &o.saddles {
+        let _ = writeln!(
+            s,
+            "    obstacle {} at ({:.3}, {:.3}): unstable eigenvalue {:+.3} 1/s; a start on its stable manifold ({:.3}, {:.3}) dwells {:.2} s there, ends {:.3}{u} from the target{}",
+            sd.obstacle, sd.at[0], sd.at[1], sd.max_eig, sd.start[0], sd.start[1], sd.dwell_s, sd.start_distance,
+            if sd.start_distance > o.reach_tolerance { " (stalled)" } else { "" }
+        );
+    }
+    s
 }
 
 /// The metrics as the terminal shows them.

@@ -19,6 +19,10 @@ pub struct PlotArgs {
     /// Legend label of --trajectories.
     #[arg(long, default_value = "CAN closed loop")]
     label: String,
+    /// Draw the obstacles of this CSV (`x1,x2,r1,r2,margin`, optionally
+    /// `v1,v2,yaw_deg`), and the streamlines and rollouts around them.
+    #[arg(long)]
+    obstacles: Option<PathBuf>,
     #[arg(short = 'o', long = "output")]
     output: PathBuf,
 }
@@ -30,6 +34,9 @@ pub fn run(a: PlotArgs) -> Result<()> {
     if let Some(spec) = m.header().pose {
         if a.trajectories.is_some() {
             bail!("--trajectories draws state trajectories; a pose model's plot draws its own pose rollouts");
+        }
+        if a.obstacles.is_some() {
+            bail!("plot --obstacles draws 2-D models; for a pose model, `rollout --obstacles` avoids them with the position");
         }
         if ds.pose.is_none() {
             bail!(
@@ -49,7 +56,11 @@ pub fn run(a: PlotArgs) -> Result<()> {
         trajectories: t,
         label: &a.label,
     });
-    plot::plot(&m, &ds, overlay, &a.output)?;
+    let obstacles = match &a.obstacles {
+        Some(p) => crate::obstacles::read_obstacles(p, m.dim())?,
+        None => ncds_embedded::obstacle::ObstacleSet::new(),
+    };
+    plot::plot(&m, &ds, overlay, &obstacles, &a.output)?;
     eprintln!("wrote {}", a.output.display());
     Ok(())
 }

@@ -2,9 +2,12 @@
 
 use super::demo_args::lasa_for_model;
 use super::tables::{columns, number, read_poses, read_states, write_csv};
-use crate::deployed::{self, rollout};
-use crate::pose_data::{rollout_pose, POSE_COLUMNS};
+use crate::avoid;
+use crate::deployed;
+use crate::obstacles::read_obstacles;
+use crate::pose_data::{rollout_pose_avoiding, POSE_COLUMNS};
 use anyhow::{bail, Result};
+use ncds_embedded::obstacle::ObstacleSet;
 use std::path::PathBuf;
 
 /// The arguments of `rollout`.
@@ -26,6 +29,11 @@ pub struct RolloutArgs {
     /// Steps (default: 3× the longest demo for --lasa, else 500).
     #[arg(long)]
     steps: Option<usize>,
+    /// Avoid the obstacles of this CSV (`x1..xD,r1..rD,margin`, optionally
+    /// `v1..vD,yaw_deg`; a pose model: its position, D = 3), moving them by
+    /// their velocity every step.
+    #[arg(long)]
+    obstacles: Option<PathBuf>,
     #[arg(short = 'o', long = "output")]
     output: PathBuf,
 }
@@ -37,8 +45,19 @@ pub fn run(a: RolloutArgs) -> Result<()> {
         bail!("--dt must be a positive number of seconds");
     }
     let m = deployed::load(&a.model)?;
+    let obstacles = match &a.obstacles {
+        Some(p) => read_obstacles(
+            p,
+            if m.header().pose.is_some() {
+                3
+            } else {
+                m.dim()
+            },
+        )?,
+        None => ObstacleSet::new(),
+    };
     if m.header().pose.is_some() {
-        return run_pose(&a, &m);
+        return run_pose(&a, &m, &obstacles);
     }
     let d = m.dim();
     let (starts, default_steps) = match (&a.starts, &a.lasa) {
@@ -55,7 +74,11 @@ pub fn run(a: RolloutArgs) -> Result<()> {
     header.extend(columns("x", d));
     let mut rows = Vec::new();
     for (i, s) in starts.iter().enumerate() {
-        for (k, x) in rollout(&m, s, a.dt, steps).iter().enumerate() {
+        for (k, x) in avoid::rollout(&m, &obstacles, s, a.dt, steps)
+            .states
+            .iter()
+            .enumerate()
+        {
             let mut r = vec![i.to_string(), number(k as f64 * a.dt)];
             r.extend(x.iter().map(|&v| number(v)));
             rows.push(r);
@@ -65,7 +88,7 @@ pub fn run(a: RolloutArgs) -> Result<()> {
 }
 
 /// A pose model's rollouts ([`crate::pose_data::rollout_pose`]).
-fn run_pose(a: &RolloutArgs, m: &deployed::Deployed) -> Result<()> {
+fn run_pose(a: &RolloutArgs, m: &deployed::Deployed, obstacles: &ObstacleSet) -> Result<()> {
     let Some(path) = &a.starts else {
         bail!("a pose model rolls out from --starts CSV (`x,y,z,qw,qx,qy,qz`), not --lasa");
     };
@@ -75,7 +98,10 @@ fn run_pose(a: &RolloutArgs, m: &deployed::Deployed) -> Result<()> {
     header.extend(POSE_COLUMNS.iter().map(|c| c.to_string()));
     let mut rows = Vec::new();
     for (i, s) in starts.iter().enumerate() {
-        for (k, x) in rollout_pose(m, s, a.dt, steps)?.iter().enumerate() {
+        for (k, x) in rollout_pose_avoiding(m, obstacles, s, a.dt, steps)?
+            .iter()
+            .enumerate()
+        {
             let mut r = vec![i.to_string(), number(k as f64 * a.dt)];
             r.extend(x.iter().map(|&v| number(v)));
             rows.push(r);

@@ -1,0 +1,186 @@
+//! The obstacles CSV that `rollout`, `eval` and `plot` take with
+//! `--obstacles FILE`: a header and one obstacle per row, columns `x1..xD`
+//! (centre), `r1..rD` (semi-axes; equal for a sphere), `margin` (added to
+//! every semi-axis), and optionally `v1..vD` (velocity, data units per
+//! second) and `yaw_deg` (rotation about the centre, D = 2 only). Columns
+//! may come in any order; every one of a group must be there, no other is
+//! allowed, and a bad row is an error naming its line.
+
+use anyhow::{bail, Context, Result};
+use ncds_embedded::obstacle::{Obstacle, ObstacleSet, MAX_OBSTACLES};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// Reads an obstacles CSV for a model of dimension `dim`.
+pub fn read_obstacles(path: &Path, dim: usize) -> Result<ObstacleSet> {
+    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot open", path.display()))?;
+    parse_obstacles(&bytes, &path.display().to_string(), dim)
+}
+
+/// [`read_obstacles`] on the bytes of a file called `name` (for errors).
+pub fn parse_obstacles(bytes: &[u8], name: &str, dim: usize) -> Result<ObstacleSet> {
+    let mut rdr = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .trim(csv::Trim::All)
+        .from_reader(bytes);
+    let headers: Vec<String> = rdr
+        .headers()
+        .with_context(|| format!("{name}: line 1: cannot read the header row"))?
+        .iter()
+        .map(str::to_string)
+        .collect();
+    let mut at: HashMap<&str, usize> = HashMap::new();
+    for (j, h) in headers.iter().enumerate() {
+        if at.insert(h.as_str(), j).is_some() {
+            bail!("{name}: line 1: column `{h}` appears twice");
+        }
+    }
+    let group =
+        |prefix: &str| -> Vec<String> { (1..=dim).map(|k| format!("{prefix}{k}")).collect() };
+    let (centre, axes, velocity) = (group("x"), group("r"), group("v"));
+    let mut known: Vec<&str> = centre.iter().chain(&axes).map(String::as_str).collect();
+    known.push("margin");
+    for h in &known {
+        if !at.contains_key(h) {
+            bail!(
+                "{name}: line 1: missing column `{h}` (an obstacle of the model's D = {dim} needs `{}`, `{}`, `margin`, optionally `{}` and `yaw_deg`)",
+                centre.join(","),
+                axes.join(","),
+                velocity.join(",")
+            );
+        }
+    }
+    let has_velocity = velocity.iter().any(|v| at.contains_key(v.as_str()));
+    if has_velocity {
+        if let Some(v) = velocity.iter().find(|v| !at.contains_key(v.as_str())) {
+            bail!(
+                "{name}: line 1: missing column `{v}` (velocity columns come as `{}`)",
+                velocity.join(",")
+            );
+        }
+        known.extend(velocity.iter().map(String::as_str));
+    }
+    let has_yaw = at.contains_key("yaw_deg");
+    if has_yaw {
+        if dim != 2 {
+            bail!("{name}: line 1: `yaw_deg` is only defined for 2-D obstacles (the model has D = {dim})");
+        }
+        known.push("yaw_deg");
+    }
+    if let Some(h) = headers.iter().find(|h| !known.contains(&h.as_str())) {
+        bail!(
+            "{name}: line 1: unknown column `{h}` for a D = {dim} model (columns: `{}`, `{}`, `margin`, optionally `{}`, `yaw_deg`)",
+            centre.join(","),
+            axes.join(","),
+            velocity.join(",")
+        );
+    }
+    let mut set = ObstacleSet::new();
+    for (i, rec) in rdr.records().enumerate() {
+        let line = i + 2;
+        let rec = rec.with_context(|| format!("{name}: line {line}: cannot read the row"))?;
+        let num = |col: &str| -> Result<f32> {
+            let text = rec.get(at[col]).unwrap_or("");
+            let v: f32 = text.parse().with_context(|| {
+                format!("{name}: line {line}, column `{col}`: `{text}` is not a number")
+            })?;
+            if !v.is_finite() {
+                bail!("{name}: line {line}, column `{col}`: `{text}` is not finite");
+            }
+            Ok(v)
+        };
+        let c: Vec<f32> = centre.iter().map(|h| num(h)).collect::<Result<_>>()?;
+        let r: Vec<f32> = axes.iter().map(|h| num(h)).collect::<Result<_>>()?;
+        if let Some(k) = r.iter().position(|&a| a <= 0.0) {
+            bail!(
+                "{name}: line {line}, column `{}`: a semi-axis must be positive, found {}",
+                axes[k],
+                r[k]
+            );
+        }
+        let margin = num("margin")?;
+        if margin < 0.0 {
+            bail!("{name}: line {line}, column `margin`: must be >= 0, found {margin}");
+        }
+        let v: Vec<f32> = if has_velocity {
+            velocity.iter().map(|h| num(h)).collect::<Result<_>>()?
+        } else {
+            vec![0.0; dim]
+        };
+        let yaw = if has_yaw {
+            num("yaw_deg")?.to_radians()
+        } else {
+            0.0
+        };
+        let o = Obstacle::new(&c, &r, margin, &v, yaw)
+            .map_err(|e| anyhow::anyhow!("{name}: line {line}: {e}"))?;
+        if set.len() == MAX_OBSTACLES {
+            bail!("{name}: line {line}: more than {MAX_OBSTACLES} obstacles (the controller's table holds {MAX_OBSTACLES})");
+        }
+        set.push(o)
+            .map_err(|e| anyhow::anyhow!("{name}: line {line}: {e}"))?;
+    }
+    if set.is_empty() {
+        bail!("{name}: no obstacle rows after the header");
+    }
+    Ok(set)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(csv: &str, dim: usize) -> String {
+        format!(
+            "{:#}",
+            parse_obstacles(csv.as_bytes(), "obs.csv", dim).unwrap_err()
+        )
+    }
+
+    #[test]
+    fn reads_spheres_ellipses_velocities_and_yaw_in_any_column_order() {
+        let s = parse_obstacles(
+            b"margin,x1,x2,r1,r2,yaw_deg,v1,v2\n2,-10,5,8,4,90,1,0\n0,3,3,1,1,0,0,-2\n",
+            "obs.csv",
+            2,
+        )
+        .unwrap();
+        assert_eq!(s.len(), 2);
+        let (_, o) = s.iter().next().unwrap();
+        assert_eq!(o.center(), &[-10.0, 5.0]);
+        assert_eq!(o.axes_with_margin(), &[10.0, 6.0]);
+        assert_eq!(o.velocity(), &[1.0, 0.0]);
+        assert!((o.yaw() - std::f32::consts::FRAC_PI_2).abs() < 1e-6);
+        let s3 =
+            parse_obstacles(b"x1,x2,x3,r1,r2,r3,margin\n0,0,0,1,1,1,0.5\n", "obs.csv", 3).unwrap();
+        assert_eq!(s3.iter().next().unwrap().1.dim(), 3);
+    }
+
+    #[test]
+    fn bad_files_name_the_line_and_column() {
+        assert!(err("x1,x2,r1,margin\n0,0,1,0\n", 2).contains("missing column `r2`"));
+        assert!(err("x1,x2,r1,r2,margin,v1\n0,0,1,1,0,1\n", 2).contains("missing column `v2`"));
+        assert!(
+            err("x1,x2,r1,r2,margin,colour\n0,0,1,1,0,1\n", 2).contains("unknown column `colour`")
+        );
+        assert!(
+            err("x1,x2,x3,r1,r2,r3,margin,yaw_deg\n0,0,0,1,1,1,0,0\n", 3)
+                .contains("only defined for 2-D")
+        );
+        assert!(err("x1,x2,r1,r2,margin\n0,0,1,1,0\n0,abc,1,1,0\n", 2)
+            .contains("line 3, column `x2`: `abc`"));
+        assert!(err("x1,x2,r1,r2,margin\n0,0,1,0,0\n", 2)
+            .contains("line 2, column `r2`: a semi-axis must be positive"));
+        assert!(err("x1,x2,r1,r2,margin\n0,0,1,1,-1\n", 2).contains("line 2, column `margin`"));
+        assert!(err("x1,x2,r1,r2,margin\n0,inf,1,1,0\n", 2).contains("not finite"));
+        assert!(err("x1,x2,r1,r2,margin\n", 2).contains("no obstacle rows"));
+        assert!(err("x1,x2,r1,r2,margin\n0,0,1\n", 2).contains("line 2"));
+        let many: String =
+            "x1,x2,r1,r2,margin\n".to_string() + &"0,0,1,1,0\n".repeat(MAX_OBSTACLES + 1);
+        assert!(err(&many, 2).contains(&format!(
+            "line {}: more than {MAX_OBSTACLES}",
+            MAX_OBSTACLES + 2
+        )));
+        assert!(err("x1,x1,r1,r2,margin\n0,0,1,1,0\n", 2).contains("appears twice"));
+    }
+}
