@@ -167,6 +167,10 @@ fn dbc(a: &DbcArgs) -> Result<i32> {
             lo: &lo,
             hi: &hi,
             model_id: header.payload_crc,
+            obstacles: ncds_embedded::can::obstacle::ObstacleLayouts::new(
+                if pose { 3 } else { dim },
+                bus,
+            ),
         },
     )?;
     ncds_output::write_atomic(&a.out, text.as_bytes())?;

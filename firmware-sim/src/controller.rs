@@ -9,7 +9,9 @@ use ncds_embedded::can::{
     StatusReport,
 };
 
+use crate::obstacles::ObstacleTable;
 use crate::{Check, Clock, Policy};
+use ncds_embedded::can::status::ObstacleResult;
 
 /// Loop and protocol settings.
 #[derive(Clone, Copy, Debug)]
@@ -227,6 +229,8 @@ pub struct Controller<P> {
     next_status_ns: u64,
     outbox: Deque<OutFrame, OUTBOX>,
     stats: ComputeStats,
+    /// The obstacles every answer avoids (empty at boot and reload).
+    obstacles: ObstacleTable,
 }
 
 fn bump(c: &mut u16, by: u16) {
@@ -268,8 +272,12 @@ impl<P: Policy> Controller<P> {
                 None
             }
         };
+        let obstacles =
+            ObstacleTable::new(policy.as_ref().map(|(p, _, _)| p.obstacle_dim()), cfg.bus);
+        report.obstacles = obstacles.status(ObstacleResult::None, 0);
         let mut ctl = Controller {
             cfg,
+            obstacles,
             policy,
             report,
             assembler: Assembler::new(),
@@ -299,6 +307,10 @@ impl<P: Policy> Controller<P> {
     /// Compute-time statistics.
     pub fn stats(&self) -> &ComputeStats {
         &self.stats
+    }
+    /// The obstacle table.
+    pub fn obstacles(&self) -> &ObstacleTable {
+        &self.obstacles
     }
     /// The policy, if the image was valid.
     pub fn policy(&self) -> Option<&P> {
@@ -408,11 +420,37 @@ impl<P: Policy> Controller<P> {
                 Ok(Command::Stop) => return Request::Stop,
             },
             Message::State => self.on_state_frame(clock, frame.data),
+            Message::ObstacleSet | Message::ObstacleMove | Message::ObstacleRemove => {
+                self.on_obstacle_frame(clock, message, frame.data)
+            }
             Message::Velocity | Message::Status => {
                 self.bad_frame(FrameError::WrongDirection { message })
             }
         }
         Request::Continue
+    }
+
+    /// An obstacle frame: a bad one is counted; a completed (or abandoned)
+    /// message's result goes into STATUS, sent at once.
+    fn on_obstacle_frame<K: Clock>(&mut self, clock: &mut K, message: Message, data: &[u8]) {
+        let outcome = match self.obstacles.on_frame(message, data, clock.now_ns()) {
+            Err(e) => return self.bad_frame(e),
+            Ok(o) => o,
+        };
+        if let Some(id) = outcome.abandoned {
+            self.obstacle_result(ObstacleResult::Incomplete, id);
+        }
+        if let Some((result, id)) = outcome.done {
+            self.obstacle_result(result, id);
+        }
+    }
+
+    fn obstacle_result(&mut self, result: ObstacleResult, id: u8) {
+        if result != ObstacleResult::Ok {
+            bump(&mut self.report.counters.obstacle_refused, 1);
+        }
+        self.report.obstacles = self.obstacles.status(result, id);
+        self.queue_status();
     }
 
     fn on_state_frame<K: Clock>(&mut self, clock: &mut K, data: &[u8]) {
@@ -473,7 +511,9 @@ impl<P: Policy> Controller<P> {
         let mut v = [0.0f32; MAX_VECTOR_DIM];
         let start = clock.now_ns();
         if !self.commanded_hold {
-            policy.velocity(&self.to_answer.x[slot][..dim], &mut v[..out_dim]);
+            let x = &self.to_answer.x[slot][..dim];
+            policy.velocity(x, &mut v[..out_dim]);
+            self.obstacles.modulate(x, &mut v[..out_dim]);
             let ns = clock.now_ns().saturating_sub(start);
             self.stats.record(ns);
             let us = (ns / 1000).min(u16::MAX as u64) as u16;
@@ -509,6 +549,9 @@ impl<P: Policy> Controller<P> {
             if self.assembler.abandon() {
                 bump(&mut self.report.counters.incomplete_vectors, 1);
             }
+        }
+        if let Some(id) = self.obstacles.expire(now_ns, expiry) {
+            self.obstacle_result(ObstacleResult::Incomplete, id);
         }
         let timed_out = self
             .last_valid_ns

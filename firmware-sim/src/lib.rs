@@ -6,6 +6,8 @@
 //! - [`controller`]: the protocol state machine (no I/O, no heap).
 //! - [`runner`]: the fixed-rate loop around it.
 //! - [`policy`]: the model behind a small trait, with the scratch it runs on.
+//! - [`obstacles`]: the obstacle table set over CAN, and the modulation of
+//!   the answers around it.
 //! - [`loopback`]: an in-memory bus implementing the traits, for tests.
 //! - [`trace`], [`replay`]: candump logs and the lock-step replay on them.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
@@ -15,6 +17,7 @@
 pub mod clock;
 pub mod controller;
 pub mod loopback;
+pub mod obstacles;
 pub mod policy;
 pub mod replay;
 pub mod runner;

@@ -31,6 +31,12 @@ pub trait Policy {
     fn out_dim(&self) -> usize {
         self.dim()
     }
+    /// Dimension of the obstacles the answers avoid: the first
+    /// `obstacle_dim` components of a state and of its answer (all of
+    /// them, but for pose models: the position and the linear velocity).
+    fn obstacle_dim(&self) -> usize {
+        self.dim()
+    }
     /// Checks a state of `dim` components.
     fn check(&self, x: &[f32]) -> Check;
     /// Writes `f(x)` into `v` (`x` of `dim`, `v` of `out_dim` components;
@@ -136,6 +142,13 @@ impl<S: AsMut<[f32]>> Policy for ModelPolicy<'_, S> {
 
     fn out_dim(&self) -> usize {
         self.model.dim()
+    }
+
+    fn obstacle_dim(&self) -> usize {
+        match self.pose {
+            Some(_) => 3,
+            None => self.model.dim(),
+        }
     }
 
     fn check(&self, x: &[f32]) -> Check {

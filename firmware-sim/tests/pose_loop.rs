@@ -166,5 +166,18 @@ fn the_dbc_of_a_pose_image_names_the_pose_and_the_twist() {
     assert!(text.contains(" SG_ qw m3 : 16|32@1- (1,0) [-1|1] \"\" NCDS"));
     // VELOCITY: the twist, 6 parts.
     assert!(text.contains(" SG_ wz m5 : 16|32@1- (1,0) [-1000000|1000000] \"rad/s\" HOST"));
-    assert!(!text.contains(" SG_ x7 ") && !text.contains(" SG_ v1 "));
+    let velocity = text
+        .split("\nBO_ ")
+        .find(|b| b.contains(" VELOCITY: "))
+        .unwrap();
+    assert!(!text.contains(" SG_ x7 ") && !velocity.contains(" SG_ v1 "));
+    // Obstacles of a pose model live in its position: 3-D.
+    let set = text
+        .split("\nBO_ ")
+        .find(|b| b.contains(" OBSTACLE_SET: "))
+        .unwrap();
+    assert!(
+        set.contains(" SG_ x3 ") && set.contains(" SG_ v3 ") && !set.contains(" SG_ x4 "),
+        "{set}"
+    );
 }

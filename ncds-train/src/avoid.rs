@@ -13,7 +13,8 @@ use ncds_embedded::JacobianDual;
 use rayon::prelude::*;
 use serde::Serialize;
 
-fn modulate_f32(obs: &ObstacleSet, x: &[f32], f: &[f32]) -> Vec<f32> {
+/// `f` modulated at `x` by `obs` (`f` itself for an empty set).
+pub fn modulate(obs: &ObstacleSet, x: &[f32], f: &[f32]) -> Vec<f32> {
     let mut out = vec![0.0f32; f.len()];
     obs.modulate(x, f, &mut out)
         .expect("obstacles checked against the model's dimension when read");
@@ -22,7 +23,7 @@ fn modulate_f32(obs: &ObstacleSet, x: &[f32], f: &[f32]) -> Vec<f32> {
 
 /// `ẋ` at `x`: `f(x)` modulated by `obs`.
 pub fn velocity(m: &Deployed, obs: &ObstacleSet, x: &[f32]) -> Vec<f32> {
-    modulate_f32(obs, x, &m.velocity(x))
+    modulate(obs, x, &m.velocity(x))
 }
 
 /// The exact Jacobian of the modulated field at `x`, row-major: dual

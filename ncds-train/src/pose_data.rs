@@ -183,12 +183,8 @@ pub fn rollout_pose_avoiding(
     for _ in 0..steps {
         let pose = row(&p, &q).map(|v| v as f32);
         let mut tw = m.twist(&pose)?;
-        if !obs.is_empty() {
-            let mut lin = [0.0f32; 3];
-            obs.modulate(&pose[..3], &tw[..3], &mut lin)
-                .map_err(|e| anyhow::anyhow!("obstacles: {e}"))?;
-            tw[..3].copy_from_slice(&lin);
-        }
+        let lin = crate::avoid::modulate(&obs, &pose[..3], &tw[..3]);
+        tw[..3].copy_from_slice(&lin);
         for k in 0..3 {
             p[k] += dt * tw[k] as f64;
         }

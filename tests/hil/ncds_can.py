@@ -16,7 +16,9 @@ import cantools
 
 #: Ids a controller owns, from its base id (docs/can-protocol.md).
 ID_BLOCK = 8
-STATUS_PAGES = 5
+STATUS_PAGES = 6
+#: OBSTACLE_REMOVE with this id removes every obstacle.
+REMOVE_ALL = 255
 COUNTERS = (
     "bad_frames",
     "incomplete_vectors",
@@ -26,12 +28,13 @@ COUNTERS = (
     "out_of_bounds_input",
     "deadline_misses",
     "overload_dropped",
+    "obstacle_refused",
 )
 
 
 @dataclass
 class Status:
-    """One consistent STATUS burst (pages 0..3)."""
+    """One consistent STATUS burst (pages 0..5)."""
 
     state: str
     detail: int
@@ -40,18 +43,27 @@ class Status:
     counters: dict = field(default_factory=dict)
     compute_us_last: int = 0
     compute_us_max: int = 0
+    #: Ids of the obstacles in the controller's table.
+    obstacle_ids: list = field(default_factory=list)
+    #: The last obstacle message's result (`ok`, `full`, …) and the id it named.
+    obstacle_result: str = "none"
+    obstacle_result_id: int = 0
 
 
 class VectorMessage:
-    """STATE or VELOCITY: the parts and their components, from the DBC. The
-    components are every signal but `seq` and `part`, in the layout's order
-    (by part, then by position in the frame): `x1..xD` / `v1..vD`, or a pose
-    model's `x,y,z,qw,qx,qy,qz` / `vx,vy,vz,wx,wy,wz`."""
+    """STATE or VELOCITY (or OBSTACLE_SET, OBSTACLE_MOVE): the parts and
+    their components, from the DBC. The components are every signal but
+    the header (`seq` or `obstacle`, and `part`), in the layout's order (by
+    part, then by position in the frame): `x1..xD` / `v1..vD`, a pose
+    model's `x,y,z,qw,qx,qy,qz` / `vx,vy,vz,wx,wy,wz`, an obstacle's
+    `x1..xD,r1..rD,margin,yaw_deg,v1..vD` / `x1..xD,v1..vD`."""
 
     def __init__(self, msg: cantools.database.Message):
         self.msg = msg
         self.parts: dict[int, list[str]] = {}
-        comps = [s for s in msg.signals if s.name not in ("seq", "part")]
+        names = {s.name for s in msg.signals}
+        self.key = "obstacle" if "obstacle" in names else "seq"
+        comps = [s for s in msg.signals if s.name not in ("seq", "obstacle", "part")]
         comps.sort(key=lambda s: (s.multiplexer_ids[0], s.start))
         for sig in comps:
             (part,) = sig.multiplexer_ids
@@ -63,7 +75,7 @@ class VectorMessage:
     def frames(self, seq: int, values) -> list[can.Message]:
         out = []
         for part in sorted(self.parts):
-            sig = {"seq": seq, "part": part}
+            sig = {self.key: seq, "part": part}
             for name in self.parts[part]:
                 sig[name] = float(values[self.index[name]])
             data = self.msg.encode(sig, strict=False, padding=True)
@@ -88,6 +100,9 @@ class Client:
         self.vel_msg = VectorMessage(self.db.get_message_by_name("VELOCITY"))
         self.status_msg = self.db.get_message_by_name("STATUS")
         self.command_msg = self.db.get_message_by_name("COMMAND")
+        self.obstacle_set = VectorMessage(self.db.get_message_by_name("OBSTACLE_SET"))
+        self.obstacle_move = VectorMessage(self.db.get_message_by_name("OBSTACLE_MOVE"))
+        self.obstacle_remove = self.db.get_message_by_name("OBSTACLE_REMOVE")
         self.base = self.command_msg.frame_id
         self.dim = self.state_msg.dim
         sigs = {s.name: s for s in self.state_msg.msg.signals}
@@ -118,6 +133,25 @@ class Client:
         data = self.command_msg.encode({"command": name})
         self.send(can.Message(arbitration_id=self.base, data=data, is_extended_id=False))
 
+    def set_obstacle(self, oid: int, centre, semi_axes, margin: float, velocity=None, yaw_deg: float = 0.0):
+        """OBSTACLE_SET: adds obstacle `oid` (0..15) or replaces it."""
+        d = len(centre)
+        v = [0.0] * d if velocity is None else list(velocity)
+        values = list(centre) + list(semi_axes) + [margin, yaw_deg] + v
+        assert len(values) == self.obstacle_set.dim, (len(values), self.obstacle_set.dim)
+        for f in self.obstacle_set.frames(oid, values):
+            self.send(f)
+
+    def move_obstacle(self, oid: int, centre, velocity):
+        """OBSTACLE_MOVE: obstacle `oid`'s new centre and velocity."""
+        for f in self.obstacle_move.frames(oid, list(centre) + list(velocity)):
+            self.send(f)
+
+    def remove_obstacle(self, oid: int = REMOVE_ALL):
+        """OBSTACLE_REMOVE: one obstacle, or all of them."""
+        data = self.obstacle_remove.encode({"obstacle": oid})
+        self.send(can.Message(arbitration_id=self.obstacle_remove.frame_id, data=data, is_extended_id=False))
+
     # -- receiving -------------------------------------------------------
     def _absorb(self, m: can.Message):
         """Folds one received frame into the client's view; returns a
@@ -134,15 +168,21 @@ class Client:
             if len(self.pages) == STATUS_PAGES:
                 p = self.pages
                 names = {0: "booting", 1: "running", 2: "holding", 3: "fault"}
+                results = self.status_msg.get_signal_by_name("obstacle_result").choices
+                ids = int(p[5]["obstacle_ids"])
                 self.last_status = Status(
                     state=names[p[0]["state"]],
                     detail=p[0]["detail"],
                     heartbeat=p[0]["heartbeat"],
                     model_id=p[0]["model_id"],
-                    counters={k: int(v) for pg in (1, 2, 3, 4) for k, v in p[pg].items() if k in COUNTERS},
+                    counters={k: int(v) for pg in (1, 2, 3, 4, 5) for k, v in p[pg].items() if k in COUNTERS},
                     compute_us_last=int(p[3]["compute_us_last"]),
                     compute_us_max=int(p[3]["compute_us_max"]),
+                    obstacle_ids=[k for k in range(16) if ids >> k & 1],
+                    obstacle_result=str(results[int(p[5]["obstacle_result"])]),
+                    obstacle_result_id=int(p[5]["obstacle_result_id"]),
                 )
+                assert len(self.last_status.obstacle_ids) == int(p[5]["obstacle_count"])
                 self.statuses_seen += 1
                 self.pages = {}
             return None
@@ -191,6 +231,19 @@ class Client:
             self.poll(left)
         return self.last_status
 
+    def wait_status(self, pred, timeout: float = 5.0) -> Status:
+        """Waits for a STATUS burst that satisfies `pred(status)` (e.g. the
+        result of an obstacle message) and returns it."""
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"no STATUS burst as expected; last {self.last_status}")
+            seen = self.statuses_seen
+            self.poll(left)
+            if self.statuses_seen > seen and pred(self.last_status):
+                return self.last_status
+
     def wait_state(self, state: str, timeout: float = 5.0) -> Status:
         deadline = time.monotonic() + timeout
         while True:
@@ -217,17 +270,20 @@ def open_bus(base: int, channel: str = "vcan0") -> can.BusABC:
     )
 
 
-def closed_loop(client: Client, x0, dt: float, steps: int, seq0: int = 0, push=None):
+def closed_loop(client: Client, x0, dt: float, steps: int, seq0: int = 0, push=None, before_step=None):
     """Plays the robot in lock-step: send the f32 state, wait for the
     velocity, integrate `x += dt * v` in f64 (the integrator of
     `ncds-train rollout`). `push = (step, fn)` replaces the state by
-    `fn(x)` before that step. Returns (trajectory, [(state, velocity)])."""
+    `fn(x)` before that step; `before_step(k, x)` runs before each step
+    is sent (e.g. to move obstacles). Returns (trajectory, [(state, velocity)])."""
     x = [float(c) for c in x0]
     traj = [list(x)]
     pairs = []
     for k in range(steps):
         if push is not None and k == push[0]:
             x = push[1](x)
+        if before_step is not None:
+            before_step(k, x)
         seq = (seq0 + k) % 256
         client.send_state(seq, x)
         v = client.velocity(seq)

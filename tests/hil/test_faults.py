@@ -72,7 +72,7 @@ def test_corrupted_frames_are_counted_and_ignored(model, dbc, bus, firmware):
     corrupt = [
         raw(state_id, bytes(good[0].data[: length - 1])),          # bad length
         raw(state_id, bytes([3, 9]) + bytes(good[0].data[2:])),     # bad part index
-        raw(BASE + 5, b"\x00" * 8),                                 # reserved id of the block
+        raw(BASE + 5, b"\x00" * 8),                                 # OBSTACLE_MOVE of a wrong length
         raw(BASE + 7, b"\x01"),                                     # reserved id of the block
         raw(BASE + 2, b"\x00" * length),                            # VELOCITY sent to the controller
         raw(state_id, b"", remote=True),                            # remote frame

@@ -57,7 +57,7 @@ def main() -> int:
                 good = state.frames(seq, x)[0]
                 good.data = good.data[:-1]
                 emit(good)  # bad length
-                lines.append(f"({t_us // 1_000_000}.{t_us % 1_000_000:06d}) can0 {command.frame_id + 6:03X}#00")
+                lines.append(f"({t_us // 1_000_000}.{t_us % 1_000_000:06d}) can0 {command.frame_id + 7:03X}#00")
             if a.faults and k == 40 and len(state.parts) > 1:
                 send_state(seq, x, drop={0})  # incomplete: abandoned by the next seq
                 seq += 1

@@ -5,7 +5,8 @@
 use core::fmt::{self, Write};
 
 use super::command::{Command, COMMAND_LEN};
-use super::status::{ControllerState, STATUS_LEN, STATUS_PAGES};
+use super::obstacle::{ObstacleLayouts, REMOVE_LEN};
+use super::status::{ControllerState, ObstacleResult, STATUS_LEN, STATUS_PAGES};
 use super::vector::{Bus, Layout, HEADER_LEN};
 use super::Message;
 use crate::pose::{POSE_COMPONENTS, TWIST_COMPONENTS};
@@ -39,6 +40,10 @@ pub struct DbcSpec<'a> {
     pub hi: &'a [f32],
     /// The model's id (payload CRC), written into a comment.
     pub model_id: u32,
+    /// The obstacle messages' layouts (the model's obstacle dimension:
+    /// its state's, or 3 for a pose); `None` leaves them out (a dimension
+    /// above [`super::obstacle::MAX_CAN_OBSTACLE_DIM`]).
+    pub obstacles: Option<ObstacleLayouts>,
 }
 
 /// Range written for velocity components (informational).
@@ -54,6 +59,37 @@ fn component_name(spec: &DbcSpec, message: Message, k: usize) -> heapless::Strin
         (false, _) => write!(name, "v{}", k + 1).map_err(|_| ()),
     };
     name
+}
+
+/// The signal name and unit of component `k` of an obstacle message
+/// (`set`: `x1..xD`, `r1..rD`, `margin`, `yaw_deg`, `v1..vD`; move:
+/// `x1..xD`, `v1..vD`), for obstacles of dimension `d`.
+fn obstacle_component<'u>(
+    set: bool,
+    d: usize,
+    k: usize,
+    unit: &'u str,
+    vunit: &'u str,
+) -> (heapless::String<8>, &'u str) {
+    let mut name = heapless::String::<8>::new();
+    let unit = if k < d {
+        let _ = write!(name, "x{}", k + 1);
+        unit
+    } else if set && k < 2 * d {
+        let _ = write!(name, "r{}", k - d + 1);
+        unit
+    } else if set && k == 2 * d {
+        let _ = name.push_str("margin");
+        unit
+    } else if set && k == 2 * d + 1 {
+        let _ = name.push_str("yaw_deg");
+        "deg"
+    } else {
+        let first_v = if set { 2 * d + 2 } else { d };
+        let _ = write!(name, "v{}", k - first_v + 1);
+        vunit
+    };
+    (name, unit)
 }
 
 /// One `SG_` line.
@@ -148,6 +184,49 @@ fn vector_message<W: Write>(
     writeln!(w)
 }
 
+fn obstacle_vector_message<W: Write>(
+    w: &mut W,
+    spec: &DbcSpec,
+    layouts: &ObstacleLayouts,
+    message: Message,
+    vunit: &str,
+) -> fmt::Result {
+    let set = message == Message::ObstacleSet;
+    let layout = if set { &layouts.set } else { &layouts.moves };
+    let (c, h) = (CONTROLLER_NODE, HOST_NODE);
+    writeln!(
+        w,
+        "BO_ {} {}: {} {h}",
+        message.id(spec.base),
+        message.name(),
+        layout.frame_len()
+    )?;
+    Signal::unsigned("obstacle", "", 0, 8).write(w, c)?;
+    let part = Signal {
+        range: (0.0, (layout.parts() - 1) as f64),
+        ..Signal::unsigned("part", " M", 8, 8)
+    };
+    part.write(w, c)?;
+    for part in 0..layout.parts() {
+        for (slot, k) in layout.components(part).enumerate() {
+            let (name, unit) = obstacle_component(set, layouts.dim(), k, spec.unit, vunit);
+            let mut mux = heapless::String::<8>::new();
+            write!(mux, " m{part}")?;
+            Signal {
+                name: &name,
+                mux: &mux,
+                start: 8 * (HEADER_LEN + 4 * slot),
+                bits: 32,
+                signed: true,
+                range: (-VELOCITY_RANGE as f64, VELOCITY_RANGE as f64),
+                unit,
+            }
+            .write(w, c)?;
+        }
+    }
+    writeln!(w)
+}
+
 /// Writes the DBC for `spec`.
 pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
     let (c, h) = (CONTROLLER_NODE, HOST_NODE);
@@ -182,7 +261,7 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
     Signal::unsigned("detail", " m0", 16, 8).write(w, h)?;
     Signal::unsigned("heartbeat", " m0", 24, 8).write(w, h)?;
     Signal::unsigned("model_id", " m0", 32, 32).write(w, h)?;
-    let pages: [(&str, &[&str]); 4] = [
+    let pages: [(&str, &[&str]); 5] = [
         (
             " m1",
             &["bad_frames", "incomplete_vectors", "sequence_gaps"],
@@ -196,7 +275,11 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
             &["deadline_misses", "compute_us_last", "compute_us_max"],
         ),
         (" m4", &["overload_dropped"]),
+        (" m5", &["obstacle_ids", "obstacle_refused"]),
     ];
+    Signal::unsigned("obstacle_count", " m5", 8, 8).write(w, h)?;
+    Signal::unsigned("obstacle_result", " m5", 48, 8).write(w, h)?;
+    Signal::unsigned("obstacle_result_id", " m5", 56, 8).write(w, h)?;
     for (mux, names) in pages {
         for (i, name) in names.iter().enumerate() {
             let unit = if name.starts_with("compute") {
@@ -212,6 +295,15 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
         }
     }
     writeln!(w)?;
+
+    if let Some(layouts) = &spec.obstacles {
+        obstacle_vector_message(w, spec, layouts, Message::ObstacleSet, &vunit)?;
+        obstacle_vector_message(w, spec, layouts, Message::ObstacleMove, &vunit)?;
+        let remove = Message::ObstacleRemove.id(spec.base);
+        writeln!(w, "BO_ {remove} OBSTACLE_REMOVE: {REMOVE_LEN} {h}")?;
+        Signal::unsigned("obstacle", "", 0, 8).write(w, c)?;
+        writeln!(w)?;
+    }
 
     writeln!(
         w,
@@ -237,8 +329,29 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
     )?;
     writeln!(w, "BA_DEF_ BO_ \"VFrameFormat\" ENUM \"StandardCAN\",\"ExtendedCAN\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"reserved\",\"StandardCAN_FD\",\"ExtendedCAN_FD\";")?;
     writeln!(w, "BA_DEF_DEF_ \"VFrameFormat\" \"StandardCAN\";")?;
+    if spec.obstacles.is_some() {
+        writeln!(
+            w,
+            "CM_ BO_ {} \"Obstacle ids 0..15, at most 8 at a time; yaw_deg only for 2-D obstacles.\";",
+            Message::ObstacleSet.id(spec.base)
+        )?;
+        writeln!(
+            w,
+            "CM_ BO_ {} \"obstacle 255 removes every obstacle.\";",
+            Message::ObstacleRemove.id(spec.base)
+        )?;
+    }
     if spec.layout.bus() == Bus::Fd {
-        for m in [Message::State, Message::Velocity] {
+        let obstacle_fd = spec.obstacles.is_some();
+        for m in [
+            Message::State,
+            Message::Velocity,
+            Message::ObstacleSet,
+            Message::ObstacleMove,
+        ] {
+            if !obstacle_fd && matches!(m, Message::ObstacleSet | Message::ObstacleMove) {
+                continue;
+            }
             writeln!(
                 w,
                 "BA_ \"VFrameFormat\" BO_ {} {FD_FRAME_FORMAT};",
@@ -256,6 +369,11 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
         write!(w, " {} \"{}\"", s as u8, s.name())?;
     }
     writeln!(w, " ;")?;
+    write!(w, "VAL_ {status} obstacle_result")?;
+    for r in ObstacleResult::ALL {
+        write!(w, " {} \"{}\"", r as u8, r.name())?;
+    }
+    writeln!(w, " ;")?;
     for (m, layout) in [
         (Message::State, &spec.layout),
         (Message::Velocity, &spec.velocity_layout),
@@ -263,6 +381,17 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
         for k in 0..layout.dim() {
             let name = component_name(spec, m, k);
             writeln!(w, "SIG_VALTYPE_ {} {name} : 1;", m.id(spec.base))?;
+        }
+    }
+    if let Some(l) = &spec.obstacles {
+        for (m, layout) in [
+            (Message::ObstacleSet, &l.set),
+            (Message::ObstacleMove, &l.moves),
+        ] {
+            for k in 0..layout.dim() {
+                let (name, _) = obstacle_component(m == Message::ObstacleSet, l.dim(), k, "", "");
+                writeln!(w, "SIG_VALTYPE_ {} {name} : 1;", m.id(spec.base))?;
+            }
         }
     }
     Ok(())
@@ -284,14 +413,25 @@ mod tests {
             lo: &[-1.0, -2.0, -3.0],
             hi: &[1.0, 2.0, 3.0],
             model_id: 7,
+            obstacles: ObstacleLayouts::new(3, Bus::Classic),
         };
         let mut s = std::string::String::new();
         write_dbc(&mut s, &spec).unwrap();
         assert!(s.contains("BO_ 289 STATE: 6 HOST"));
+        assert!(s.contains("BO_ 292 OBSTACLE_SET: 6 HOST"), "{s}");
+        assert!(s.contains(" SG_ margin m6 : 16|32@1-"), "{s}");
+        assert!(
+            s.contains(" SG_ yaw_deg m7 : 16|32@1- (1,0) [-1000000|1000000] \"deg\" NCDS"),
+            "{s}"
+        );
+        assert!(s.contains(" SG_ v3 m10 : 16|32@1-"), "{s}");
+        assert!(s.contains("BO_ 293 OBSTACLE_MOVE: 6 HOST"), "{s}");
+        assert!(s.contains("BO_ 294 OBSTACLE_REMOVE: 1 HOST"), "{s}");
+        assert!(s.contains(" SG_ obstacle_ids m5 : 16|16@1+"), "{s}");
         assert!(s.contains(" SG_ x3 m2 : 16|32@1- (1,0) [-3|3] \"mm\" NCDS"));
         assert!(s.contains(" SG_ v1 m0 : 16|32@1- (1,0) [-1000000|1000000] \"mm/s\" HOST"));
         assert!(s.contains("BO_ 288 COMMAND: 1 HOST"));
-        assert_eq!(s.matches("\nSIG_VALTYPE_ ").count(), 6);
+        assert_eq!(s.matches("\nSIG_VALTYPE_ ").count(), 6 + 11 + 6);
         assert!(!s.contains("BA_ \"VFrameFormat\""));
     }
 
@@ -306,6 +446,7 @@ mod tests {
             lo: &[-1.0, -2.0, -3.0, -1.0, -1.0, -1.0, -1.0],
             hi: &[1.0, 2.0, 3.0, 1.0, 1.0, 1.0, 1.0],
             model_id: 7,
+            obstacles: None,
         };
         let mut s = std::string::String::new();
         write_dbc(&mut s, &spec).unwrap();

@@ -22,15 +22,24 @@ pub enum Message {
     Velocity = 2,
     /// Controller → host: state, counters and model id (heartbeat).
     Status = 3,
+    /// Host → controller: add or replace an obstacle.
+    ObstacleSet = 4,
+    /// Host → controller: an obstacle's new centre and velocity.
+    ObstacleMove = 5,
+    /// Host → controller: remove one obstacle or all.
+    ObstacleRemove = 6,
 }
 
 impl Message {
     /// All messages, in id order.
-    pub const ALL: [Message; 4] = [
+    pub const ALL: [Message; 7] = [
         Message::Command,
         Message::State,
         Message::Velocity,
         Message::Status,
+        Message::ObstacleSet,
+        Message::ObstacleMove,
+        Message::ObstacleRemove,
     ];
 
     /// The message's name in the DBC.
@@ -40,6 +49,9 @@ impl Message {
             Message::State => "STATE",
             Message::Velocity => "VELOCITY",
             Message::Status => "STATUS",
+            Message::ObstacleSet => "OBSTACLE_SET",
+            Message::ObstacleMove => "OBSTACLE_MOVE",
+            Message::ObstacleRemove => "OBSTACLE_REMOVE",
         }
     }
 
@@ -81,9 +93,10 @@ mod tests {
         assert_eq!(classify(0x100, 0x108), None);
         assert_eq!(classify(0x100, 0x100), Some(Ok(Message::Command)));
         assert_eq!(classify(0x100, 0x103), Some(Ok(Message::Status)));
+        assert_eq!(classify(0x100, 0x106), Some(Ok(Message::ObstacleRemove)));
         assert_eq!(
-            classify(0x100, 0x105),
-            Some(Err(FrameError::ReservedId { offset: 5 }))
+            classify(0x100, 0x107),
+            Some(Err(FrameError::ReservedId { offset: 7 }))
         );
         assert!(valid_base(MAX_BASE_ID) && !valid_base(MAX_BASE_ID + 1));
     }

@@ -9,6 +9,7 @@
 pub mod command;
 pub mod dbc;
 pub mod ids;
+pub mod obstacle;
 pub mod status;
 pub mod vector;
 
@@ -54,6 +55,11 @@ pub enum FrameError {
         /// The message the id belongs to.
         message: Message,
     },
+    /// An obstacle id above [`obstacle::MAX_OBSTACLE_ID`].
+    ObstacleId {
+        /// The id received.
+        id: u8,
+    },
 }
 
 impl core::fmt::Display for FrameError {
@@ -78,6 +84,11 @@ impl core::fmt::Display for FrameError {
                 write!(f, "remote or extended-id frame in the controller's block")
             }
             FrameError::UnknownCommand { code } => write!(f, "unknown command code {code}"),
+            FrameError::ObstacleId { id } => write!(
+                f,
+                "obstacle id {id} outside 0..={}",
+                obstacle::MAX_OBSTACLE_ID
+            ),
             FrameError::WrongDirection { message } => write!(
                 f,
                 "{} is sent by the controller, never to it",

@@ -1,6 +1,7 @@
-//! The STATUS frame (controller → host): a heartbeat of four 8-byte pages,
+//! The STATUS frame (controller → host): a heartbeat of six 8-byte pages,
 //! multiplexed by the first byte, carrying the controller's state, the model
-//! id (the blob's payload CRC-32) and the error counters. Counters are `u16`
+//! id (the blob's payload CRC-32), the error counters and the obstacle
+//! table. Counters are `u16`
 //! on the wire and wrap at 65 536.
 
 use super::{FrameError, Message};
@@ -8,7 +9,7 @@ use super::{FrameError, Message};
 /// Data length of every STATUS page.
 pub const STATUS_LEN: usize = 8;
 /// Number of STATUS pages.
-pub const STATUS_PAGES: u8 = 5;
+pub const STATUS_PAGES: u8 = 6;
 
 /// The controller's state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -82,6 +83,68 @@ pub struct Counters {
     /// Accepted states not computed because a newer one completed before
     /// the loop got to them (overload: the newest state wins).
     pub overload_dropped: u16,
+    /// Obstacle messages refused (table full, invalid description, unknown
+    /// id, abandoned incomplete, no model): see [`ObstacleResult`].
+    pub obstacle_refused: u16,
+}
+
+/// What the controller did with the last obstacle message (STATUS page 5).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ObstacleResult {
+    /// No obstacle message since boot.
+    None = 0,
+    /// Applied.
+    Ok = 1,
+    /// Refused: the table holds [`crate::obstacle::MAX_OBSTACLES`] already.
+    Full = 2,
+    /// Refused: the description is invalid (NaN, a semi-axis ≤ 0, a
+    /// negative margin, a yaw on an obstacle that is not 2-D).
+    Invalid = 3,
+    /// Refused: a move or remove of an id the table does not hold.
+    UnknownId = 4,
+    /// Refused: a message abandoned with parts missing.
+    Incomplete = 5,
+    /// Refused: no valid model (or one whose obstacles the messages do not
+    /// carry: an obstacle dimension above 20).
+    NoModel = 6,
+}
+
+impl ObstacleResult {
+    /// All results, in code order.
+    pub const ALL: [ObstacleResult; 7] = [
+        ObstacleResult::None,
+        ObstacleResult::Ok,
+        ObstacleResult::Full,
+        ObstacleResult::Invalid,
+        ObstacleResult::UnknownId,
+        ObstacleResult::Incomplete,
+        ObstacleResult::NoModel,
+    ];
+
+    /// The result's name in the DBC's value table.
+    pub fn name(self) -> &'static str {
+        match self {
+            ObstacleResult::None => "none",
+            ObstacleResult::Ok => "ok",
+            ObstacleResult::Full => "full",
+            ObstacleResult::Invalid => "invalid",
+            ObstacleResult::UnknownId => "unknown_id",
+            ObstacleResult::Incomplete => "incomplete",
+            ObstacleResult::NoModel => "no_model",
+        }
+    }
+}
+
+/// The obstacle table as STATUS lists it (page 5).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ObstacleStatus {
+    /// Bit `k` set: obstacle id `k` is in the table.
+    pub ids: u16,
+    /// The last obstacle message's result ([`ObstacleResult`] code).
+    pub result: u8,
+    /// The id that message named ([`crate::can::obstacle::REMOVE_ALL`] for
+    /// remove-all).
+    pub result_id: u8,
 }
 
 impl core::fmt::Display for Counters {
@@ -89,7 +152,7 @@ impl core::fmt::Display for Counters {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(
             f,
-            "bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={} deadline_misses={} overload_dropped={}",
+            "bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={} deadline_misses={} overload_dropped={} obstacle_refused={}",
             self.bad_frames,
             self.incomplete_vectors,
             self.sequence_gaps,
@@ -97,7 +160,8 @@ impl core::fmt::Display for Counters {
             self.non_finite_input,
             self.out_of_bounds_input,
             self.deadline_misses,
-            self.overload_dropped
+            self.overload_dropped,
+            self.obstacle_refused
         )
     }
 }
@@ -119,6 +183,8 @@ pub struct StatusReport {
     pub compute_us_last: u16,
     /// Largest compute time since boot, µs (saturating).
     pub compute_us_max: u16,
+    /// The obstacle table.
+    pub obstacles: ObstacleStatus,
 }
 
 impl StatusReport {
@@ -138,13 +204,19 @@ impl StatusReport {
                 out_of_bounds_input: 0,
                 deadline_misses: 0,
                 overload_dropped: 0,
+                obstacle_refused: 0,
             },
             compute_us_last: 0,
             compute_us_max: 0,
+            obstacles: ObstacleStatus {
+                ids: 0,
+                result: 0,
+                result_id: 0,
+            },
         }
     }
 
-    /// Page `page` (0…3) of the report.
+    /// Page `page` (0 … `STATUS_PAGES − 1`) of the report.
     pub fn encode_page(&self, page: u8) -> [u8; STATUS_LEN] {
         let c = &self.counters;
         let words = |a: u16, b: u16, d: u16| {
@@ -163,7 +235,23 @@ impl StatusReport {
             1 => words(c.bad_frames, c.incomplete_vectors, c.sequence_gaps),
             2 => words(c.stale_input, c.non_finite_input, c.out_of_bounds_input),
             3 => words(c.deadline_misses, self.compute_us_last, self.compute_us_max),
-            _ => words(c.overload_dropped, 0, 0),
+            4 => words(c.overload_dropped, 0, 0),
+            _ => {
+                let o = &self.obstacles;
+                let mut out = [
+                    page,
+                    o.ids.count_ones() as u8,
+                    0,
+                    0,
+                    0,
+                    0,
+                    o.result,
+                    o.result_id,
+                ];
+                out[2..4].copy_from_slice(&o.ids.to_le_bytes());
+                out[4..6].copy_from_slice(&c.obstacle_refused.to_le_bytes());
+                out
+            }
         }
     }
 
@@ -197,6 +285,12 @@ impl StatusReport {
                 (c.deadline_misses, self.compute_us_last, self.compute_us_max) = (w(2), w(4), w(6))
             }
             4 => c.overload_dropped = w(2),
+            5 => {
+                self.obstacles.ids = w(2);
+                c.obstacle_refused = w(4);
+                self.obstacles.result = data[6];
+                self.obstacles.result_id = data[7];
+            }
             p => {
                 return Err(FrameError::BadPart {
                     part: p,
@@ -228,15 +322,22 @@ mod tests {
                 out_of_bounds_input: 6,
                 deadline_misses: 7,
                 overload_dropped: 10,
+                obstacle_refused: 11,
             },
             compute_us_last: 8,
             compute_us_max: 9,
+            obstacles: ObstacleStatus {
+                ids: 0b1000_0000_0010_0101,
+                result: ObstacleResult::Full as u8,
+                result_id: 12,
+            },
         };
         let mut got = StatusReport::booting();
         for p in 0..STATUS_PAGES {
             assert_eq!(got.decode_page(&report.encode_page(p)), Ok(p));
         }
         assert_eq!(got, report);
+        assert_eq!(report.encode_page(5)[1], 4, "page 5 counts the obstacles");
         assert!(got
             .decode_page(&[STATUS_PAGES, 0, 0, 0, 0, 0, 0, 0])
             .is_err());

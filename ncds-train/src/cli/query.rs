@@ -1,9 +1,11 @@
 //! `ncds-train query`: velocities and Jacobians of the deployed model.
 
 use super::tables::{columns, number, read_poses, read_states, write_csv};
-use crate::deployed;
+use crate::obstacles::read_obstacles;
 use crate::pose_data::TWIST_COLUMNS;
+use crate::{avoid, deployed};
 use anyhow::{bail, Result};
+use ncds_embedded::obstacle::ObstacleSet;
 use std::path::PathBuf;
 
 /// The arguments of `query`.
@@ -22,6 +24,12 @@ pub struct QueryArgs {
     /// of the learned manifold it decodes to, `‖x − ψ⁻¹(z, n*)‖` (data units).
     #[arg(long)]
     latent: bool,
+    /// Answer the velocity modulated around the obstacles of this CSV
+    /// (`x1..xD,r1..rD,margin`, optionally `v1..vD,yaw_deg`; for a pose
+    /// model, its position and linear velocity), as the firmware does with
+    /// them set over CAN; `--jacobian` is then the modulated field's.
+    #[arg(long)]
+    obstacles: Option<PathBuf>,
     #[arg(short = 'o', long = "output")]
     output: PathBuf,
 }
@@ -30,7 +38,12 @@ pub struct QueryArgs {
 /// `manifold_dist`) for every point.
 pub fn run(a: QueryArgs) -> Result<()> {
     let m = deployed::load(&a.model)?;
-    if m.header().pose.is_some() {
+    let pose = m.header().pose.is_some();
+    let obstacles = match &a.obstacles {
+        Some(p) => read_obstacles(p, if pose { 3 } else { m.dim() })?,
+        None => ObstacleSet::new(),
+    };
+    if pose {
         if a.jacobian || a.latent {
             bail!("a pose model's query answers twists (`vx,vy,vz,wx,wy,wz`); --jacobian and --latent are for state models");
         }
@@ -39,7 +52,10 @@ pub fn run(a: QueryArgs) -> Result<()> {
         let mut rows = Vec::with_capacity(poses.len());
         for x in &poses {
             let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
-            rows.push(m.twist(&xf)?.iter().map(|&v| number(v as f64)).collect());
+            let mut tw = m.twist(&xf)?;
+            let lin = avoid::modulate(&obstacles, &xf[..3], &tw[..3]);
+            tw[..3].copy_from_slice(&lin);
+            rows.push(tw.iter().map(|&v| number(v as f64)).collect());
         }
         return write_csv(&a.output, &header, rows.into_iter());
     }
@@ -60,9 +76,17 @@ pub fn run(a: QueryArgs) -> Result<()> {
     }
     let rows = points.iter().map(|x| {
         let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
-        let mut r: Vec<String> = m.velocity(&xf).iter().map(|&v| number(v as f64)).collect();
+        let mut r: Vec<String> = avoid::velocity(&m, &obstacles, &xf)
+            .iter()
+            .map(|&v| number(v as f64))
+            .collect();
         if a.jacobian {
-            r.extend(m.jacobian(&xf).iter().map(|&v| number(v as f64)));
+            let j = if obstacles.is_empty() {
+                m.jacobian(&xf)
+            } else {
+                avoid::jacobian(&m, &obstacles, &xf)
+            };
+            r.extend(j.iter().map(|&v| number(v as f64)));
         }
         if a.latent {
             r.extend(m.latent(&xf).iter().map(|&v| number(v as f64)));
