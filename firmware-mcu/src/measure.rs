@@ -9,6 +9,7 @@ use firmware_sim::{Config, Controller, Policy};
 use ncds_embedded::can::vector::MAX_FRAME_LEN;
 use ncds_embedded::can::{Layout, Message};
 use ncds_embedded::field::MAX_DIM;
+use ncds_embedded::obstacle::{Obstacle, ObstacleSet, MAX_OBSTACLES};
 use semihosting::println;
 
 const PAINT: u32 = 0xA5A5_A5A5;
@@ -229,4 +230,85 @@ pub fn control_step<P: Policy>(
         &mut step_ticks,
         ipt,
     );
+    obstacles(&states, ctl.obstacles().dim(), &lo_hi(&ctl), ticks, ipt);
+}
+
+/// The state bounds of the controller's policy.
+fn lo_hi<P: Policy>(ctl: &Controller<P>) -> ([f32; MAX_DIM], [f32; MAX_DIM]) {
+    let (mut lo, mut hi) = ([0.0f32; MAX_DIM], [0.0f32; MAX_DIM]);
+    if let Some(p) = ctl.policy() {
+        let (l, h) = p.bounds();
+        lo[..l.len()].copy_from_slice(l);
+        hi[..h.len()].copy_from_slice(h);
+    }
+    (lo, hi)
+}
+
+/// Instructions the obstacle modulation adds to an answer, for 1, 2 and
+/// [`MAX_OBSTACLES`] obstacles within the cutoff of every measured state
+/// (the full cost), and for 8 beyond it (the `Γ` evaluations alone).
+#[inline(never)]
+fn obstacles(
+    states: &[[f32; MAX_DIM]],
+    dim: Option<usize>,
+    bounds: &([f32; MAX_DIM], [f32; MAX_DIM]),
+    ticks: &mut Ticks,
+    ipt: f32,
+) {
+    let Some(od) = dim else {
+        println!("firmware: obstacles not measured: the model takes no obstacles over CAN");
+        return;
+    };
+    let (lo, hi) = bounds;
+    // Obstacles around the middle of the bounds, sized so that every state
+    // is within the cutoff (Γ < 10) but outside them (Γ > 1).
+    let mut centre = [0.0f32; MAX_DIM];
+    let mut span = 0.0f32;
+    for k in 0..od {
+        centre[k] = 0.5 * (lo[k] + hi[k]);
+        span = span.max(hi[k] - lo[k]);
+    }
+    let v = [0.0f32; MAX_DIM];
+    for (count, near) in [(1usize, true), (2, true), (MAX_OBSTACLES, true), (MAX_OBSTACLES, false)] {
+        let mut set = ObstacleSet::new();
+        for i in 0..count {
+            let mut c = centre;
+            // Spread along the first axis; tiny against the span.
+            c[0] += 0.002 * span * i as f32;
+            let r = if near { 0.05 * span } else { 1e-6 * span };
+            let axes = [r; ncds_embedded::obstacle::MAX_OBSTACLE_DIM];
+            if let Ok(o) = Obstacle::new(&c[..od], &axes[..od], 0.0, &v[..od], 0.0) {
+                let _ = set.push(o);
+            }
+        }
+        let mut samples = [0u32; 32];
+        let mut n = 0;
+        let (mut out, mut f) = ([0.0f32; MAX_DIM], [0.0f32; MAX_DIM]);
+        for x in states.iter() {
+            // A nominal velocity towards the centre: the expensive branch.
+            for k in 0..od {
+                f[k] = centre[k] - x[k];
+            }
+            let g = set.min_gamma(&x[..od]);
+            if near && !(g > 1.0 && g < ncds_embedded::obstacle::GAMMA_CUTOFF) {
+                continue;
+            }
+            let t0 = ticks.now();
+            let _ = set.modulate(&x[..od], &f[..od], &mut out[..od]);
+            samples[n] = ticks.since(t0);
+            core::hint::black_box(&out);
+            n += 1;
+        }
+        if n == 0 {
+            println!("firmware: obstacles not measured: no state within their cutoff");
+            return;
+        }
+        let what: &str = match (count, near) {
+            (1, _) => "obstacle modulation, 1 obstacle near",
+            (2, _) => "obstacle modulation, 2 obstacles near",
+            (_, true) => "obstacle modulation, 8 obstacles near",
+            _ => "obstacle modulation, 8 obstacles beyond the cutoff",
+        };
+        report(what, &mut samples[..n], ipt);
+    }
 }

@@ -47,6 +47,8 @@ impl ObstacleTable {
     /// An empty table for obstacles of dimension `dim` on `bus` (`None`:
     /// no model, or a dimension the messages cannot carry; every obstacle
     /// message is then refused with [`ObstacleResult::NoModel`]).
+    /// Inlined like [`crate::Controller::new`], which it is built in.
+    #[inline(always)]
     pub fn new(dim: Option<usize>, bus: Bus) -> Self {
         Self {
             set: ObstacleSet::new(),
@@ -169,7 +171,7 @@ impl ObstacleTable {
         if self.set.is_empty() || x.len() < d || v.len() < d {
             return;
         }
-        let mut out = [0.0f32; ncds_embedded::field::MAX_DIM];
+        let mut out = [0.0f32; ncds_embedded::obstacle::MAX_OBSTACLE_DIM];
         if self.set.modulate(&x[..d], &v[..d], &mut out[..d]).is_ok() {
             v[..d].copy_from_slice(&out[..d]);
         }

@@ -43,11 +43,17 @@
 //!   modulated field. The modulated field is not contracting there; that is
 //!   measured (`ncds-train eval --obstacles`), not prevented.
 
-use crate::field::MAX_DIM;
 use crate::Real;
 
 /// Obstacles a set holds at most (the firmware's table).
 pub const MAX_OBSTACLES: usize = 8;
+
+/// Largest obstacle dimension: a robot's position or joint space, and what
+/// one `OBSTACLE_SET` message carries (`3D + 2 ≤ 64` components). Bounding
+/// it keeps the firmware's table at 2 KB.
+pub const MAX_OBSTACLE_DIM: usize = 20;
+
+const MAX_DIM: usize = MAX_OBSTACLE_DIM;
 
 /// `Γ` from which an obstacle no longer modulates (9 reference lengths
 /// from its surface).
@@ -57,7 +63,7 @@ pub const GAMMA_CUTOFF: f32 = 10.0;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ObstacleError {
     /// Centre, semi-axes and velocity are not all `dim` long, or `dim` is
-    /// 0 or more than [`MAX_DIM`].
+    /// 0 or more than [`MAX_OBSTACLE_DIM`].
     Dimension,
     /// A value is NaN or infinite.
     NonFinite,
@@ -78,7 +84,7 @@ pub enum ObstacleError {
 impl core::fmt::Display for ObstacleError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(match self {
-            Self::Dimension => "centre, semi-axes and velocity must have the same length, 1 to 64",
+            Self::Dimension => "centre, semi-axes and velocity must have the same length, 1 to 20",
             Self::NonFinite => "a value is NaN or infinite",
             Self::Axis => "a semi-axis is not positive",
             Self::Margin => "the margin is negative",

@@ -3,13 +3,18 @@
 DBC alone (cantools): the states of a `ncds-train rollout` CSV, 1 ms apart,
 and with --faults the faults of the HIL suite (a NaN state, an
 out-of-bounds state, a bad-length frame, a reserved id, a dropped part, a
-200 ms silence, hold/resume commands).
+200 ms silence, hold/resume commands). With --obstacles CSV (the columns of
+`ncds-train rollout --obstacles`), OBSTACLE_SET frames for every row (ids
+0, 1, …) come first, and after 100 states of the first start obstacle 1
+is moved, after 120 obstacle 0 removed, after 130 a bad obstacle frame.
 
-usage: make_trace.py --dbc DBC --reference ROLLOUT_CSV [--starts N] [--steps N] [--faults] -o TRACE"""
+usage: make_trace.py --dbc DBC --reference ROLLOUT_CSV [--starts N] [--steps N] [--faults]
+                     [--obstacles CSV] -o TRACE"""
 
 from __future__ import annotations
 
 import argparse
+import csv
 import sys
 from pathlib import Path
 
@@ -25,6 +30,7 @@ def main() -> int:
     ap.add_argument("--starts", type=int, default=2)
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--faults", action="store_true")
+    ap.add_argument("--obstacles")
     ap.add_argument("-o", dest="out", required=True)
     a = ap.parse_args()
     db = cantools.database.load_file(a.dbc)
@@ -45,9 +51,33 @@ def main() -> int:
             if i not in drop:
                 emit(m)
 
+    obstacle_set = VectorMessage(db.get_message_by_name("OBSTACLE_SET"))
+    obstacle_move = VectorMessage(db.get_message_by_name("OBSTACLE_MOVE"))
+    obstacle_remove = db.get_message_by_name("OBSTACLE_REMOVE")
+    rows = []
+    if a.obstacles:
+        with open(a.obstacles) as f:
+            rows = list(csv.DictReader(f))
+        for oid, r in enumerate(rows):
+            values = [float(r.get(n, 0.0)) for n in obstacle_set.names]
+            for m in obstacle_set.frames(oid, values):
+                emit(m)
+
+    def raw(msg, data: bytes):
+        sep = "##1" if msg.is_fd else "#"
+        lines.append(f"({t_us // 1_000_000}.{t_us % 1_000_000:06d}) can0 {msg.frame_id:03X}{sep}{data.hex().upper()}")
+
     seq = 0
     for s in sorted(trajs)[: a.starts]:
         for k, x in enumerate(trajs[s][: a.steps]):
+            if rows and s == min(trajs) and k == 100 and len(rows) > 1:
+                centre = [float(rows[1][f"x{i + 1}"]) + 2.0 for i in range(len(obstacle_move.names) // 2)]
+                for m in obstacle_move.frames(1, centre + [1.0] * len(centre)):
+                    emit(m)
+            if rows and s == min(trajs) and k == 120:
+                raw(obstacle_remove, obstacle_remove.encode({"obstacle": 0}))
+            if rows and s == min(trajs) and k == 130:
+                raw(obstacle_remove, bytes([16]))  # an obstacle id out of range: a bad frame
             if a.faults and k == 20:
                 send_state(seq, [float("nan")] * state.dim)
                 seq += 1

@@ -246,3 +246,50 @@ def test_hardfault_exits_nonzero(out):
     r = run(REPO / "tests/mcu/run", model, trace, "-o", out / "hf.log", "--fault-test", check=False)
     assert r.returncode == 101, r.stdout + r.stderr
     assert "HardFault" in r.stderr
+
+
+def test_two_obstacles_set_over_can_on_the_same_image(out):
+    # Two circles across the first start's path, set over CAN at the start
+    # of the trace; obstacle 1 moved after 100 states, obstacle 0 removed
+    # after 120, a bad obstacle frame after 130: frame for frame as
+    # firmware-sim, and the first 100 answers as `ncds-train query
+    # --obstacles`. The image reports the instructions the modulation adds.
+    model = HIL / "fixture-Sshape.ncds"
+    name = "obstacles"
+    dbc = out / f"{name}.dbc"
+    run(BIN / "firmware-sim", "dbc", "--image", model, "--base-id", BASE, "-o", dbc)
+    ref = out / f"{name}-rollout.csv"
+    run(BIN / "ncds-train", "rollout", model, "--lasa", "Sshape", "--steps", "150", "-o", ref)
+    with open(ref) as f:
+        first = [r for r in csv.DictReader(f) if r["start"] == "0"]
+    obstacles = out / f"{name}.csv"
+    with open(obstacles, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["x1", "x2", "r1", "r2", "margin"])
+        for k in (40, 90):
+            w.writerow([first[k]["x1"], first[k]["x2"], 2.0, 2.0, 0.5])
+    trace = out / f"{name}.log"
+    run(sys.executable, REPO / "tests/mcu/make_trace.py", "--dbc", dbc, "--reference", ref,
+        "--starts", 1, "--steps", 150, "--obstacles", obstacles, "-o", trace)
+    r_sim, r_mcu, sim, mcu = both(model, trace, out, name)
+    assert r_sim.returncode == 0, r_sim.stderr
+    assert r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
+    assert sim.read_bytes() == mcu.read_bytes()
+    assert "bad_frames=1" in r_mcu.stdout and "obstacle_refused=0" in r_mcu.stdout, r_mcu.stdout
+    got = _velocities(mcu, 2, 2, fd=False)
+    assert len(got) == 150
+    pts = out / f"{name}-points.csv"
+    pts.write_text("x1,x2\n" + "\n".join(f"{r['x1']},{r['x2']}" for r in first[:100]) + "\n")
+    q = out / f"{name}-query.csv"
+    run(BIN / "ncds-train", "query", model, pts, "--obstacles", obstacles, "-o", q)
+    with open(q) as f:
+        want = [[float(r["v1"]), float(r["v2"])] for r in csv.DictReader(f)]
+    plain = out / f"{name}-plain.csv"
+    run(BIN / "ncds-train", "query", model, pts, "-o", plain)
+    with open(plain) as f:
+        nominal = [[float(r["v1"]), float(r["v2"])] for r in csv.DictReader(f)]
+    assert [v for _, v in got[:100]] == want
+    assert want != nominal, "the obstacles changed no answer"
+    for n in ("1 obstacle near", "2 obstacles near", "8 obstacles near", "8 obstacles beyond the cutoff"):
+        assert f"obstacle modulation, {n}: " in r_mcu.stdout, r_mcu.stdout
+    print(r_mcu.stdout)

@@ -24,8 +24,10 @@ pub const MAX_OBSTACLE_ID: u8 = 15;
 pub const REMOVE_ALL: u8 = 0xFF;
 /// Data length of `OBSTACLE_REMOVE`.
 pub const REMOVE_LEN: usize = 1;
-/// Largest obstacle dimension the messages carry (`3D + 2 ≤ 64`).
+/// Largest obstacle dimension the messages carry (`3D + 2 ≤ 64`): the
+/// core's [`crate::obstacle::MAX_OBSTACLE_DIM`].
 pub const MAX_CAN_OBSTACLE_DIM: usize = (MAX_VECTOR_DIM - 2) / 3;
+const _: () = assert!(MAX_CAN_OBSTACLE_DIM == crate::obstacle::MAX_OBSTACLE_DIM);
 
 /// Components of an `OBSTACLE_SET` message for obstacles of dimension `dim`.
 pub const fn set_components(dim: usize) -> usize {

@@ -1,4 +1,5 @@
 use super::*;
+use crate::obstacle::MAX_DIM;
 use crate::{Dual, TestRng};
 
 fn ellipse(center: [f32; 2], axes: [f32; 2], margin: f32, yaw: f32) -> Obstacle {
