@@ -181,3 +181,67 @@ fn the_dbc_of_a_pose_image_names_the_pose_and_the_twist() {
         "{set}"
     );
 }
+
+#[test]
+fn a_pose_model_avoids_obstacles_with_its_position_and_keeps_its_angular_velocity() {
+    use firmware_sim::controller::RxFrame;
+    use ncds_embedded::can::obstacle::{encode_set, ObstacleLayouts, SetFields};
+    use ncds_embedded::obstacle::{Obstacle, ObstacleSet};
+    let bytes: &'static AlignedBytes = Box::leak(Box::new(AlignedBytes::new(&pose_blob())));
+    let model = Model::from_blob(bytes.as_bytes()).unwrap();
+    let policy = ModelPolicy::on_heap(model.clone()).unwrap();
+    assert_eq!(policy.obstacle_dim(), 3);
+    let mut ctl = Controller::new(Config::new(BASE, Bus::Fd), Ok(policy), None);
+    let mut clock = ManualClock::default();
+    let l = ObstacleLayouts::new(3, Bus::Fd).unwrap();
+    let (c, r) = ([20.0f32, -8.0, 3.0], [4.0f32, 4.0, 4.0]);
+    let mut values = vec![0.0f32; 11];
+    encode_set(
+        &SetFields {
+            center: &c,
+            semi_axes: &r,
+            margin: 1.0,
+            yaw_deg: 0.0,
+            velocity: &[0.0; 3],
+        },
+        &mut values,
+    );
+    let mut buf = [0u8; 64];
+    let data = l.set.encode(0, 0, &values, &mut buf).unwrap().to_vec();
+    fn rx(data: &[u8], m: Message) -> RxFrame<'_> {
+        RxFrame {
+            id: m.id(BASE) as u32,
+            extended: false,
+            remote: false,
+            data,
+        }
+    }
+    ctl.on_frame(&mut clock, rx(&data, Message::ObstacleSet));
+    assert_eq!(ctl.obstacles().obstacles().len(), 1);
+    let s = std::f32::consts::FRAC_1_SQRT_2;
+    let x = [30.0f32, -10.0, 4.0, s, s, 0.0, 0.0];
+    let state = Layout::new(POSE_STATE_LEN, Bus::Fd).unwrap();
+    let d = state.encode(0, 0, &x, &mut buf).unwrap().to_vec();
+    ctl.on_frame(&mut clock, rx(&d, Message::State));
+    while ctl.pop_out().is_some() {}
+    assert!(ctl.answer_next(&mut clock));
+    let twist = Layout::new(6, Bus::Fd).unwrap();
+    let mut got = [0.0f32; 6];
+    while let Some(f) = ctl.pop_out() {
+        if f.id == Message::Velocity.id(BASE) {
+            let (_, part) = twist.decode_header(Message::Velocity, f.data()).unwrap();
+            twist.decode_components(part as usize, f.data(), &mut got);
+        }
+    }
+    let mut scratch = vec![0.0f32; model.scratch_len::<f32>()];
+    let (lin, ang) = model
+        .pose_twist(&[x[0], x[1], x[2]], &[x[3], x[4], x[5], x[6]], &mut scratch)
+        .unwrap();
+    let mut set = ObstacleSet::new();
+    set.push(Obstacle::new(&c, &r, 1.0, &[0.0; 3], 0.0).unwrap()).unwrap();
+    let mut want = [0.0f32; 3];
+    set.modulate(&x[..3], &lin, &mut want).unwrap();
+    assert_eq!(got[..3], want, "the linear velocity is the modulated one");
+    assert_ne!(want, lin, "the obstacle is near enough to change it");
+    assert_eq!(got[3..], ang, "the angular velocity is the model's");
+}

@@ -7,7 +7,7 @@
 //! allowed, and a bad row is an error naming its line.
 
 use anyhow::{bail, Context, Result};
-use ncds_embedded::obstacle::{Obstacle, ObstacleSet, MAX_OBSTACLES};
+use ncds_embedded::obstacle::{Obstacle, ObstacleSet, MAX_OBSTACLES, MAX_OBSTACLE_DIM};
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -19,6 +19,9 @@ pub fn read_obstacles(path: &Path, dim: usize) -> Result<ObstacleSet> {
 
 /// [`read_obstacles`] on the bytes of a file called `name` (for errors).
 pub fn parse_obstacles(bytes: &[u8], name: &str, dim: usize) -> Result<ObstacleSet> {
+    if dim > MAX_OBSTACLE_DIM {
+        bail!("{name}: obstacles are at most {MAX_OBSTACLE_DIM}-D (a position or joint space); the model has D = {dim}");
+    }
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
@@ -182,5 +185,6 @@ mod tests {
             MAX_OBSTACLES + 2
         )));
         assert!(err("x1,x1,r1,r2,margin\n0,0,1,1,0\n", 2).contains("appears twice"));
+        assert!(err("x1\n0\n", 44).contains("at most 20-D"));
     }
 }
