@@ -9,7 +9,7 @@ import sys
 
 HEADER, FD_MAX_PER_FRAME = 2, 15
 FD_LENGTHS = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64]
-STATUS_FRAMES_PER_S = 4 * 10  # 4 pages at 10 Hz, 8 data bytes each
+STATUS_FRAMES_PER_S = 6 * 10  # 6 pages at 10 Hz, 8 data bytes each
 
 
 def layout(dim, fd):

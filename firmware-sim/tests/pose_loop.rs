@@ -238,7 +238,8 @@ fn a_pose_model_avoids_obstacles_with_its_position_and_keeps_its_angular_velocit
         .pose_twist(&[x[0], x[1], x[2]], &[x[3], x[4], x[5], x[6]], &mut scratch)
         .unwrap();
     let mut set = ObstacleSet::new();
-    set.push(Obstacle::new(&c, &r, 1.0, &[0.0; 3], 0.0).unwrap()).unwrap();
+    set.push(Obstacle::new(&c, &r, 1.0, &[0.0; 3], 0.0).unwrap())
+        .unwrap();
     let mut want = [0.0f32; 3];
     set.modulate(&x[..3], &lin, &mut want).unwrap();
     assert_eq!(got[..3], want, "the linear velocity is the modulated one");

@@ -462,7 +462,9 @@ impl ObstacleSet {
     /// `out = ẋ`, the modulated velocity at `x` for the nominal velocity
     /// `f` (see the module's rules). `x`, `f` and `out` are the obstacles'
     /// dimension long (checked: [`ObstacleError::Dimension`]); an empty set
-    /// returns `f`.
+    /// returns `f`. Not inlined on the MCU: one copy in flash for every
+    /// caller (inlined, the image carried it unrolled per caller).
+    #[cfg_attr(not(target_arch = "x86_64"), inline(never))]
     pub fn modulate<T: Real>(&self, x: &[T], f: &[T], out: &mut [T]) -> Result<(), ObstacleError> {
         let Some(first) = self.items.first() else {
             if f.len() != out.len() {

@@ -18,6 +18,7 @@ use firmware_sim::replay::Replay;
 use firmware_sim::trace::TraceFrame;
 use firmware_sim::ModelPolicy;
 use ncds_embedded::blob::AlignedBytes;
+use ncds_embedded::can::obstacle::{decode_remove, set_fields, ObstacleAssembler, ObstacleLayouts};
 use ncds_embedded::can::{classify, Bus, Command, Layout, Message, StatusReport};
 use ncds_embedded::Model;
 
@@ -147,7 +148,18 @@ pub fn can_codec(data: &[u8]) {
                 layout.decode_components(part as usize, frame, &mut values);
             }
         }
+        if let Some(l) = ObstacleLayouts::new(dim, bus) {
+            let mut a = ObstacleAssembler::new();
+            for message in [Message::ObstacleSet, Message::ObstacleMove] {
+                if let Ok(o) = a.push(&l, message, frame) {
+                    if o.complete.is_some() {
+                        let _ = set_fields(a.values(&l.set), dim);
+                    }
+                }
+            }
+        }
     }
+    let _ = decode_remove(frame);
 }
 
 /// A candump log: every line parsed; the valid frames replayed on the
