@@ -269,7 +269,12 @@ fn obstacles(
         span = span.max(hi[k] - lo[k]);
     }
     let v = [0.0f32; MAX_DIM];
-    for (count, near) in [(1usize, true), (2, true), (MAX_OBSTACLES, true), (MAX_OBSTACLES, false)] {
+    for (count, near) in [
+        (1usize, true),
+        (2, true),
+        (MAX_OBSTACLES, true),
+        (MAX_OBSTACLES, false),
+    ] {
         let mut set = ObstacleSet::new();
         for i in 0..count {
             let mut c = centre;

@@ -324,24 +324,6 @@ pub struct ObstacleReport {
     pub saddles: Vec<Saddle>,
 }
 
-/// `V̇/V` at `x` for the velocity `v` (where `V > 1e-6`): the rate of the
-/// model's Lyapunov function along `v` ([`crate::eval::lyapunov_rate_max`]).
-fn lyapunov_rate(m: &Deployed, x: &[f32], v: &[f32]) -> Option<f64> {
-    let (y, ydot) = m.latent_jvp(x, v);
-    let target = m.latent_target();
-    let e: Vec<f64> = y
-        .iter()
-        .zip(&target)
-        .map(|(a, b)| (*a - *b) as f64)
-        .collect();
-    let vv = e.iter().map(|c| c * c).sum::<f64>();
-    if vv <= 1e-6 {
-        return None;
-    }
-    let vdot = 2.0 * e.iter().zip(&ydot).map(|(a, b)| a * *b as f64).sum::<f64>();
-    Some(vdot / vv)
-}
-
 /// Rolls out from the demo starts and [`RANDOM_STARTS`] random starts
 /// with the obstacles and measures the modulated field's contraction.
 pub fn evaluate(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport {
@@ -420,7 +402,7 @@ pub fn evaluate(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport
         m.header().flow.is_some() || m.header().kind == ncds_embedded::blob::ModelKind::Seds;
     let rates: Vec<f64> = if has_v {
         near.par_iter()
-            .filter_map(|p| lyapunov_rate(m, p, &velocity(m, obs, p)))
+            .filter_map(|p| crate::eval::lyapunov_rate(m, p, &velocity(m, obs, p)))
             .collect()
     } else {
         Vec::new()

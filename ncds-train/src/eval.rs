@@ -381,24 +381,28 @@ pub fn lyapunov_max_increase(m: &Deployed, starts: &[Vec<f64>], dt: f64, steps: 
 /// through the deployed f32 latent map, not by finite differences. The
 /// theorem (docs/method.md) gives `V̇ ≤ −2ε V`.
 pub fn lyapunov_rate_max(m: &Deployed, pts: &[Vec<f64>]) -> f64 {
-    let target = m.latent_target();
-    let rate = |x: &Vec<f64>| -> Option<f64> {
-        let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
-        let f = m.velocity(&xf);
-        let (y, ydot) = m.latent_jvp(&xf, &f);
-        let e: Vec<f64> = y
-            .iter()
-            .zip(&target)
-            .map(|(a, b)| (*a - *b) as f64)
-            .collect();
-        let v = e.iter().map(|c| c * c).sum::<f64>();
-        if v <= 1e-6 {
-            return None;
-        }
-        let vdot = 2.0 * e.iter().zip(&ydot).map(|(a, b)| a * *b as f64).sum::<f64>();
-        Some(vdot / v)
-    };
     pts.par_iter()
-        .filter_map(rate)
+        .filter_map(|x| {
+            let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+            lyapunov_rate(m, &xf, &m.velocity(&xf))
+        })
         .reduce(|| f64::NEG_INFINITY, f64::max)
+}
+
+/// `V̇/V` at `x` along the velocity `v` (the model's own, or a modulated
+/// one), `None` where `V ≤ 1e-6`: `V̇ = 2 (ψ(x) − ψ(x*))ᵀ J_ψ(x) v` by
+/// forward-mode dual numbers through the deployed f32 latent map.
+pub fn lyapunov_rate(m: &Deployed, x: &[f32], v: &[f32]) -> Option<f64> {
+    let (y, ydot) = m.latent_jvp(x, v);
+    let e: Vec<f64> = y
+        .iter()
+        .zip(&m.latent_target())
+        .map(|(a, b)| (*a - *b) as f64)
+        .collect();
+    let vv = e.iter().map(|c| c * c).sum::<f64>();
+    if vv <= 1e-6 {
+        return None;
+    }
+    let vdot = 2.0 * e.iter().zip(&ydot).map(|(a, b)| a * *b as f64).sum::<f64>();
+    Some(vdot / vv)
 }

@@ -275,3 +275,42 @@ fn the_cli_rolls_out_evaluates_and_plots_around_obstacles_and_names_bad_lines() 
     );
     assert!(err.contains("unknown column `x3`"), "{err}");
 }
+
+#[test]
+fn a_latent_model_avoids_obstacles_in_data_space() {
+    // A random 4-D latent model (the field on 2 of the flow's coordinates):
+    // the modulation acts on the data-space velocity, the same function as
+    // the core's, and no rollout step enters the obstacle.
+    let m = deployed::load_bytes(
+        &common::random_model(&common::latent_spec(4, 2, 2.0), 3).to_blob(),
+        "latent",
+    )
+    .unwrap();
+    let mut obs = ObstacleSet::new();
+    obs.push(
+        Obstacle::new(
+            &[0.0, -5.0, 10.0, -10.0],
+            &[8.0, 8.0, 8.0, 8.0],
+            1.0,
+            &[0.0; 4],
+            0.0,
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    for (i, s) in common::points(4, 12, 9).iter().enumerate() {
+        let sf: Vec<f32> = s.iter().map(|&v| v as f32).collect();
+        if obs.min_gamma(&sf) <= 1.0 {
+            continue;
+        }
+        let mut want = vec![0.0f32; 4];
+        obs.modulate(&sf, &m.velocity(&sf), &mut want).unwrap();
+        assert_eq!(avoid::velocity(&m, &obs, &sf), want);
+        let r = avoid::rollout(&m, &obs, s, 0.01, 300);
+        assert!(
+            r.min_gamma >= 1.0,
+            "start {i}: a step inside the margin (Γ = {})",
+            r.min_gamma
+        );
+    }
+}

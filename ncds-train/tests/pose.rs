@@ -349,3 +349,55 @@ fn pose_rollouts_integrate_on_so3() {
         assert!((n - 1.0).abs() < 1e-12);
     }
 }
+
+#[test]
+fn pose_rollouts_avoid_obstacles_with_the_position_and_keep_the_models_rotation() {
+    use ncds_embedded::obstacle::{Obstacle, ObstacleSet};
+    use ncds_train::pose_data::rollout_pose_avoiding;
+    // The anchored kind converges from anywhere: from (30, −10, 5) to the
+    // blob's target position (10, −20, −20), through a sphere on the way.
+    let m = load_bytes(&random_pose_model(ModelKind::Anchored, 4), "pose").unwrap();
+    let q = target() * so3::exp(&Vector3::new(1.0, -0.5, 0.2));
+    let start = [30.0, -10.0, 5.0, q.w, q.i, q.j, q.k];
+    let free = rollout_pose(&m, &start, 0.01, 2000).unwrap();
+    let mid = free[60];
+    let mut obs = ObstacleSet::new();
+    obs.push(
+        Obstacle::new(
+            &[mid[0] as f32, mid[1] as f32, mid[2] as f32],
+            &[3.0; 3],
+            0.5,
+            &[0.0; 3],
+            0.0,
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let around = rollout_pose_avoiding(&m, &obs, &start, 0.01, 2000).unwrap();
+    let mut closest = f32::INFINITY;
+    for (k, w) in around.windows(2).enumerate() {
+        let p = [w[1][0] as f32, w[1][1] as f32, w[1][2] as f32];
+        closest = closest.min(obs.min_gamma(&p));
+        assert!(
+            obs.min_gamma(&p) >= 1.0,
+            "step {k} inside the sphere's margin"
+        );
+        // The angular velocity is the model's at that pose.
+        let pose: Vec<f32> = w[0].iter().map(|&v| v as f32).collect();
+        let tw = m.twist(&pose).unwrap();
+        let q0 = UnitQuaternion::new_normalize(Quaternion::new(w[0][3], w[0][4], w[0][5], w[0][6]));
+        let q1 = UnitQuaternion::new_normalize(Quaternion::new(w[1][3], w[1][4], w[1][5], w[1][6]));
+        let want = Vector3::new(tw[3] as f64, tw[4] as f64, tw[5] as f64) * 0.01;
+        assert!((so3::log(&(q0.inverse() * q1)) - want).norm() < 1e-9);
+    }
+    assert!(
+        closest < 1.5,
+        "the path never met the sphere (min Γ {closest})"
+    );
+    let (a, b) = (around.last().unwrap(), free.last().unwrap());
+    let gap = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+    assert!(
+        gap < 0.5,
+        "the detour ends {gap} mm from where the free rollout ends"
+    );
+}

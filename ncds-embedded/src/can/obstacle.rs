@@ -15,7 +15,7 @@
 //! position) for a pose model. A `SET` of `3D + 2` components fits the
 //! vector codec's 64 for `D ≤ MAX_CAN_OBSTACLE_DIM`.
 
-use super::vector::{Bus, Layout, PushOutcome, MAX_VECTOR_DIM};
+use super::vector::{Assembler, Bus, Layout, PushOutcome, MAX_VECTOR_DIM};
 use super::{FrameError, Message};
 
 /// Largest obstacle id (ids are 0…15; STATUS lists them as a bit mask).
@@ -132,30 +132,21 @@ pub fn decode_remove(data: &[u8]) -> Result<u8, FrameError> {
     Ok(id)
 }
 
-/// Reassembles one `OBSTACLE_SET` or `OBSTACLE_MOVE` message at a time: a
+/// Reassembles one `OBSTACLE_SET` or `OBSTACLE_MOVE` message at a time
+/// (the vector codec's [`Assembler`], keyed by message and obstacle id): a
 /// message is complete when every part of one (message, id) has arrived,
 /// in any order; a frame of another message or id abandons the pending
 /// one.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct ObstacleAssembler {
-    key: (Message, u8),
-    have: u64,
-    values: [f32; MAX_VECTOR_DIM],
-}
-
-impl Default for ObstacleAssembler {
-    fn default() -> Self {
-        Self::new()
-    }
+    inner: Assembler,
 }
 
 impl ObstacleAssembler {
     /// An empty assembler.
     pub const fn new() -> Self {
         Self {
-            key: (Message::ObstacleSet, 0),
-            have: 0,
-            values: [0.0; MAX_VECTOR_DIM],
+            inner: Assembler::new(),
         }
     }
 
@@ -171,45 +162,26 @@ impl ObstacleAssembler {
         let Some(layout) = layouts.of(message) else {
             return Err(FrameError::WrongDirection { message });
         };
-        let (id, part) = layout.decode_header(message, data)?;
+        let (id, _) = layout.decode_header(message, data)?;
         if id > MAX_OBSTACLE_ID {
             return Err(FrameError::ObstacleId { id });
         }
-        let mut outcome = PushOutcome::default();
-        if self.have != 0 && self.key != (message, id) {
-            outcome.abandoned = true;
-            self.have = 0;
-        }
-        self.key = (message, id);
-        layout.decode_components(part as usize, data, &mut self.values);
-        self.have |= 1u64 << part;
-        let full = if layout.parts() == 64 {
-            u64::MAX
-        } else {
-            (1u64 << layout.parts()) - 1
-        };
-        if self.have == full {
-            self.have = 0;
-            outcome.complete = Some(id);
-        }
-        Ok(outcome)
+        self.inner.push_message(layout, message, data)
     }
 
     /// The message and obstacle id of the pending incomplete message.
     pub fn pending(&self) -> Option<(Message, u8)> {
-        (self.have != 0).then_some(self.key)
+        self.inner.pending()
     }
 
     /// The components of the last completed message of `layout`.
     pub fn values(&self, layout: &Layout) -> &[f32] {
-        &self.values[..layout.dim()]
+        self.inner.values(layout)
     }
 
     /// Drops a pending incomplete message; whether there was one.
     pub fn abandon(&mut self) -> bool {
-        let had = self.have != 0;
-        self.have = 0;
-        had
+        self.inner.abandon()
     }
 }
 

@@ -159,7 +159,9 @@ pub struct PushOutcome {
 /// the pending vector. A repeated part of the pending `seq` overwrites.
 #[derive(Clone, Debug)]
 pub struct Assembler {
-    seq: u8,
+    /// The pending vector's `(message, seq)`: vectors of different
+    /// messages are different vectors ([`Self::push_message`]).
+    key: (Message, u8),
     have: u64,
     values: [f32; MAX_VECTOR_DIM],
 }
@@ -174,7 +176,7 @@ impl Assembler {
     /// An empty assembler.
     pub const fn new() -> Self {
         Assembler {
-            seq: 0,
+            key: (Message::State, 0),
             have: 0,
             values: [0.0; MAX_VECTOR_DIM],
         }
@@ -182,13 +184,26 @@ impl Assembler {
 
     /// Feeds one STATE frame. Errors leave the pending vector untouched.
     pub fn push(&mut self, layout: &Layout, data: &[u8]) -> Result<PushOutcome, FrameError> {
-        let (seq, part) = layout.decode_header(Message::State, data)?;
+        self.push_message(layout, Message::State, data)
+    }
+
+    /// Feeds one frame of a vector of `message` laid out as `layout` (byte
+    /// 0 its `seq`, or another key such as an obstacle id): a frame of
+    /// another message or key abandons the pending vector. Errors leave it
+    /// untouched.
+    pub fn push_message(
+        &mut self,
+        layout: &Layout,
+        message: Message,
+        data: &[u8],
+    ) -> Result<PushOutcome, FrameError> {
+        let (seq, part) = layout.decode_header(message, data)?;
         let mut outcome = PushOutcome::default();
-        if self.have != 0 && seq != self.seq {
+        if self.have != 0 && (message, seq) != self.key {
             outcome.abandoned = true;
             self.have = 0;
         }
-        self.seq = seq;
+        self.key = (message, seq);
         layout.decode_components(part as usize, data, &mut self.values);
         self.have |= 1u64 << part;
         let full = if layout.parts() == 64 {
@@ -201,6 +216,11 @@ impl Assembler {
             outcome.complete = Some(seq);
         }
         Ok(outcome)
+    }
+
+    /// The message and key (`seq`) of the pending incomplete vector.
+    pub fn pending(&self) -> Option<(Message, u8)> {
+        (self.have != 0).then_some(self.key)
     }
 
     /// Drops a pending vector; returns whether one was pending.
