@@ -443,3 +443,136 @@ pub fn evaluate(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport
             .unwrap_or_default(),
     }
 }
+
+/// What `eval --obstacles` measures of a pose model: the obstacles are in
+/// its position. Rollouts integrate on SO(3) with the twist's linear part
+/// modulated ([`crate::pose_data::rollout_pose_avoiding`]) from the demo
+/// starts and [`RANDOM_STARTS`] random poses (positions outside the
+/// obstacles, orientations up to 150° from the target); *reached* is
+/// within 1 % of the positions' scale and 1° of the target orientation.
+/// The field's contraction and saddles are not measured for poses (the
+/// report's grid and saddle fields are empty).
+pub fn evaluate_pose(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport {
+    use crate::pose_data::{pose_of, random_poses, rollout_pose_avoiding};
+    let spec = ds.pose.expect("a pose dataset");
+    let target = pose_of(&spec, &ds.target());
+    let scale = ds
+        .demos
+        .iter()
+        .flat_map(|d| d.x.iter())
+        .map(|x| dist(&x[..3], &target[..3]))
+        .fold(0.0, f64::max);
+    let tol = REACH_SHARE * scale;
+    let dt = 0.02;
+    let steps = (3.0 * ds.longest_duration() / dt).ceil() as usize;
+    let outside = |p: &[f64]| obs.min_gamma(&[p[0] as f32, p[1] as f32, p[2] as f32]) > 1.0;
+    let mut starts: Vec<(String, [f64; 7])> = ds
+        .demos
+        .iter()
+        .enumerate()
+        .map(|(i, d)| (format!("demo {i}"), pose_of(&spec, &d.x[0])))
+        .collect();
+    let mut random = Vec::new();
+    for seed in 7.. {
+        random.extend(
+            random_poses(ds, &target, seed)
+                .into_iter()
+                .filter(|p| outside(p)),
+        );
+        if random.len() >= RANDOM_STARTS || seed > 1000 {
+            break;
+        }
+    }
+    for (i, p) in random.into_iter().take(RANDOM_STARTS).enumerate() {
+        starts.push((format!("random {i}"), p));
+    }
+    let q_target = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
+        target[3], target[4], target[5], target[6],
+    ));
+    let runs: Vec<Option<(f64, f64, [f64; 7])>> = starts
+        .par_iter()
+        .map(|(_, s)| {
+            let traj = rollout_pose_avoiding(m, obs, s, dt, steps).ok()?;
+            let (mut g, mut raw) = (f64::INFINITY, f64::INFINITY);
+            for p in &traj[1..] {
+                let pf = [p[0] as f32, p[1] as f32, p[2] as f32];
+                g = g.min(obs.min_gamma(&pf) as f64);
+                raw = raw.min(obs.min_gamma_without_margin(&pf) as f64);
+            }
+            Some((g, raw, *traj.last()?))
+        })
+        .collect();
+    let mut stalled = Vec::new();
+    let (mut min_gamma, mut min_raw, mut entered, mut entered_margin) =
+        (f64::INFINITY, f64::INFINITY, 0, 0);
+    for ((name, _), run) in starts.iter().zip(&runs) {
+        let Some((g, raw, end)) = run else {
+            stalled.push(Stall {
+                start: name.clone(),
+                end: Vec::new(),
+                distance: f64::INFINITY,
+                gamma: f64::NAN,
+            });
+            continue;
+        };
+        min_gamma = min_gamma.min(*g);
+        min_raw = min_raw.min(*raw);
+        entered += (*raw < 1.0) as usize;
+        entered_margin += (*g < 1.0) as usize;
+        let q_end = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
+            end[3], end[4], end[5], end[6],
+        ));
+        let distance = dist(&end[..3], &target[..3]);
+        let angle = ncds_embedded::so3::geodesic(&q_end, &q_target).to_degrees();
+        if distance > tol || angle > 1.0 {
+            stalled.push(Stall {
+                start: name.clone(),
+                end: end.to_vec(),
+                distance,
+                gamma: obs.min_gamma(&[end[0] as f32, end[1] as f32, end[2] as f32]) as f64,
+            });
+        }
+    }
+    let dtwd: Vec<f64> = ds
+        .demos
+        .par_iter()
+        .filter_map(|d| {
+            let demo: Vec<Vec<f64>> =
+                d.x.iter()
+                    .map(|x| pose_of(&spec, x)[..3].to_vec())
+                    .collect();
+            let traj = rollout_pose_avoiding(
+                m,
+                obs,
+                &pose_of(&spec, &d.x[0]),
+                d.mean_step(),
+                d.x.len() - 1,
+            )
+            .ok()?;
+            let pos: Vec<Vec<f64>> = traj.iter().map(|p| p[..3].to_vec()).collect();
+            Some(crate::trajectory_metrics::dtwd(&pos, &demo).1)
+        })
+        .collect();
+    ObstacleReport {
+        obstacles: obs.len(),
+        reach_tolerance: tol,
+        starts: starts.len(),
+        reached: starts.len() - stalled.len(),
+        stalled,
+        entered,
+        entered_margin,
+        min_gamma,
+        min_gamma_without_margin: min_raw,
+        dtwd_point_mean: dtwd.iter().sum::<f64>() / dtwd.len().max(1) as f64,
+        grid_points: 0,
+        modulated_points: 0,
+        modulated_frac_nonneg: 0.0,
+        nominal_frac_nonneg: 0.0,
+        modulated_max_eig: f64::NAN,
+        modulated_max_eig_at: Vec::new(),
+        v_increasing_frac: None,
+        v_rate_max: None,
+        saddles_searched: false,
+        saddles: Vec::new(),
+    }
+}

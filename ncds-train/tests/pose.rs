@@ -401,3 +401,61 @@ fn pose_rollouts_avoid_obstacles_with_the_position_and_keep_the_models_rotation(
         "the detour ends {gap} mm from where the free rollout ends"
     );
 }
+
+#[test]
+fn eval_measures_a_pose_model_around_obstacles_in_its_position() {
+    let csv = tmp("pose-obstacles.csv");
+    std::fs::write(&csv, pose_csv()).unwrap();
+    let model = tmp("pose-obstacles.ncds");
+    run_ok(train_csv(&csv, &model).args(["--epochs", "20", "--fit-retries", "0", "--quiet"]));
+    // A sphere on demo 0's spiral, a third of the way along.
+    let t = 1.0f64;
+    let fade = 1.0 - t / 3.0;
+    let a = 1.2 * t;
+    let (x, y) = (5.0 + 40.0 * fade * a.cos(), 5.0 + 40.0 * fade * a.sin());
+    let z = 2.0 + 10.0 * fade * (x / 40.0).tanh();
+    let obstacles = tmp("pose-sphere.csv");
+    std::fs::write(
+        &obstacles,
+        format!("x1,x2,x3,r1,r2,r3,margin\n{x},{y},{z},4,4,4,1\n"),
+    )
+    .unwrap();
+    let json = tmp("pose-obstacles.json");
+    let table = run_ok(
+        bin()
+            .arg("eval")
+            .arg(&model)
+            .arg("--csv")
+            .arg(&csv)
+            .arg("--obstacles")
+            .arg(&obstacles)
+            .arg("--json")
+            .arg(&json),
+    );
+    assert!(
+        table.contains("a pose model: the obstacles are in its position"),
+        "{table}"
+    );
+    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let o = &j["obstacles"];
+    assert_eq!(o["starts"], 3 + 20);
+    assert!(o["min_gamma"].as_f64().unwrap() >= 1.0, "{o}");
+    assert!(
+        o["min_gamma"].as_f64().unwrap() < 2.0,
+        "the rollouts never met the sphere: {o}"
+    );
+    assert_eq!(o["entered"], 0);
+    // A 2-D obstacle file is refused: a pose model's obstacles are 3-D.
+    let flat = tmp("pose-flat.csv");
+    std::fs::write(&flat, "x1,x2,r1,r2,margin\n0,0,1,1,0\n").unwrap();
+    let err = run_err(
+        bin()
+            .arg("eval")
+            .arg(&model)
+            .arg("--csv")
+            .arg(&csv)
+            .arg("--obstacles")
+            .arg(&flat),
+    );
+    assert!(err.contains("missing column `x3`"), "{err}");
+}

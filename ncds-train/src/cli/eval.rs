@@ -47,16 +47,20 @@ pub fn run(a: EvalArgs) -> Result<()> {
             a.model.display()
         ),
     };
+    let pose = m.header().pose.is_some();
     let obstacles = match &a.obstacles {
-        Some(_) if m.header().pose.is_some() => bail!(
-            "eval --obstacles measures state models; for a pose model, `rollout --obstacles` avoids them with the position"
-        ),
-        Some(p) => Some(read_obstacles(p, m.dim())?),
+        Some(p) => Some(read_obstacles(p, if pose { 3 } else { m.dim() })?),
         None => None,
     };
     let r = eval::evaluate(&m, &ds);
     print!("{}", eval_table(&r, &ds.unit, m.header().latent.is_some()));
-    let avoidance = obstacles.as_ref().map(|o| avoid::evaluate(&m, &ds, o));
+    let avoidance = obstacles.as_ref().map(|o| {
+        if pose {
+            avoid::evaluate_pose(&m, &ds, o)
+        } else {
+            avoid::evaluate(&m, &ds, o)
+        }
+    });
     if let Some(o) = &avoidance {
         print!("{}", obstacle_table(o, &ds.unit));
     }
@@ -116,6 +120,10 @@ fn obstacle_table(o: &avoid::ObstacleReport, unit: &str) -> String {
         "  DTWD around them (per point) {:.3}{u} from the demo starts",
         o.dtwd_point_mean
     );
+    if o.modulated_points == 0 {
+        let _ = writeln!(s, "  (a pose model: the obstacles are in its position; reached means within 1 % and 1 deg)");
+        return s;
+    }
     let _ = writeln!(
         s,
         "  contraction where modulated  {:.1} % of {} points >= 0 (without obstacles {:.1} %); max eig sym(J) {:+.3} 1/s at {:?}",
