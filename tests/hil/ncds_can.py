@@ -100,9 +100,15 @@ class Client:
         self.vel_msg = VectorMessage(self.db.get_message_by_name("VELOCITY"))
         self.status_msg = self.db.get_message_by_name("STATUS")
         self.command_msg = self.db.get_message_by_name("COMMAND")
-        self.obstacle_set = VectorMessage(self.db.get_message_by_name("OBSTACLE_SET"))
-        self.obstacle_move = VectorMessage(self.db.get_message_by_name("OBSTACLE_MOVE"))
-        self.obstacle_remove = self.db.get_message_by_name("OBSTACLE_REMOVE")
+        # The obstacle messages; a DBC without them: a model whose obstacles
+        # CAN does not carry (above 20-D).
+        names = {m.name for m in self.db.messages}
+        if "OBSTACLE_SET" in names:
+            self.obstacle_set = VectorMessage(self.db.get_message_by_name("OBSTACLE_SET"))
+            self.obstacle_move = VectorMessage(self.db.get_message_by_name("OBSTACLE_MOVE"))
+            self.obstacle_remove = self.db.get_message_by_name("OBSTACLE_REMOVE")
+        else:
+            self.obstacle_set = self.obstacle_move = self.obstacle_remove = None
         self.base = self.command_msg.frame_id
         self.dim = self.state_msg.dim
         sigs = {s.name: s for s in self.state_msg.msg.signals}

@@ -111,6 +111,7 @@ def test_latent_44d_over_fd_matches_rollout_and_reaches_target(model_latent44, b
     dbc = out_dir / "latent44-fd.dbc"
     run("firmware-sim", "dbc", "--image", model_latent44, "--base-id", hex(0x120), "--fd", "-o", dbc)
     client = Client(bus, str(dbc))
+    assert client.obstacle_set is None, "obstacles above 20-D have no messages in the DBC"
     with firmware(model_latent44, client, fd=True, timeout_ms=1000) as fw:
         ref = trajs[sorted(trajs)[0]]
         traj, _ = closed_loop(client, ref[0], dt, len(ref) - 1)
