@@ -51,11 +51,11 @@ def main() -> int:
             if i not in drop:
                 emit(m)
 
-    obstacle_set = VectorMessage(db.get_message_by_name("OBSTACLE_SET"))
-    obstacle_move = VectorMessage(db.get_message_by_name("OBSTACLE_MOVE"))
-    obstacle_remove = db.get_message_by_name("OBSTACLE_REMOVE")
     rows = []
     if a.obstacles:
+        obstacle_set = VectorMessage(db.get_message_by_name("OBSTACLE_SET"))
+        obstacle_move = VectorMessage(db.get_message_by_name("OBSTACLE_MOVE"))
+        obstacle_remove = db.get_message_by_name("OBSTACLE_REMOVE")
         with open(a.obstacles) as f:
             rows = list(csv.DictReader(f))
         for oid, r in enumerate(rows):
