@@ -123,13 +123,7 @@ impl ObstacleTable {
         let d = layouts.dim();
         let result = if message == Message::ObstacleSet {
             let f = set_fields(self.assembler.values(&layouts.set), d);
-            match Obstacle::new(
-                f.center,
-                f.semi_axes,
-                f.margin,
-                f.velocity,
-                f.yaw_deg.to_radians(),
-            ) {
+            match Obstacle::rotated(f.center, f.semi_axes, f.margin, f.velocity, f.rotation()) {
                 Err(_) => ObstacleResult::Invalid,
                 Ok(o) => match self.set.insert(id, o) {
                     Ok(()) => ObstacleResult::Ok,

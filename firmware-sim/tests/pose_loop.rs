@@ -186,7 +186,7 @@ fn the_dbc_of_a_pose_image_names_the_pose_and_the_twist() {
 fn a_pose_model_avoids_obstacles_with_its_position_and_keeps_its_angular_velocity() {
     use firmware_sim::controller::RxFrame;
     use ncds_embedded::can::obstacle::{encode_set, ObstacleLayouts, SetFields};
-    use ncds_embedded::obstacle::{Obstacle, ObstacleSet};
+    use ncds_embedded::obstacle::{Obstacle, ObstacleSet, Rotation};
     let bytes: &'static AlignedBytes = Box::leak(Box::new(AlignedBytes::new(&pose_blob())));
     let model = Model::from_blob(bytes.as_bytes()).unwrap();
     let policy = ModelPolicy::on_heap(model.clone()).unwrap();
@@ -194,14 +194,20 @@ fn a_pose_model_avoids_obstacles_with_its_position_and_keeps_its_angular_velocit
     let mut ctl = Controller::new(Config::new(BASE, Bus::Fd), Ok(policy), None);
     let mut clock = ManualClock::default();
     let l = ObstacleLayouts::new(3, Bus::Fd).unwrap();
-    let (c, r) = ([20.0f32, -8.0, 3.0], [4.0f32, 4.0, 4.0]);
-    let mut values = vec![0.0f32; 11];
+    // An ellipsoid turned by 45° about z, sent as its quaternion.
+    let (c, r) = ([20.0f32, -8.0, 3.0], [6.0f32, 3.0, 2.0]);
+    let (qc, qs) = (
+        std::f32::consts::FRAC_PI_8.cos(),
+        std::f32::consts::FRAC_PI_8.sin(),
+    );
+    let quaternion = [qc, 0.0, 0.0, qs];
+    let mut values = vec![0.0f32; 14];
     encode_set(
         &SetFields {
             center: &c,
             semi_axes: &r,
             margin: 1.0,
-            yaw_deg: 0.0,
+            rotation: &quaternion,
             velocity: &[0.0; 3],
         },
         &mut values,
@@ -238,8 +244,13 @@ fn a_pose_model_avoids_obstacles_with_its_position_and_keeps_its_angular_velocit
         .pose_twist(&[x[0], x[1], x[2]], &[x[3], x[4], x[5], x[6]], &mut scratch)
         .unwrap();
     let mut set = ObstacleSet::new();
-    set.push(Obstacle::new(&c, &r, 1.0, &[0.0; 3], 0.0).unwrap())
+    set.push(Obstacle::rotated(&c, &r, 1.0, &[0.0; 3], Rotation::Quaternion(quaternion)).unwrap())
         .unwrap();
+    let turned = ctl.obstacles().obstacles().get(0).unwrap().rotation();
+    assert!(
+        (turned[0][0] - std::f32::consts::FRAC_1_SQRT_2).abs() < 1e-6,
+        "{turned:?}"
+    );
     let mut want = [0.0f32; 3];
     set.modulate(&x[..3], &lin, &mut want).unwrap();
     assert_eq!(got[..3], want, "the linear velocity is the modulated one");

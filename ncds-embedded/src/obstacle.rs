@@ -1,9 +1,9 @@
 //! Obstacle avoidance by modulation (Huber, Billard & Slotine 2019; Huber
 //! et al. 2022), in data space, for every model kind.
 //!
-//! One obstacle is an ellipsoid (a sphere, or in 2-D an ellipse rotated by
-//! a yaw) with a safety margin added to every semi-axis, and optionally a
-//! velocity. Its distance function is Huber's `Γ` (`EllipseWithAxes` in
+//! One obstacle is an ellipsoid (a sphere; rotated by a yaw in 2-D, by a
+//! unit quaternion in 3-D) with a safety margin added to every semi-axis,
+//! and optionally a velocity. Its distance function is Huber's `Γ` (`EllipseWithAxes` in
 //! `dynamic_obstacle_avoidance`): outside, `Γ = 1 + d/ℓ` with `d` the
 //! distance from `x` to the margin's surface along the ray from the centre
 //! and `ℓ` the obstacle's reference length, the geometric mean of its
@@ -73,6 +73,9 @@ pub enum ObstacleError {
     Margin,
     /// A yaw on an obstacle that is not 2-D.
     Yaw,
+    /// A quaternion on an obstacle that is not 3-D, or one whose norm is
+    /// more than 0.01 from 1.
+    Rotation,
     /// The set already holds [`MAX_OBSTACLES`].
     Full,
     /// No obstacle with that id.
@@ -89,6 +92,7 @@ impl core::fmt::Display for ObstacleError {
             Self::Axis => "a semi-axis is not positive",
             Self::Margin => "the margin is negative",
             Self::Yaw => "a yaw is only defined for 2-D obstacles",
+            Self::Rotation => "a rotation quaternion is only defined for 3-D obstacles, and must have a norm within 0.01 of 1",
             Self::Full => "the obstacle table is full",
             Self::Unknown => "no obstacle with that id",
             Self::ModelDimension => "the obstacle's dimension is not the model's",
@@ -107,8 +111,66 @@ pub struct Obstacle {
     margin: f32,
     /// `1/ℓ`, the inverse reference length.
     inv_length: f32,
-    /// `(cos, sin)` of the yaw (2-D), `(1, 0)` otherwise.
-    yaw: (f32, f32),
+    /// The rotation `R` (columns: the obstacle's axes in the data frame),
+    /// used for 2-D (its upper-left 2 × 2) and 3-D obstacles; the identity
+    /// otherwise.
+    rot: [[f32; 3]; 3],
+}
+
+/// How an obstacle's axes are turned in the data frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Rotation {
+    /// Axis-aligned.
+    None,
+    /// 2-D: by this angle (radians, counter-clockwise).
+    Yaw(f32),
+    /// 3-D: by this unit quaternion `(w, x, y, z)` (normalized if its norm
+    /// is within 0.01 of 1).
+    Quaternion([f32; 4]),
+}
+
+const IDENTITY: [[f32; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
+impl Rotation {
+    /// The rotation matrix, row-major, for an obstacle of dimension `dim`.
+    fn matrix(self, dim: usize) -> Result<[[f32; 3]; 3], ObstacleError> {
+        match self {
+            Rotation::None => Ok(IDENTITY),
+            Rotation::Yaw(a) if !a.is_finite() => Err(ObstacleError::NonFinite),
+            Rotation::Yaw(a) if a == 0.0 => Ok(IDENTITY),
+            Rotation::Yaw(_) if dim != 2 => Err(ObstacleError::Yaw),
+            Rotation::Yaw(a) => {
+                let (c, s) = (libm::cosf(a), libm::sinf(a));
+                Ok([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            }
+            Rotation::Quaternion(q) if !finite(&q) => Err(ObstacleError::NonFinite),
+            Rotation::Quaternion(_) if dim != 3 => Err(ObstacleError::Rotation),
+            Rotation::Quaternion(q) => {
+                let n = libm::sqrtf(q.iter().map(|c| c * c).sum::<f32>());
+                if (n - 1.0).abs() > 0.01 {
+                    return Err(ObstacleError::Rotation);
+                }
+                let [w, x, y, z] = q.map(|c| c / n);
+                Ok([
+                    [
+                        1.0 - 2.0 * (y * y + z * z),
+                        2.0 * (x * y - w * z),
+                        2.0 * (x * z + w * y),
+                    ],
+                    [
+                        2.0 * (x * y + w * z),
+                        1.0 - 2.0 * (x * x + z * z),
+                        2.0 * (y * z - w * x),
+                    ],
+                    [
+                        2.0 * (x * z - w * y),
+                        2.0 * (y * z + w * x),
+                        1.0 - 2.0 * (x * x + y * y),
+                    ],
+                ])
+            }
+        }
+    }
 }
 
 fn finite(v: &[f32]) -> bool {
@@ -126,16 +188,23 @@ impl Obstacle {
         velocity: &[f32],
         yaw: f32,
     ) -> Result<Self, ObstacleError> {
+        Self::rotated(center, semi_axes, margin, velocity, Rotation::Yaw(yaw))
+    }
+
+    /// [`Obstacle::new`] with its axes turned by `rotation` (a yaw in 2-D,
+    /// a quaternion in 3-D).
+    pub fn rotated(
+        center: &[f32],
+        semi_axes: &[f32],
+        margin: f32,
+        velocity: &[f32],
+        rotation: Rotation,
+    ) -> Result<Self, ObstacleError> {
         let dim = center.len();
         if dim == 0 || dim > MAX_DIM || semi_axes.len() != dim || velocity.len() != dim {
             return Err(ObstacleError::Dimension);
         }
-        if !(finite(center)
-            && finite(semi_axes)
-            && finite(velocity)
-            && margin.is_finite()
-            && yaw.is_finite())
-        {
+        if !(finite(center) && finite(semi_axes) && finite(velocity) && margin.is_finite()) {
             return Err(ObstacleError::NonFinite);
         }
         if semi_axes.iter().any(|&a| a <= 0.0) {
@@ -144,9 +213,7 @@ impl Obstacle {
         if margin < 0.0 {
             return Err(ObstacleError::Margin);
         }
-        if yaw != 0.0 && dim != 2 {
-            return Err(ObstacleError::Yaw);
-        }
+        let rot = rotation.matrix(dim)?;
         let mut o = Self {
             dim,
             center: [0.0; MAX_DIM],
@@ -154,7 +221,7 @@ impl Obstacle {
             velocity: [0.0; MAX_DIM],
             margin,
             inv_length: 0.0,
-            yaw: (libm::cosf(yaw), libm::sinf(yaw)),
+            rot,
         };
         o.center[..dim].copy_from_slice(center);
         o.velocity[..dim].copy_from_slice(velocity);
@@ -209,7 +276,41 @@ impl Obstacle {
 
     /// Yaw (radians, 2-D; 0 otherwise).
     pub fn yaw(&self) -> f32 {
-        libm::atan2f(self.yaw.1, self.yaw.0)
+        if self.dim == 2 {
+            libm::atan2f(self.rot[1][0], self.rot[0][0])
+        } else {
+            0.0
+        }
+    }
+
+    /// The rotation matrix (row-major; columns: the obstacle's axes in the
+    /// data frame). The identity above 3-D.
+    pub fn rotation(&self) -> [[f32; 3]; 3] {
+        self.rot
+    }
+
+    /// Dimensions the rotation acts on (2 or 3; 0: none).
+    fn rotated_dims(&self) -> usize {
+        if self.dim <= 3 && self.rot != IDENTITY {
+            self.dim
+        } else {
+            0
+        }
+    }
+
+    /// `v ← Rᵀ v`: a data-frame direction in the obstacle's frame.
+    fn rotate_to_local<T: Real>(&self, v: &mut [T]) {
+        let n = self.rotated_dims();
+        if n == 0 {
+            return;
+        }
+        let mut out = [T::zero(); 3];
+        for (k, o) in out.iter_mut().enumerate().take(n) {
+            for j in 0..n {
+                *o += v[j].scale(self.rot[j][k]);
+            }
+        }
+        v[..n].copy_from_slice(&out[..n]);
     }
 
     /// Moves the centre to `center` and sets the velocity (a tracked
@@ -238,12 +339,7 @@ impl Obstacle {
         for k in 0..self.dim {
             y[k] = x[k] - T::from_f32(self.center[k]);
         }
-        if self.dim == 2 {
-            let (c, s) = self.yaw;
-            let (a, b) = (y[0], y[1]);
-            y[0] = a.scale(c) + b.scale(s);
-            y[1] = b.scale(c) - a.scale(s);
-        }
+        self.rotate_to_local(y);
     }
 
     /// `Γ(x)` with the margin: 1 on the margin's surface.
@@ -292,14 +388,19 @@ impl Obstacle {
         self.rotate_to_global(n);
     }
 
-    /// Rotates a local direction into the global frame (2-D yaw).
+    /// `v ← R v`: a local direction in the data frame.
     fn rotate_to_global<T: Real>(&self, v: &mut [T]) {
-        if self.dim == 2 {
-            let (c, s) = self.yaw;
-            let (a, b) = (v[0], v[1]);
-            v[0] = a.scale(c) - b.scale(s);
-            v[1] = a.scale(s) + b.scale(c);
+        let n = self.rotated_dims();
+        if n == 0 {
+            return;
         }
+        let mut out = [T::zero(); 3];
+        for (k, o) in out.iter_mut().enumerate().take(n) {
+            for j in 0..n {
+                *o += v[j].scale(self.rot[k][j]);
+            }
+        }
+        v[..n].copy_from_slice(&out[..n]);
     }
 }
 
@@ -627,12 +728,7 @@ impl ObstacleSet {
         let r_norm = dot(&r[..d], &r[..d]).sqrt();
         let mut y = r;
         // Local frame for the normal: rotate r back (y = Rᵀ r).
-        if d == 2 {
-            let (c, s) = o.yaw;
-            let (a, b) = (y[0], y[1]);
-            y[0] = a.scale(c) + b.scale(s);
-            y[1] = b.scale(c) - a.scale(s);
-        }
+        o.rotate_to_local(&mut y[..d]);
         let mut n = [T::zero(); MAX_DIM];
         o.normal(&y[..d], &mut n);
         let c_r = dot(&rel[..d], &n[..d]) / dot(&r[..d], &n[..d]);

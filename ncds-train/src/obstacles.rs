@@ -2,12 +2,13 @@
 //! `--obstacles FILE`: a header and one obstacle per row, columns `x1..xD`
 //! (centre), `r1..rD` (semi-axes; equal for a sphere), `margin` (added to
 //! every semi-axis), and optionally `v1..vD` (velocity, data units per
-//! second) and `yaw_deg` (rotation about the centre, D = 2 only). Columns
-//! may come in any order; every one of a group must be there, no other is
-//! allowed, and a bad row is an error naming its line.
+//! second) and the rotation about the centre: `yaw_deg` (D = 2) or the unit
+//! quaternion `qw,qx,qy,qz` (D = 3). Columns may come in any order; every
+//! one of a group must be there, no other is allowed, and a bad row is an
+//! error naming its line.
 
 use anyhow::{bail, Context, Result};
-use ncds_embedded::obstacle::{Obstacle, ObstacleSet, MAX_OBSTACLES, MAX_OBSTACLE_DIM};
+use ncds_embedded::obstacle::{Obstacle, ObstacleSet, Rotation, MAX_OBSTACLES, MAX_OBSTACLE_DIM};
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -46,7 +47,7 @@ pub fn parse_obstacles(bytes: &[u8], name: &str, dim: usize) -> Result<ObstacleS
     for h in &known {
         if !at.contains_key(h) {
             bail!(
-                "{name}: line 1: missing column `{h}` (an obstacle of the model's D = {dim} needs `{}`, `{}`, `margin`, optionally `{}` and `yaw_deg`)",
+                "{name}: line 1: missing column `{h}` (an obstacle of the model's D = {dim} needs `{}`, `{}`, `margin`, optionally `{}` and `yaw_deg` (2-D) or `qw,qx,qy,qz` (3-D))",
                 centre.join(","),
                 axes.join(","),
                 velocity.join(",")
@@ -70,9 +71,20 @@ pub fn parse_obstacles(bytes: &[u8], name: &str, dim: usize) -> Result<ObstacleS
         }
         known.push("yaw_deg");
     }
+    const QUATERNION: [&str; 4] = ["qw", "qx", "qy", "qz"];
+    let has_quaternion = QUATERNION.iter().any(|q| at.contains_key(q));
+    if has_quaternion {
+        if dim != 3 {
+            bail!("{name}: line 1: the rotation `qw,qx,qy,qz` is only defined for 3-D obstacles (the model's are {dim}-D)");
+        }
+        if let Some(q) = QUATERNION.iter().find(|q| !at.contains_key(*q)) {
+            bail!("{name}: line 1: missing column `{q}` (a rotation comes as `qw,qx,qy,qz`)");
+        }
+        known.extend(QUATERNION);
+    }
     if let Some(h) = headers.iter().find(|h| !known.contains(&h.as_str())) {
         bail!(
-            "{name}: line 1: unknown column `{h}` for a D = {dim} model (columns: `{}`, `{}`, `margin`, optionally `{}`, `yaw_deg`)",
+            "{name}: line 1: unknown column `{h}` for a D = {dim} model (columns: `{}`, `{}`, `margin`, optionally `{}`, `yaw_deg` (2-D) or `qw,qx,qy,qz` (3-D))",
             centre.join(","),
             axes.join(","),
             velocity.join(",")
@@ -110,12 +122,19 @@ pub fn parse_obstacles(bytes: &[u8], name: &str, dim: usize) -> Result<ObstacleS
         } else {
             vec![0.0; dim]
         };
-        let yaw = if has_yaw {
-            num("yaw_deg")?.to_radians()
+        let rotation = if has_yaw {
+            Rotation::Yaw(num("yaw_deg")?.to_radians())
+        } else if has_quaternion {
+            let q = [num("qw")?, num("qx")?, num("qy")?, num("qz")?];
+            let n = q.iter().map(|c| c * c).sum::<f32>().sqrt();
+            if (n - 1.0).abs() > 0.01 {
+                bail!("{name}: line {line}: the quaternion `qw,qx,qy,qz` has norm {n}, not within 0.01 of 1");
+            }
+            Rotation::Quaternion(q)
         } else {
-            0.0
+            Rotation::None
         };
-        let o = Obstacle::new(&c, &r, margin, &v, yaw)
+        let o = Obstacle::rotated(&c, &r, margin, &v, rotation)
             .map_err(|e| anyhow::anyhow!("{name}: line {line}: {e}"))?;
         if set.len() == MAX_OBSTACLES {
             bail!("{name}: line {line}: more than {MAX_OBSTACLES} obstacles (the controller's table holds {MAX_OBSTACLES})");
@@ -186,5 +205,19 @@ mod tests {
         )));
         assert!(err("x1,x1,r1,r2,margin\n0,0,1,1,0\n", 2).contains("appears twice"));
         assert!(err("x1\n0\n", 44).contains("at most 20-D"));
+        assert!(
+            err("x1,x2,r1,r2,margin,qw,qx,qy,qz\n0,0,1,1,0,1,0,0,0\n", 2)
+                .contains("only defined for 3-D")
+        );
+        assert!(err(
+            "x1,x2,x3,r1,r2,r3,margin,qw,qx,qy\n0,0,0,1,1,1,0,1,0,0\n",
+            3
+        )
+        .contains("missing column `qz`"));
+        assert!(err(
+            "x1,x2,x3,r1,r2,r3,margin,qw,qx,qy,qz\n0,0,0,1,1,1,0,1,0,0,0\n0,0,0,1,1,1,0,2,0,0,0\n",
+            3
+        )
+        .contains("line 3: the quaternion"));
     }
 }

@@ -139,11 +139,14 @@ class Client:
         data = self.command_msg.encode({"command": name})
         self.send(can.Message(arbitration_id=self.base, data=data, is_extended_id=False))
 
-    def set_obstacle(self, oid: int, centre, semi_axes, margin: float, velocity=None, yaw_deg: float = 0.0):
-        """OBSTACLE_SET: adds obstacle `oid` (0..15) or replaces it."""
+    def set_obstacle(self, oid: int, centre, semi_axes, margin: float, velocity=None, yaw_deg: float = 0.0,
+                     quaternion=(1.0, 0.0, 0.0, 0.0)):
+        """OBSTACLE_SET: adds obstacle `oid` (0..15) or replaces it; rotated
+        by `yaw_deg` (2-D) or the unit `quaternion` (w, x, y, z; 3-D)."""
         d = len(centre)
         v = [0.0] * d if velocity is None else list(velocity)
-        values = list(centre) + list(semi_axes) + [margin, yaw_deg] + v
+        rotation = {2: [yaw_deg], 3: list(quaternion)}.get(d, [])
+        values = list(centre) + list(semi_axes) + [margin] + rotation + v
         assert len(values) == self.obstacle_set.dim, (len(values), self.obstacle_set.dim)
         for f in self.obstacle_set.frames(oid, values):
             self.send(f)

@@ -59,7 +59,7 @@ def main() -> int:
         with open(a.obstacles) as f:
             rows = list(csv.DictReader(f))
         for oid, r in enumerate(rows):
-            values = [float(r.get(n, 0.0)) for n in obstacle_set.names]
+            values = [float(r.get(n, 1.0 if n == "qw" else 0.0)) for n in obstacle_set.names]
             for m in obstacle_set.frames(oid, values):
                 emit(m)
 

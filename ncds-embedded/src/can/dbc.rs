@@ -5,7 +5,7 @@
 use core::fmt::{self, Write};
 
 use super::command::{Command, COMMAND_LEN};
-use super::obstacle::{ObstacleLayouts, REMOVE_LEN};
+use super::obstacle::{rotation_components, ObstacleLayouts, REMOVE_LEN};
 use super::status::{ControllerState, ObstacleResult, STATUS_LEN, STATUS_PAGES};
 use super::vector::{Bus, Layout, HEADER_LEN};
 use super::Message;
@@ -62,8 +62,9 @@ fn component_name(spec: &DbcSpec, message: Message, k: usize) -> heapless::Strin
 }
 
 /// The signal name and unit of component `k` of an obstacle message
-/// (`set`: `x1..xD`, `r1..rD`, `margin`, `yaw_deg`, `v1..vD`; move:
-/// `x1..xD`, `v1..vD`), for obstacles of dimension `d`.
+/// (`set`: `x1..xD`, `r1..rD`, `margin`, the rotation — `yaw_deg` in 2-D,
+/// `qw,qx,qy,qz` in 3-D — and `v1..vD`; move: `x1..xD`, `v1..vD`), for
+/// obstacles of dimension `d`.
 fn obstacle_component<'u>(
     set: bool,
     d: usize,
@@ -72,6 +73,8 @@ fn obstacle_component<'u>(
     vunit: &'u str,
 ) -> (heapless::String<8>, &'u str) {
     let mut name = heapless::String::<8>::new();
+    let rot = if set { rotation_components(d) } else { 0 };
+    let first_v = if set { 2 * d + 1 + rot } else { d };
     let unit = if k < d {
         let _ = write!(name, "x{}", k + 1);
         unit
@@ -81,11 +84,13 @@ fn obstacle_component<'u>(
     } else if set && k == 2 * d {
         let _ = name.push_str("margin");
         unit
-    } else if set && k == 2 * d + 1 {
+    } else if k < first_v && d == 2 {
         let _ = name.push_str("yaw_deg");
         "deg"
+    } else if k < first_v {
+        let _ = name.push_str(["qw", "qx", "qy", "qz"][k - 2 * d - 1]);
+        ""
     } else {
-        let first_v = if set { 2 * d + 2 } else { d };
         let _ = write!(name, "v{}", k - first_v + 1);
         vunit
     };
@@ -332,7 +337,7 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
     if spec.obstacles.is_some() {
         writeln!(
             w,
-            "CM_ BO_ {} \"Obstacle ids 0..15, at most 8 at a time; yaw_deg only for 2-D obstacles.\";",
+            "CM_ BO_ {} \"Obstacle ids 0..15, at most 8 at a time; the rotation is yaw_deg in 2-D, the unit quaternion qw..qz in 3-D.\";",
             Message::ObstacleSet.id(spec.base)
         )?;
         writeln!(
@@ -421,17 +426,19 @@ mod tests {
         assert!(s.contains("BO_ 292 OBSTACLE_SET: 6 HOST"), "{s}");
         assert!(s.contains(" SG_ margin m6 : 16|32@1-"), "{s}");
         assert!(
-            s.contains(" SG_ yaw_deg m7 : 16|32@1- (1,0) [-1000000|1000000] \"deg\" NCDS"),
+            s.contains(" SG_ qw m7 : 16|32@1- (1,0) [-1000000|1000000] \"\" NCDS"),
             "{s}"
         );
-        assert!(s.contains(" SG_ v3 m10 : 16|32@1-"), "{s}");
+        assert!(s.contains(" SG_ qz m10 : 16|32@1-"), "{s}");
+        assert!(s.contains(" SG_ v3 m13 : 16|32@1-"), "{s}");
+        assert!(!s.contains(" SG_ yaw_deg"), "{s}");
         assert!(s.contains("BO_ 293 OBSTACLE_MOVE: 6 HOST"), "{s}");
         assert!(s.contains("BO_ 294 OBSTACLE_REMOVE: 1 HOST"), "{s}");
         assert!(s.contains(" SG_ obstacle_ids m5 : 16|16@1+"), "{s}");
         assert!(s.contains(" SG_ x3 m2 : 16|32@1- (1,0) [-3|3] \"mm\" NCDS"));
         assert!(s.contains(" SG_ v1 m0 : 16|32@1- (1,0) [-1000000|1000000] \"mm/s\" HOST"));
         assert!(s.contains("BO_ 288 COMMAND: 1 HOST"));
-        assert_eq!(s.matches("\nSIG_VALTYPE_ ").count(), 6 + 11 + 6);
+        assert_eq!(s.matches("\nSIG_VALTYPE_ ").count(), 6 + 14 + 6);
         assert!(!s.contains("BA_ \"VFrameFormat\""));
     }
 

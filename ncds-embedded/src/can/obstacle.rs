@@ -3,20 +3,21 @@
 //!
 //! - `OBSTACLE_SET` adds an obstacle under an id, or replaces the one that
 //!   has it: the components `x1..xD` (centre), `r1..rD` (semi-axes),
-//!   `margin`, `yaw_deg` (2-D; 0 otherwise) and `v1..vD` (velocity), in
-//!   parts as a `STATE` vector is, the header byte 0 being the obstacle id
-//!   instead of `seq`.
+//!   `margin`, the rotation (2-D: `yaw_deg`; 3-D: `qw,qx,qy,qz`; none
+//!   otherwise) and `v1..vD` (velocity), in parts as a `STATE` vector is,
+//!   the header byte 0 being the obstacle id instead of `seq`.
 //! - `OBSTACLE_MOVE` gives an obstacle a new centre and velocity:
 //!   `x1..xD`, `v1..vD`, in parts likewise.
 //! - `OBSTACLE_REMOVE` removes one obstacle (one byte: its id), or all of
 //!   them ([`REMOVE_ALL`]).
 //!
 //! `D` is the model's obstacle dimension: its state dimension, or 3 (the
-//! position) for a pose model. A `SET` of `3D + 2` components fits the
-//! vector codec's 64 for `D ≤ MAX_CAN_OBSTACLE_DIM`.
+//! position) for a pose model. A `SET` of at most `3D + 5` components fits
+//! the vector codec's 64 for `D ≤ MAX_CAN_OBSTACLE_DIM`.
 
 use super::vector::{Assembler, Bus, Layout, PushOutcome, MAX_VECTOR_DIM};
 use super::{FrameError, Message};
+use crate::obstacle::Rotation;
 
 /// Largest obstacle id (ids are 0…15; STATUS lists them as a bit mask).
 pub const MAX_OBSTACLE_ID: u8 = 15;
@@ -24,14 +25,24 @@ pub const MAX_OBSTACLE_ID: u8 = 15;
 pub const REMOVE_ALL: u8 = 0xFF;
 /// Data length of `OBSTACLE_REMOVE`.
 pub const REMOVE_LEN: usize = 1;
-/// Largest obstacle dimension the messages carry (`3D + 2 ≤ 64`): the
-/// core's [`crate::obstacle::MAX_OBSTACLE_DIM`].
-pub const MAX_CAN_OBSTACLE_DIM: usize = (MAX_VECTOR_DIM - 2) / 3;
-const _: () = assert!(MAX_CAN_OBSTACLE_DIM == crate::obstacle::MAX_OBSTACLE_DIM);
+/// Largest obstacle dimension the messages carry: the core's
+/// [`crate::obstacle::MAX_OBSTACLE_DIM`].
+pub const MAX_CAN_OBSTACLE_DIM: usize = crate::obstacle::MAX_OBSTACLE_DIM;
+const _: () = assert!(set_components(MAX_CAN_OBSTACLE_DIM) <= MAX_VECTOR_DIM);
+
+/// Rotation components of an `OBSTACLE_SET` message: `yaw_deg` in 2-D,
+/// the quaternion `qw,qx,qy,qz` in 3-D, none otherwise.
+pub const fn rotation_components(dim: usize) -> usize {
+    match dim {
+        2 => 1,
+        3 => 4,
+        _ => 0,
+    }
+}
 
 /// Components of an `OBSTACLE_SET` message for obstacles of dimension `dim`.
 pub const fn set_components(dim: usize) -> usize {
-    3 * dim + 2
+    3 * dim + 1 + rotation_components(dim)
 }
 
 /// Components of an `OBSTACLE_MOVE` message.
@@ -88,32 +99,48 @@ pub struct SetFields<'a> {
     pub semi_axes: &'a [f32],
     /// Margin.
     pub margin: f32,
-    /// Yaw, degrees.
-    pub yaw_deg: f32,
+    /// Rotation ([`rotation_components`] long): `[yaw_deg]` in 2-D,
+    /// `[qw, qx, qy, qz]` in 3-D.
+    pub rotation: &'a [f32],
     /// Velocity.
     pub velocity: &'a [f32],
 }
 
-/// Splits a complete `OBSTACLE_SET` vector (`3·dim + 2` components).
+impl SetFields<'_> {
+    /// The rotation as the core takes it.
+    pub fn rotation(&self) -> Rotation {
+        match *self.rotation {
+            [yaw_deg] => Rotation::Yaw(yaw_deg.to_radians()),
+            [w, x, y, z] => Rotation::Quaternion([w, x, y, z]),
+            _ => Rotation::None,
+        }
+    }
+}
+
+/// Splits a complete `OBSTACLE_SET` vector ([`set_components`] long).
 pub fn set_fields(values: &[f32], dim: usize) -> SetFields<'_> {
+    let r = 2 * dim + 1;
+    let v = r + rotation_components(dim);
     SetFields {
         center: &values[..dim],
         semi_axes: &values[dim..2 * dim],
         margin: values[2 * dim],
-        yaw_deg: values[2 * dim + 1],
-        velocity: &values[2 * dim + 2..3 * dim + 2],
+        rotation: &values[r..v],
+        velocity: &values[v..v + dim],
     }
 }
 
 /// Writes an `OBSTACLE_SET` vector from its fields (the host's side).
-/// `out` must hold `3·dim + 2` components.
+/// `out` must hold [`set_components`] components.
 pub fn encode_set(f: &SetFields, out: &mut [f32]) {
     let d = f.center.len();
+    let r = 2 * d + 1;
+    let v = r + f.rotation.len();
     out[..d].copy_from_slice(f.center);
     out[d..2 * d].copy_from_slice(f.semi_axes);
     out[2 * d] = f.margin;
-    out[2 * d + 1] = f.yaw_deg;
-    out[2 * d + 2..3 * d + 2].copy_from_slice(f.velocity);
+    out[r..v].copy_from_slice(f.rotation);
+    out[v..v + d].copy_from_slice(f.velocity);
 }
 
 /// Parses `OBSTACLE_REMOVE`: the id, or [`REMOVE_ALL`].
@@ -206,11 +233,16 @@ mod tests {
                 let c: std::vec::Vec<f32> = (0..dim).map(|k| k as f32).collect();
                 let r = std::vec![2.0f32; dim];
                 let vel = std::vec![-1.5f32; dim];
+                let rot: &[f32] = match dim {
+                    2 => &[30.0],
+                    3 => &[0.5, 0.5, 0.5, 0.5],
+                    _ => &[],
+                };
                 let fields = SetFields {
                     center: &c,
                     semi_axes: &r,
                     margin: 0.5,
-                    yaw_deg: if dim == 2 { 30.0 } else { 0.0 },
+                    rotation: rot,
                     velocity: &vel,
                 };
                 encode_set(&fields, &mut v);

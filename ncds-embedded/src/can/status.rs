@@ -98,7 +98,7 @@ pub enum ObstacleResult {
     /// Refused: the table holds [`crate::obstacle::MAX_OBSTACLES`] already.
     Full = 2,
     /// Refused: the description is invalid (NaN, a semi-axis ≤ 0, a
-    /// negative margin, a yaw on an obstacle that is not 2-D).
+    /// negative margin, a quaternion whose norm is more than 0.01 from 1).
     Invalid = 3,
     /// Refused: a move or remove of an id the table does not hold.
     UnknownId = 4,

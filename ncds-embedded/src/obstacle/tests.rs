@@ -98,8 +98,16 @@ fn matches_hubers_reference_implementation_without_the_cutoff() {
 fn random_case(rng: &mut TestRng, d: usize) -> (Obstacle, std::vec::Vec<f64>) {
     let c: std::vec::Vec<f32> = (0..d).map(|_| rng.uniform(-3.0, 3.0)).collect();
     let a: std::vec::Vec<f32> = (0..d).map(|_| rng.uniform(0.3, 2.0)).collect();
-    let yaw = if d == 2 { rng.uniform(-3.0, 3.0) } else { 0.0 };
-    let o = Obstacle::new(&c, &a, rng.uniform(0.0, 0.4), &vec![0.0; d], yaw).unwrap();
+    let rotation = match d {
+        2 => Rotation::Yaw(rng.uniform(-3.0, 3.0)),
+        3 => {
+            let q = [0; 4].map(|_| rng.uniform(-1.0, 1.0));
+            let n = q.iter().map(|c| c * c).sum::<f32>().sqrt();
+            Rotation::Quaternion(q.map(|c| c / n))
+        }
+        _ => Rotation::None,
+    };
+    let o = Obstacle::rotated(&c, &a, rng.uniform(0.0, 0.4), &vec![0.0; d], rotation).unwrap();
     loop {
         let x: std::vec::Vec<f64> = (0..d).map(|_| rng.uniform(-12.0, 12.0) as f64).collect();
         let g: f64 = o.gamma(&x[..]);
@@ -390,4 +398,74 @@ fn descriptions_and_the_table_refuse_bad_input() {
     assert_eq!(s.set_motion(0, &[f32::INFINITY, 0.0], &z), Err(NonFinite));
     let mut out = [0.0f32; 3];
     assert_eq!(s.modulate(&[0.0; 3], &[0.0; 3], &mut out), Err(Dimension));
+}
+
+#[test]
+fn a_rotated_ellipsoid_has_gamma_one_on_its_turned_surface() {
+    // Semi-axes (3, 1, 0.5) turned by 90° about z: the long axis along y.
+    let h = std::f32::consts::FRAC_1_SQRT_2;
+    let o = Obstacle::rotated(
+        &[1.0, 2.0, 3.0],
+        &[3.0, 1.0, 0.5],
+        0.0,
+        &[0.0; 3],
+        Rotation::Quaternion([h, 0.0, 0.0, h]),
+    )
+    .unwrap();
+    let r = o.rotation();
+    assert!(
+        (r[1][0] - 1.0).abs() < 1e-6 && r[0][0].abs() < 1e-6,
+        "{r:?}"
+    );
+    for (p, want) in [
+        ([1.0f64, 5.0, 3.0], 1.0),
+        ([2.0, 2.0, 3.0], 1.0),
+        ([1.0, 2.0, 3.5], 1.0),
+        ([4.0, 2.0, 3.0], 3.0),
+    ] {
+        let g: f64 = o.gamma(&p[..]);
+        // The last point is 3 short axes out along x: 1 + 2/ℓ with ℓ = (3·1·0.5)^(1/3).
+        let want = if want == 3.0 {
+            1.0 + 2.0 / 1.5f64.cbrt()
+        } else {
+            want
+        };
+        assert!((g - want).abs() < 1e-5, "{p:?}: Γ {g}, want {want}");
+    }
+    use ObstacleError as E;
+    let z = [0.0f32; 3];
+    assert_eq!(
+        Obstacle::rotated(
+            &z,
+            &[1.0; 3],
+            0.0,
+            &z,
+            Rotation::Quaternion([0.5, 0.0, 0.0, 0.0])
+        ),
+        Err(E::Rotation)
+    );
+    assert_eq!(
+        Obstacle::rotated(
+            &z,
+            &[1.0; 3],
+            0.0,
+            &z,
+            Rotation::Quaternion([f32::NAN, 0.0, 0.0, 1.0])
+        ),
+        Err(E::NonFinite)
+    );
+    assert_eq!(
+        Obstacle::rotated(
+            &[0.0; 2],
+            &[1.0; 2],
+            0.0,
+            &[0.0; 2],
+            Rotation::Quaternion([1.0, 0.0, 0.0, 0.0])
+        ),
+        Err(E::Rotation)
+    );
+    assert_eq!(
+        Obstacle::rotated(&z, &[1.0; 3], 0.0, &z, Rotation::Yaw(0.3)),
+        Err(E::Yaw)
+    );
 }
