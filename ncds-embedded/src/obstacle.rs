@@ -137,7 +137,7 @@ impl Rotation {
         match self {
             Rotation::None => Ok(IDENTITY),
             Rotation::Yaw(a) if !a.is_finite() => Err(ObstacleError::NonFinite),
-            Rotation::Yaw(a) if a == 0.0 => Ok(IDENTITY),
+            Rotation::Yaw(0.0) => Ok(IDENTITY),
             Rotation::Yaw(_) if dim != 2 => Err(ObstacleError::Yaw),
             Rotation::Yaw(a) => {
                 let (c, s) = (libm::cosf(a), libm::sinf(a));
