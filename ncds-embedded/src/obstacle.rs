@@ -115,6 +115,8 @@ pub struct Obstacle {
     /// used for 2-D (its upper-left 2 × 2) and 3-D obstacles; the identity
     /// otherwise.
     rot: [[f32; 3]; 3],
+    /// Dimensions `rot` acts on: 2 or 3, 0 for none (axis-aligned).
+    rotated_dims: usize,
 }
 
 /// How an obstacle's axes are turned in the data frame.
@@ -222,6 +224,7 @@ impl Obstacle {
             margin,
             inv_length: 0.0,
             rot,
+            rotated_dims: if dim <= 3 && rot != IDENTITY { dim } else { 0 },
         };
         o.center[..dim].copy_from_slice(center);
         o.velocity[..dim].copy_from_slice(velocity);
@@ -289,18 +292,9 @@ impl Obstacle {
         self.rot
     }
 
-    /// Dimensions the rotation acts on (2 or 3; 0: none).
-    fn rotated_dims(&self) -> usize {
-        if self.dim <= 3 && self.rot != IDENTITY {
-            self.dim
-        } else {
-            0
-        }
-    }
-
     /// `v ← Rᵀ v`: a data-frame direction in the obstacle's frame.
     fn rotate_to_local<T: Real>(&self, v: &mut [T]) {
-        let n = self.rotated_dims();
+        let n = self.rotated_dims;
         if n == 0 {
             return;
         }
@@ -390,7 +384,7 @@ impl Obstacle {
 
     /// `v ← R v`: a local direction in the data frame.
     fn rotate_to_global<T: Real>(&self, v: &mut [T]) {
-        let n = self.rotated_dims();
+        let n = self.rotated_dims;
         if n == 0 {
             return;
         }
