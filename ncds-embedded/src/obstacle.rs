@@ -294,6 +294,11 @@ impl Obstacle {
 
     /// `v ← Rᵀ v`: a data-frame direction in the obstacle's frame.
     fn rotate_to_local<T: Real>(&self, v: &mut [T]) {
+        self.rotate(v, true);
+    }
+
+    /// `v ← R v` (or `Rᵀ v` with `transpose`) on the rotated dimensions.
+    fn rotate<T: Real>(&self, v: &mut [T], transpose: bool) {
         let n = self.rotated_dims;
         if n == 0 {
             return;
@@ -301,7 +306,12 @@ impl Obstacle {
         let mut out = [T::zero(); 3];
         for (k, o) in out.iter_mut().enumerate().take(n) {
             for j in 0..n {
-                *o += v[j].scale(self.rot[j][k]);
+                let r = if transpose {
+                    self.rot[j][k]
+                } else {
+                    self.rot[k][j]
+                };
+                *o += v[j].scale(r);
             }
         }
         v[..n].copy_from_slice(&out[..n]);
@@ -384,17 +394,7 @@ impl Obstacle {
 
     /// `v ← R v`: a local direction in the data frame.
     fn rotate_to_global<T: Real>(&self, v: &mut [T]) {
-        let n = self.rotated_dims;
-        if n == 0 {
-            return;
-        }
-        let mut out = [T::zero(); 3];
-        for (k, o) in out.iter_mut().enumerate().take(n) {
-            for j in 0..n {
-                *o += v[j].scale(self.rot[k][j]);
-            }
-        }
-        v[..n].copy_from_slice(&out[..n]);
+        self.rotate(v, false);
     }
 }
 

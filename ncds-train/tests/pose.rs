@@ -338,16 +338,22 @@ fn pose_rollouts_integrate_on_so3() {
     let start = [30.0, -10.0, 5.0, q.w, q.i, q.j, q.k];
     let traj = rollout_pose(&m, &start, 0.01, 50).unwrap();
     for w in traj.windows(2) {
-        let pose: Vec<f32> = w[0].iter().map(|&v| v as f32).collect();
-        let tw = m.twist(&pose).unwrap();
-        let q0 = UnitQuaternion::new_normalize(Quaternion::new(w[0][3], w[0][4], w[0][5], w[0][6]));
-        let q1 = UnitQuaternion::new_normalize(Quaternion::new(w[1][3], w[1][4], w[1][5], w[1][6]));
-        let step = so3::log(&(q0.inverse() * q1));
-        let want = Vector3::new(tw[3] as f64, tw[4] as f64, tw[5] as f64) * 0.01;
-        assert!((step - want).norm() < 1e-9, "{step} {want}");
+        assert_rotation_step_is_the_models(&m, w, 0.01);
         let n: f64 = w[1][3..].iter().map(|v| v * v).sum();
         assert!((n - 1.0).abs() < 1e-12);
     }
+}
+
+/// One rollout step `w[0] → w[1]` turned by `q ⊗ Exp(ω dt)` with the
+/// model's angular velocity at `w[0]`.
+fn assert_rotation_step_is_the_models(m: &ncds_train::deployed::Deployed, w: &[[f64; 7]], dt: f64) {
+    let pose: Vec<f32> = w[0].iter().map(|&v| v as f32).collect();
+    let tw = m.twist(&pose).unwrap();
+    let q0 = UnitQuaternion::new_normalize(Quaternion::new(w[0][3], w[0][4], w[0][5], w[0][6]));
+    let q1 = UnitQuaternion::new_normalize(Quaternion::new(w[1][3], w[1][4], w[1][5], w[1][6]));
+    let step = so3::log(&(q0.inverse() * q1));
+    let want = Vector3::new(tw[3] as f64, tw[4] as f64, tw[5] as f64) * dt;
+    assert!((step - want).norm() < 1e-9, "{step} {want}");
 }
 
 #[test]
@@ -383,12 +389,7 @@ fn pose_rollouts_avoid_obstacles_with_the_position_and_keep_the_models_rotation(
             "step {k} inside the sphere's margin"
         );
         // The angular velocity is the model's at that pose.
-        let pose: Vec<f32> = w[0].iter().map(|&v| v as f32).collect();
-        let tw = m.twist(&pose).unwrap();
-        let q0 = UnitQuaternion::new_normalize(Quaternion::new(w[0][3], w[0][4], w[0][5], w[0][6]));
-        let q1 = UnitQuaternion::new_normalize(Quaternion::new(w[1][3], w[1][4], w[1][5], w[1][6]));
-        let want = Vector3::new(tw[3] as f64, tw[4] as f64, tw[5] as f64) * 0.01;
-        assert!((so3::log(&(q0.inverse() * q1)) - want).norm() < 1e-9);
+        assert_rotation_step_is_the_models(&m, w, 0.01);
     }
     assert!(
         closest < 1.5,
