@@ -1,12 +1,14 @@
 //! The figure of a pose model: the demonstrated and rolled-out positions
 //! in 3-D, with the orientation drawn as small frames (the tool's x, y, z
-//! axes in red, green, blue) along the rollouts every few samples.
+//! axes in red, green, blue) along the rollouts every few samples, and the
+//! obstacles (three outlines each) the rollouts avoid.
 
 use crate::data::Dataset;
 use crate::deployed::Deployed;
-use crate::pose_data::{pose_of, rollout_pose};
+use crate::pose_data::{pose_of, rollout_pose_avoiding};
 use anyhow::{bail, Context, Result};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use ncds_embedded::obstacle::{Obstacle, ObstacleSet};
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -15,8 +17,28 @@ const SIDE: u32 = 900;
 /// Frames drawn per rollout.
 const FRAMES: usize = 14;
 
-/// Draws the pose figure of `m` on `ds` into `out` (PNG).
-pub fn plot_pose(m: &Deployed, ds: &Dataset, out: &Path) -> Result<()> {
+/// Points of the outline of `o`'s ellipsoid with semi-axes `axes` in the
+/// plane of its local axes `i` and `j`, in the data frame.
+fn outline(o: &Obstacle, axes: [f64; 3], i: usize, j: usize) -> Vec<[f64; 3]> {
+    let (c, r) = (o.center(), o.rotation());
+    (0..=72)
+        .map(|n| {
+            let t = n as f64 / 72.0 * std::f64::consts::TAU;
+            let mut local = [0.0f64; 3];
+            local[i] = axes[i] * t.cos();
+            local[j] = axes[j] * t.sin();
+            let mut p = [0.0f64; 3];
+            for (k, pk) in p.iter_mut().enumerate() {
+                *pk = c[k] as f64 + (0..3).map(|l| r[k][l] as f64 * local[l]).sum::<f64>();
+            }
+            p
+        })
+        .collect()
+}
+
+/// Draws the pose figure of `m` on `ds` into `out` (PNG), the rollouts
+/// avoiding `obstacles` (in the position; an empty set: the model alone).
+pub fn plot_pose(m: &Deployed, ds: &Dataset, obstacles: &ObstacleSet, out: &Path) -> Result<()> {
     let Some(spec) = ds.pose else {
         bail!("plot of a pose model needs pose demonstrations (`demo,t,x,y,z,qw,qx,qy,qz`)");
     };
@@ -29,7 +51,9 @@ pub fn plot_pose(m: &Deployed, ds: &Dataset, out: &Path) -> Result<()> {
         .demos
         .iter()
         .zip(&demos)
-        .map(|(d, poses)| rollout_pose(m, &poses[0], d.mean_step(), d.x.len() - 1))
+        .map(|(d, poses)| {
+            rollout_pose_avoiding(m, obstacles, &poses[0], d.mean_step(), d.x.len() - 1)
+        })
         .collect::<Result<_>>()
         .context("pose rollout")?;
     let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
@@ -78,6 +102,23 @@ pub fn plot_pose(m: &Deployed, ds: &Dataset, out: &Path) -> Result<()> {
                 d.iter().map(|p| at(p)),
                 demo_color.stroke_width(2),
             ))?;
+        }
+        let body = RGBColor(176, 124, 124);
+        for (_, o) in obstacles.iter() {
+            let core: Vec<f64> = o.semi_axes().map(f64::from).collect();
+            let core = [core[0], core[1], core[2]];
+            let m = o.axes_with_margin();
+            let with_margin = [m[0] as f64, m[1] as f64, m[2] as f64];
+            for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+                chart.draw_series(LineSeries::new(
+                    outline(o, core, i, j).iter().map(|p| at(p)),
+                    body.stroke_width(3),
+                ))?;
+                chart.draw_series(LineSeries::new(
+                    outline(o, with_margin, i, j).iter().map(|p| at(p)),
+                    BLACK.mix(0.5).stroke_width(1),
+                ))?;
+            }
         }
         let roll = RGBColor(210, 40, 40);
         let colors = [

@@ -446,6 +446,20 @@ fn eval_measures_a_pose_model_around_obstacles_in_its_position() {
         "the rollouts never met the sphere: {o}"
     );
     assert_eq!(o["entered"], 0);
+    // The figure draws the sphere and the rollouts around it.
+    let png = tmp("pose-obstacles.png");
+    run_ok(
+        bin()
+            .arg("plot")
+            .arg(&model)
+            .arg("--csv")
+            .arg(&csv)
+            .arg("--obstacles")
+            .arg(&obstacles)
+            .arg("-o")
+            .arg(&png),
+    );
+    assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
     // A 2-D obstacle file is refused: a pose model's obstacles are 3-D.
     let flat = tmp("pose-flat.csv");
     std::fs::write(&flat, "x1,x2,r1,r2,margin\n0,0,1,1,0\n").unwrap();

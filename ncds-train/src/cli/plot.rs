@@ -20,7 +20,9 @@ pub struct PlotArgs {
     #[arg(long, default_value = "CAN closed loop")]
     label: String,
     /// Draw the obstacles of this CSV (`x1,x2,r1,r2,margin`, optionally
-    /// `v1,v2,yaw_deg`), and the streamlines and rollouts around them.
+    /// `v1,v2,yaw_deg`; a pose model's: `x1..x3,r1..r3,margin`, optionally
+    /// `v1..v3` and `qw,qx,qy,qz`), and the streamlines and rollouts around
+    /// them.
     #[arg(long)]
     obstacles: Option<PathBuf>,
     #[arg(short = 'o', long = "output")]
@@ -35,16 +37,22 @@ pub fn run(a: PlotArgs) -> Result<()> {
         if a.trajectories.is_some() {
             bail!("--trajectories draws state trajectories; a pose model's plot draws its own pose rollouts");
         }
-        if a.obstacles.is_some() {
-            bail!("plot --obstacles draws 2-D models; for a pose model, `rollout --obstacles` avoids them with the position");
-        }
         if ds.pose.is_none() {
             bail!(
                 "{} is a pose model: plot it on pose demonstrations",
                 a.model.display()
             );
         }
-        crate::plot_pose::plot_pose(&m, &crate::pose_data::with_spec(ds, spec), &a.output)?;
+        let obstacles = match &a.obstacles {
+            Some(p) => crate::obstacles::read_obstacles(p, 3)?,
+            None => ncds_embedded::obstacle::ObstacleSet::new(),
+        };
+        crate::plot_pose::plot_pose(
+            &m,
+            &crate::pose_data::with_spec(ds, spec),
+            &obstacles,
+            &a.output,
+        )?;
         eprintln!("wrote {}", a.output.display());
         return Ok(());
     }
