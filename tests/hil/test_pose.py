@@ -123,3 +123,59 @@ def test_pose_closed_loop_reaches_the_target_pose_and_recovers_from_a_turn(model
     assert status.state == "running"
     status.counters.pop("deadline_misses")
     assert all(v == 0 for v in status.counters.values()), status.counters
+
+
+def test_pose_closed_loop_goes_round_a_turned_ellipsoid_set_over_can(model_pose, bus, firmware, out_dir):
+    """An ellipsoid (semi-axes 6, 3, 2 mm + 1 mm margin, turned 45° about
+    z, sent as its quaternion) on the rollout's path: the robot's position
+    never enters its margin, every twist equals `ncds-train query
+    --obstacles` on the pose sent, and the loop still ends on the target
+    pose."""
+    starts = os.environ["NCDS_HIL_STARTS_POSE"]
+    ref_path = out_dir / "pose-rollout-obstacle.csv"
+    run("ncds-train", "rollout", model_pose, "--starts", starts, "--dt", DT, "--steps", STEPS, "-o", ref_path)
+    ref = read_rollout(ref_path)[0][0]
+    centre = [f32(c) for c in ref[40][:3]]
+    axes, margin = (6.0, 3.0, 2.0), 1.0
+    quaternion = (math.cos(math.pi / 8), 0.0, 0.0, math.sin(math.pi / 8))
+    obstacles = out_dir / "pose-ellipsoid.csv"
+    with open(obstacles, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["x1", "x2", "x3", "r1", "r2", "r3", "margin", "qw", "qx", "qy", "qz"])
+        w.writerow([repr(c) for c in centre] + list(axes) + [margin] + [repr(f32(c)) for c in quaternion])
+    dbc = out_dir / "pose-fd.dbc"
+    run("firmware-sim", "dbc", "--image", model_pose, "--base-id", hex(0x120), "--fd", "-o", dbc)
+    client = Client(bus, str(dbc))
+    assert client.obstacle_set.names[7:11] == ["qw", "qx", "qy", "qz"], client.obstacle_set.names
+    with firmware(model_pose, client, fd=True, timeout_ms=1000):
+        client.set_obstacle(0, centre, axes, margin, quaternion=[f32(c) for c in quaternion])
+        client.wait_status(lambda s: s.obstacle_ids == [0])
+        poses, pairs = pose_loop(client, ref[0])
+        status = client.status()
+    assert status.counters["obstacle_refused"] == 0
+    # Outside the margin: the ellipsoid norm of the position in the
+    # obstacle's frame (R = rotation by 45° about z), with margin, ≥ 1.
+    c, s = math.cos(math.pi / 4), math.sin(math.pi / 4)
+
+    def norm(p):
+        d = [p[k] - centre[k] for k in range(3)]
+        local = (c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])
+        return math.sqrt(sum((u / (a + margin)) ** 2 for u, a in zip(local, axes)))
+
+    closest = min(norm(p[:3]) for p in poses)
+    assert closest >= 1.0, f"the position entered the margin: norm {closest:.4f}"
+    assert closest < 1.6, f"the loop never came near the ellipsoid: norm {closest:.3f}"
+    pts = out_dir / "pose-obstacle-sent.csv"
+    with open(pts, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["x", "y", "z", "qw", "qx", "qy", "qz"])
+        w.writerows([[repr(c) for c in x] for x, _ in pairs])
+    q_out = out_dir / "pose-obstacle-query.csv"
+    run("ncds-train", "query", model_pose, pts, "--obstacles", obstacles, "-o", q_out)
+    with open(q_out) as f:
+        expected = [[float(r[k]) for k in ("vx", "vy", "vz", "wx", "wy", "wz")] for r in csv.DictReader(f)]
+    assert [tw for _, tw in pairs] == expected
+    p_star, q_star = target_pose(model_pose)
+    end = poses[-1]
+    assert math.dist(end[:3], p_star) <= 0.5 and angle(end[3:], q_star) <= 0.5, end
+    print(f"pose loop round a turned ellipsoid: closest norm {closest:.3f} (margin surface at 1)")
