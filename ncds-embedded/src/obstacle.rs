@@ -625,7 +625,15 @@ impl ObstacleSet {
         }
         let mut m = [T::zero(); MAX_DIM];
         if n_obs == 1 {
-            self.modulate_one(&self.items[0].1, parts[0].gamma, x, rel, &mut m[..d]);
+            // `y` still holds obstacle 0's local coordinates from the Γ loop.
+            self.modulate_one(
+                &self.items[0].1,
+                parts[0].gamma,
+                x,
+                &y[..d],
+                rel,
+                &mut m[..d],
+            );
             for k in 0..d {
                 out[k] = m[k] + v_obs[k];
             }
@@ -640,7 +648,8 @@ impl ObstacleSet {
                 magnitude += p.weight * rel_norm;
                 continue;
             }
-            self.modulate_one(o, p.gamma, x, rel, &mut m[..d]);
+            o.local(x, &mut y);
+            self.modulate_one(o, p.gamma, x, &y[..d], rel, &mut m[..d]);
             let m_norm = dot(&m[..d], &m[..d]).sqrt();
             magnitude += p.weight * m_norm;
             if m_norm.value() == 0.0 {
@@ -678,13 +687,20 @@ impl ObstacleSet {
         Ok(())
     }
 
-    /// `out = G(x) v` for one obstacle at `Γ = gamma > 1`.
-    fn modulate_one<T: Real>(&self, o: &Obstacle, gamma: T, x: &[T], v: &[T], out: &mut [T]) {
+    /// `out = G(x) v` for one obstacle at `Γ = gamma > 1`, `y` the local
+    /// coordinates of `x` ([`Obstacle::local`]).
+    fn modulate_one<T: Real>(
+        &self,
+        o: &Obstacle,
+        gamma: T,
+        x: &[T],
+        y: &[T],
+        v: &[T],
+        out: &mut [T],
+    ) {
         let d = o.dim;
-        let mut y = [T::zero(); MAX_DIM];
-        o.local(x, &mut y);
         let mut n = [T::zero(); MAX_DIM];
-        o.normal(&y[..d], &mut n);
+        o.normal(y, &mut n);
         let mut r = [T::zero(); MAX_DIM];
         for k in 0..d {
             r[k] = x[k] - T::from_f32(o.center[k]);

@@ -371,14 +371,20 @@ pub fn evaluate(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport
         })
         .collect();
     let (lo, hi) = ds.margin_box(0.5);
-    let grid: Vec<Vec<f64>> = sample_box(&lo, &hi, 40, 7)
+    // The grid in f32 (as the model takes it) and each point's Γ.
+    let grid: Vec<(Vec<f32>, f32)> = sample_box(&lo, &hi, 40, 7)
         .into_iter()
-        .filter(|p| obs.min_gamma(&p.iter().map(|&v| v as f32).collect::<Vec<_>>()) > 1.0)
+        .map(|p| {
+            let pf: Vec<f32> = p.iter().map(|&v| v as f32).collect();
+            let g = obs.min_gamma(&pf);
+            (pf, g)
+        })
+        .filter(|(_, g)| *g > 1.0)
         .collect();
     let near: Vec<Vec<f32>> = grid
         .iter()
-        .map(|p| p.iter().map(|&v| v as f32).collect::<Vec<f32>>())
-        .filter(|p| obs.min_gamma(p) < obs.cutoff())
+        .filter(|(_, g)| *g < obs.cutoff())
+        .map(|(p, _)| p.clone())
         .collect();
     let d = m.dim();
     let eigs: Vec<(f64, f64)> = near

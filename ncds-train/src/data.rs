@@ -285,14 +285,9 @@ pub fn parse_points_csv(
     parse_csv_columns(bytes, name, id_column).map(|(l, r, _)| (l, r))
 }
 
-/// [`parse_points_csv`], also accepting the pose columns
-/// [`POSE_COLUMNS`] in place of `x1..xD`: the third value says which.
-pub fn parse_csv_columns(
-    bytes: &[u8],
-    name: &str,
-    id_column: Option<&str>,
-) -> Result<(Vec<String>, Vec<Vec<f64>>, bool)> {
-    let with_demo_t = id_column.is_some();
+/// A CSV reader over `bytes` (a file called `name`, for errors) that
+/// trims fields, and its header row.
+pub fn csv_reader<'b>(bytes: &'b [u8], name: &str) -> Result<(csv::Reader<&'b [u8]>, Vec<String>)> {
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
@@ -303,6 +298,18 @@ pub fn parse_csv_columns(
         .iter()
         .map(str::to_string)
         .collect();
+    Ok((rdr, headers))
+}
+
+/// [`parse_points_csv`], also accepting the pose columns
+/// [`POSE_COLUMNS`] in place of `x1..xD`: the third value says which.
+pub fn parse_csv_columns(
+    bytes: &[u8],
+    name: &str,
+    id_column: Option<&str>,
+) -> Result<(Vec<String>, Vec<Vec<f64>>, bool)> {
+    let with_demo_t = id_column.is_some();
+    let (mut rdr, headers) = csv_reader(bytes, name)?;
     let first_x = if with_demo_t { 2 } else { 0 };
     if let Some(id) = id_column {
         if headers.len() < 3 || headers[0] != id || headers[1] != "t" {

@@ -23,16 +23,7 @@ pub fn parse_obstacles(bytes: &[u8], name: &str, dim: usize) -> Result<ObstacleS
     if dim > MAX_OBSTACLE_DIM {
         bail!("{name}: obstacles are at most {MAX_OBSTACLE_DIM}-D (a position or joint space); the model has D = {dim}");
     }
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .trim(csv::Trim::All)
-        .from_reader(bytes);
-    let headers: Vec<String> = rdr
-        .headers()
-        .with_context(|| format!("{name}: line 1: cannot read the header row"))?
-        .iter()
-        .map(str::to_string)
-        .collect();
+    let (mut rdr, headers) = crate::data::csv_reader(bytes, name)?;
     let mut at: HashMap<&str, usize> = HashMap::new();
     for (j, h) in headers.iter().enumerate() {
         if at.insert(h.as_str(), j).is_some() {

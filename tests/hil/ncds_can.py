@@ -240,29 +240,22 @@ class Client:
             self.poll(left)
         return self.last_status
 
-    def wait_status(self, pred, timeout: float = 5.0) -> Status:
+    def wait_status(self, pred, timeout: float = 5.0, what: str = "as expected") -> Status:
         """Waits for a STATUS burst that satisfies `pred(status)` (e.g. the
         result of an obstacle message) and returns it."""
         deadline = time.monotonic() + timeout
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
-                raise TimeoutError(f"no STATUS burst as expected; last {self.last_status}")
+                raise TimeoutError(f"no STATUS burst {what}; last {self.last_status}")
             seen = self.statuses_seen
             self.poll(left)
             if self.statuses_seen > seen and pred(self.last_status):
                 return self.last_status
 
     def wait_state(self, state: str, timeout: float = 5.0) -> Status:
-        deadline = time.monotonic() + timeout
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError(f"controller never reported {state}")
-            seen = self.statuses_seen
-            self.poll(left)
-            if self.statuses_seen > seen and self.last_status.state == state:
-                return self.last_status
+        """Waits for a STATUS burst reporting `state`."""
+        return self.wait_status(lambda s: s.state == state, timeout, f"reporting {state}")
 
 
 def open_bus(base: int, channel: str = "vcan0") -> can.BusABC:

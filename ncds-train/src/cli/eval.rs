@@ -62,7 +62,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         }
     });
     if let Some(o) = &avoidance {
-        print!("{}", obstacle_table(o, &ds.unit));
+        print!("{}", obstacle_table(o, &ds.unit, pose));
     }
     if let Some(p) = &a.json {
         let j = EvalJson {
@@ -75,7 +75,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
 }
 
 /// The obstacle block of `eval --obstacles`.
-fn obstacle_table(o: &avoid::ObstacleReport, unit: &str) -> String {
+fn obstacle_table(o: &avoid::ObstacleReport, unit: &str, pose: bool) -> String {
     let u = if unit.is_empty() {
         String::new()
     } else {
@@ -120,7 +120,7 @@ fn obstacle_table(o: &avoid::ObstacleReport, unit: &str) -> String {
         "  DTWD around them (per point) {:.3}{u} from the demo starts",
         o.dtwd_point_mean
     );
-    if o.modulated_points == 0 {
+    if pose {
         let _ = writeln!(s, "  (a pose model: the obstacles are in its position; reached means within 1 % and 1 deg)");
         return s;
     }
