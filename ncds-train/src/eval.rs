@@ -316,15 +316,27 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         .iter()
         .flat_map(|d| d.x.iter().step_by(10).cloned())
         .collect();
+    // The field before the speed limit, evaluated once on the grid: its
+    // speeds give the limit's share, its velocities the grid's `V̇/V`.
     let free = m.without_speed_limit();
-    let free_speeds: Vec<f64> = grid
+    let free_grid: Vec<(Vec<f32>, Vec<f32>)> = grid
         .par_iter()
         .map(|x| {
             let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
             let v = free.velocity(&xf);
-            v.iter().map(|c| (*c as f64).powi(2)).sum::<f64>().sqrt()
+            (xf, v)
         })
         .collect();
+    let free_speeds: Vec<f64> = free_grid
+        .iter()
+        .map(|(_, v)| v.iter().map(|c| (*c as f64).powi(2)).sum::<f64>().sqrt())
+        .collect();
+    let grid_rate_max = || {
+        free_grid
+            .par_iter()
+            .filter_map(|(x, v)| lyapunov_rate(&free, x, v))
+            .reduce(|| f64::NEG_INFINITY, f64::max)
+    };
     let (dm, dsd) = mean_std(&sums);
     let (pm, psd) = mean_std(&means);
     let delta = nearby_delta(ds);
@@ -345,8 +357,7 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         reach_frac,
         ood,
         f_at_target: f_t,
-        v_rate_max: has_v
-            .then(|| lyapunov_rate_max(&free, &grid).max(lyapunov_rate_max(&free, &demo_pts))),
+        v_rate_max: has_v.then(|| grid_rate_max().max(lyapunov_rate_max(&free, &demo_pts))),
         speed_limit: m.header().speed_limit.map(f64::from),
         speed_max_free: free_speeds.iter().copied().fold(0.0, f64::max),
         speed_limited_frac: m.header().speed_limit.map_or(0.0, |l| {

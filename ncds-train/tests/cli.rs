@@ -313,6 +313,32 @@ fn inspect_prints_the_committed_description_of_the_example_blob() {
 }
 
 #[test]
+fn the_example_blob_is_made_byte_for_byte_by_the_command_its_readme_gives() {
+    // ncds-embedded/tests/data/README.md: the command, run in that folder.
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../ncds-embedded/tests/data");
+    let out = tmp("example-again.ncds");
+    let readme = std::fs::read_to_string(data.join("README.md")).unwrap();
+    let command: String = readme
+        .split("```sh")
+        .nth(1)
+        .and_then(|rest| rest.split("```").next())
+        .expect("README.md has a sh block")
+        .replace("\\\n", " ");
+    let args: Vec<&str> = command.split_whitespace().collect();
+    assert_eq!(args[..2], ["ncds-train", "train"], "{command}");
+    let args: Vec<String> = args[2..]
+        .iter()
+        .map(|a| match *a {
+            "example.ncds" => out.display().to_string(),
+            a => a.to_string(),
+        })
+        .collect();
+    run_ok(bin().current_dir(&data).arg("train").args(&args));
+    let want = std::fs::read(data.join("example.ncds")).unwrap();
+    assert!(std::fs::read(&out).unwrap() == want, "{command}");
+}
+
+#[test]
 fn outputs_replace_files_whole_and_a_failed_write_leaves_the_old_file() {
     let csv = tmp("whole.csv");
     write(&csv, &demo_csv());
