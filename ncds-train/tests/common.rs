@@ -148,3 +148,20 @@ pub fn train_csv(csv: &std::path::Path, out: &std::path::Path) -> std::process::
     c.args(["train", "--csv"]).arg(csv).arg("-o").arg(out);
     c
 }
+
+/// `ncds-train SUBCOMMAND MODEL DATA… --obstacles OBSTACLES`, for more
+/// arguments (`DATA` the demonstrations' flags, e.g. `--lasa Sshape`).
+pub fn with_obstacles(
+    subcommand: &str,
+    model: &std::path::Path,
+    data: &[&str],
+    obstacles: &std::path::Path,
+) -> std::process::Command {
+    let mut c = bin();
+    c.arg(subcommand)
+        .arg(model)
+        .args(data)
+        .arg("--obstacles")
+        .arg(obstacles);
+    c
+}

@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{bin, run_err, run_ok};
+use common::{run_err, run_ok, with_obstacles};
 use ncds_embedded::blob::ModelKind;
 use ncds_embedded::obstacle::{Obstacle, ObstacleSet};
 use ncds_train::{avoid, data, deployed, spec::ModelSpec, train};
@@ -198,11 +198,7 @@ fn the_cli_rolls_out_evaluates_and_plots_around_obstacles_and_names_bad_lines() 
     .unwrap();
     let out = tmp("ro.csv");
     run_ok(
-        bin()
-            .arg("rollout")
-            .arg(&model)
-            .args(["--lasa", "Sshape", "--obstacles"])
-            .arg(&csv)
+        with_obstacles("rollout", &model, &["--lasa", "Sshape"], &csv)
             .arg("-o")
             .arg(&out),
     );
@@ -218,11 +214,7 @@ fn the_cli_rolls_out_evaluates_and_plots_around_obstacles_and_names_bad_lines() 
     }
     let json = tmp("e.json");
     let table = run_ok(
-        bin()
-            .arg("eval")
-            .arg(&model)
-            .args(["--lasa", "Sshape", "--obstacles"])
-            .arg(&csv)
+        with_obstacles("eval", &model, &["--lasa", "Sshape"], &csv)
             .arg("--json")
             .arg(&json),
     );
@@ -239,11 +231,7 @@ fn the_cli_rolls_out_evaluates_and_plots_around_obstacles_and_names_bad_lines() 
     );
     let png = tmp("p.png");
     run_ok(
-        bin()
-            .arg("plot")
-            .arg(&model)
-            .args(["--lasa", "Sshape", "--obstacles"])
-            .arg(&csv)
+        with_obstacles("plot", &model, &["--lasa", "Sshape"], &csv)
             .arg("-o")
             .arg(&png),
     );
@@ -253,11 +241,7 @@ fn the_cli_rolls_out_evaluates_and_plots_around_obstacles_and_names_bad_lines() 
     std::fs::write(&bad, "x1,x2,r1,r2,margin\n0,0,1,1,0\n3,x,1,1,0\n").unwrap();
     let out2 = tmp("ro2.csv");
     let err = run_err(
-        bin()
-            .arg("rollout")
-            .arg(&model)
-            .args(["--lasa", "Sshape", "--obstacles"])
-            .arg(&bad)
+        with_obstacles("rollout", &model, &["--lasa", "Sshape"], &bad)
             .arg("-o")
             .arg(&out2),
     );
@@ -266,13 +250,12 @@ fn the_cli_rolls_out_evaluates_and_plots_around_obstacles_and_names_bad_lines() 
     // An obstacle file of another dimension.
     let three = tmp("three.csv");
     std::fs::write(&three, "x1,x2,x3,r1,r2,r3,margin\n0,0,0,1,1,1,0\n").unwrap();
-    let err = run_err(
-        bin()
-            .arg("eval")
-            .arg(&model)
-            .args(["--lasa", "Sshape", "--obstacles"])
-            .arg(&three),
-    );
+    let err = run_err(&mut with_obstacles(
+        "eval",
+        &model,
+        &["--lasa", "Sshape"],
+        &three,
+    ));
     assert!(err.contains("unknown column `x3`"), "{err}");
 }
 

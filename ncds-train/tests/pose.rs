@@ -428,15 +428,14 @@ fn eval_measures_a_pose_model_around_obstacles_in_its_position() {
     .unwrap();
     let json = tmp("pose-obstacles.json");
     let table = run_ok(
-        bin()
-            .arg("eval")
-            .arg(&model)
-            .arg("--csv")
-            .arg(&csv)
-            .arg("--obstacles")
-            .arg(&obstacles)
-            .arg("--json")
-            .arg(&json),
+        with_obstacles(
+            "eval",
+            &model,
+            &["--csv", csv.to_str().unwrap()],
+            &obstacles,
+        )
+        .arg("--json")
+        .arg(&json),
     );
     assert!(
         table.contains("a pose model: the obstacles are in its position"),
@@ -454,28 +453,24 @@ fn eval_measures_a_pose_model_around_obstacles_in_its_position() {
     // The figure draws the sphere and the rollouts around it.
     let png = tmp("pose-obstacles.png");
     run_ok(
-        bin()
-            .arg("plot")
-            .arg(&model)
-            .arg("--csv")
-            .arg(&csv)
-            .arg("--obstacles")
-            .arg(&obstacles)
-            .arg("-o")
-            .arg(&png),
+        with_obstacles(
+            "plot",
+            &model,
+            &["--csv", csv.to_str().unwrap()],
+            &obstacles,
+        )
+        .arg("-o")
+        .arg(&png),
     );
     assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
     // A 2-D obstacle file is refused: a pose model's obstacles are 3-D.
     let flat = tmp("pose-flat.csv");
     std::fs::write(&flat, "x1,x2,r1,r2,margin\n0,0,1,1,0\n").unwrap();
-    let err = run_err(
-        bin()
-            .arg("eval")
-            .arg(&model)
-            .arg("--csv")
-            .arg(&csv)
-            .arg("--obstacles")
-            .arg(&flat),
-    );
+    let err = run_err(&mut with_obstacles(
+        "eval",
+        &model,
+        &["--csv", csv.to_str().unwrap()],
+        &flat,
+    ));
     assert!(err.contains("missing column `x3`"), "{err}");
 }
