@@ -14,7 +14,7 @@ and with spline couplings (`--couplings`). Writes OUT/report.json and
 prints Markdown.
 
 usage: scripts/latent_report.py [-o OUT] [--sets NAME,...] [--couplings affine,spline]
-                               [--models direct,latent] [--seed N]"""
+                               [--models direct,latent] [--seed N] [--epochs N]"""
 
 from __future__ import annotations
 
@@ -134,6 +134,7 @@ def main() -> int:
     ap.add_argument("--couplings", default="affine,spline")
     ap.add_argument("--models", default="direct,latent", help="which of direct and latent to train")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--epochs", type=int, help="train every model this many epochs (default: train's own)")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -144,7 +145,8 @@ def main() -> int:
         data = make_csv(name, out, a.seed)
         train_csv, held_csv = split(data)
         models = [
-            (f"{base}{'' if coupling == 'affine' else ', ' + coupling}", flags + ["--coupling", coupling])
+            (f"{base}{'' if coupling == 'affine' else ', ' + coupling}",
+             flags + ["--coupling", coupling] + (["--epochs", str(a.epochs)] if a.epochs else []))
             for coupling in a.couplings.split(",")
             for base, flags in (("direct", []), (f"latent {d}", ["--latent", str(d)]))
             if base.split()[0] in a.models.split(",")

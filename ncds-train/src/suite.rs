@@ -520,7 +520,7 @@ fn train_network(job: &Job, train_ds: &data::Dataset, epochs: Option<usize>) -> 
     let cfg = TrainConfig {
         seed: job.seed,
         progress: false,
-        epochs: epochs.unwrap_or(train::default_epochs(job.kind.kind())),
+        epochs: epochs.unwrap_or(train::default_epochs(job.kind.kind(), train_ds.dim())),
         // The baseline trains as its paper does: no fit check.
         fit_retries: if job.kind == Method::Ncds {
             0
@@ -533,7 +533,7 @@ fn train_network(job: &Job, train_ds: &data::Dataset, epochs: Option<usize>) -> 
         } else {
             train::DEFAULT_SPEED_LIMIT
         },
-        ..TrainConfig::for_kind(job.kind.kind())
+        ..TrainConfig::for_kind(job.kind.kind(), train_ds.dim())
     };
     train::train(&spec, train_ds, &cfg).to_blob()
 }

@@ -33,7 +33,7 @@ fn default_kind_fits_and_converges_on_three_shapes() {
         let spec = ModelSpec::defaults(ModelKind::Metric, 2);
         let cfg = train::TrainConfig {
             progress: false,
-            ..train::TrainConfig::for_kind(ModelKind::Metric)
+            ..train::TrainConfig::for_kind(ModelKind::Metric, 2)
         };
         let t = train::train(&spec, &ds, &cfg);
         let m = deployed::load_bytes(&t.to_blob(), shape).unwrap();

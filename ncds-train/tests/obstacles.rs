@@ -32,7 +32,7 @@ fn trained(shape: &str) -> (deployed::Deployed, data::Dataset, Vec<u8>) {
         progress: false,
         epochs: 40,
         fit_retries: 0,
-        ..train::TrainConfig::for_kind(ModelKind::Metric)
+        ..train::TrainConfig::for_kind(ModelKind::Metric, 2)
     };
     let t = train::train(&ModelSpec::defaults(ModelKind::Metric, 2), &ds, &cfg);
     let blob = t.to_blob();

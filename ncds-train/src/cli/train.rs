@@ -91,8 +91,9 @@ pub struct TrainArgs {
     /// otherwise].
     #[arg(long)]
     quadrature: Option<usize>,
-    /// Passes over the data [default: 120 for metric, 300 for ncds and
-    /// anchored, 2000 full-batch iterations for seds].
+    /// Passes over the data [default: 120 for metric on 2-D data, 480
+    /// above, 300 for ncds and anchored, 2000 full-batch iterations for
+    /// seds].
     #[arg(long)]
     epochs: Option<usize>,
     /// Gaussians of the seds kind [default: 8].
@@ -368,8 +369,8 @@ impl TrainArgs {
         }
     }
 
-    /// The optimizer's settings.
-    fn config(&self) -> TrainConfig {
+    /// The optimizer's settings for data of dimension `dim`.
+    fn config(&self, dim: usize) -> TrainConfig {
         let kind = self.kind();
         // With --horizon above 1 the trainer uses no noise (windows
         // follow the demonstrations), so the kind's default is harmless.
@@ -378,7 +379,7 @@ impl TrainArgs {
             .unwrap_or_else(|| train::default_augment(kind).map_or(0, |a| a.copies));
         TrainConfig {
             seed: self.seed,
-            epochs: self.epochs.unwrap_or(train::default_epochs(kind)),
+            epochs: self.epochs.unwrap_or(train::default_epochs(kind, dim)),
             batch: self.batch,
             lr: self.lr.unwrap_or(5e-3),
             downsample: self.data.downsample,
@@ -446,7 +447,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
     }
     spec.header().validate().context("invalid model settings")?;
-    let trained = train::train(&spec, &ds, &a.config());
+    let trained = train::train(&spec, &ds, &a.config(ds.dim()));
     let blob = trained.to_blob();
     deployed::load_bytes(&blob, "trained model")?;
     ncds_output::write_atomic(&a.output, &blob)?;

@@ -4,15 +4,21 @@ use ncds_embedded::blob::ModelKind;
 
 /// Default epochs of the `ncds` and `anchored` kinds.
 pub const DEFAULT_EPOCHS: usize = 300;
-/// Default epochs of the `metric` kind (the default kind): with the
-/// 64-wide field and 32-wide couplings it fits the ten tuning shapes
-/// better at 120 epochs than the wider model did at 200 (docs/results.md).
+/// Default epochs of the `metric` kind (the default kind) on 2-D data:
+/// with the 64-wide field and 32-wide couplings it fits the ten tuning
+/// shapes better at 120 epochs than the wider model did at 200
+/// (docs/results.md).
 pub const DEFAULT_METRIC_EPOCHS: usize = 120;
+/// Default epochs of the `metric` kind above 2-D: at 120 its models are
+/// still far from fitted there (LASA-8D 5.1 mm per point at 120 epochs,
+/// 3.2 at 480; docs/results.md, "Training length above 2-D").
+pub const DEFAULT_METRIC_EPOCHS_ABOVE_2D: usize = 480;
 
-/// The default number of epochs for `kind`.
-pub fn default_epochs(kind: ModelKind) -> usize {
+/// The default number of epochs for `kind` on data of dimension `dim`.
+pub fn default_epochs(kind: ModelKind, dim: usize) -> usize {
     match kind {
-        ModelKind::Metric => DEFAULT_METRIC_EPOCHS,
+        ModelKind::Metric if dim <= 2 => DEFAULT_METRIC_EPOCHS,
+        ModelKind::Metric => DEFAULT_METRIC_EPOCHS_ABOVE_2D,
         _ => DEFAULT_EPOCHS,
     }
 }
@@ -189,11 +195,11 @@ pub enum Loss {
 }
 
 impl TrainConfig {
-    /// The defaults for `kind` (the epoch count and the corrective noise
-    /// depend on it).
-    pub fn for_kind(kind: ModelKind) -> Self {
+    /// The defaults for `kind` on data of dimension `dim` (the epoch count
+    /// and the corrective noise depend on them).
+    pub fn for_kind(kind: ModelKind, dim: usize) -> Self {
         Self {
-            epochs: default_epochs(kind),
+            epochs: default_epochs(kind, dim),
             augment: default_augment(kind),
             ..Self::default()
         }
@@ -240,6 +246,24 @@ impl Default for TrainConfig {
             fit_eps_factor: DEFAULT_FIT_EPS_FACTOR,
             manifold_weight: DEFAULT_MANIFOLD_WEIGHT,
             speed_limit: DEFAULT_SPEED_LIMIT,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_kind_trains_four_times_longer_above_2d() {
+        assert_eq!(default_epochs(ModelKind::Metric, 2), 120);
+        for dim in [3, 6, 7, 8, 44] {
+            assert_eq!(default_epochs(ModelKind::Metric, dim), 480, "D = {dim}");
+            assert_eq!(TrainConfig::for_kind(ModelKind::Metric, dim).epochs, 480);
+        }
+        for kind in [ModelKind::Ncds, ModelKind::Anchored] {
+            assert_eq!(default_epochs(kind, 2), 300);
+            assert_eq!(default_epochs(kind, 8), 300);
         }
     }
 }

@@ -22,7 +22,7 @@ pub use config::{
     default_augment, default_epochs, Augment, Loss, RestartScore, SpeedLimit, TrainConfig,
     DEFAULT_AUGMENT, DEFAULT_AUGMENT_SIGMA_OF_SCALE, DEFAULT_DOWNSAMPLE, DEFAULT_EPOCHS,
     DEFAULT_FIT_EPS_FACTOR, DEFAULT_FIT_RETRIES, DEFAULT_FIT_TOLERANCE, DEFAULT_MANIFOLD_WEIGHT,
-    DEFAULT_METRIC_EPOCHS, DEFAULT_SPEED_LIMIT,
+    DEFAULT_METRIC_EPOCHS, DEFAULT_METRIC_EPOCHS_ABOVE_2D, DEFAULT_SPEED_LIMIT,
 };
 pub use export::dataset_header;
 pub use objective::rollout_fit;
