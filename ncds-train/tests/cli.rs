@@ -1122,3 +1122,25 @@ fn the_speed_limit_is_twice_the_fastest_demo_by_default_in_2d_and_caps_every_ans
         ],
     );
 }
+
+#[test]
+fn the_default_kind_trains_120_epochs_on_2d_data_and_480_above() {
+    for (name, csv, epochs) in [("e2", demo_csv(), 120), ("e3", demo_csv_3d(), 480)] {
+        let (data, model) = (tmp(&format!("{name}.csv")), tmp(&format!("{name}.ncds")));
+        write(&data, &csv);
+        // A tiny structure, so that 480 epochs of 183 samples take a moment.
+        run_ok(train_csv(&data, &model).args([
+            "--hidden",
+            "4",
+            "--flow-layers",
+            "2",
+            "--flow-hidden",
+            "4",
+            "--fit-retries",
+            "0",
+            "--quiet",
+        ]));
+        let info = run_ok(bin().arg("inspect").arg(&model));
+        assert!(info.contains(&format!("epochs {epochs},")), "{info}");
+    }
+}
