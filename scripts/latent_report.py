@@ -127,6 +127,20 @@ def push_return(model: Path, csv_path: Path, d: int, seed: int) -> list[float]:
         return [float(r["manifold_dist"]) for r in csv.DictReader(f)]
 
 
+def print_table(results: list[dict]):
+    """The Markdown table of `results` (the rows of OUT/report.json). A
+    3T distance that is not finite (a 20 ms Euler rollout diverged) prints
+    as `diverges`."""
+    print("| set | D | model | train | DTWD sum | DTWD per point | held-back demo, per point | dist. after 3 T (max) | reach | OOD reach | f(x) | distance to manifold after a push: 0 / 0.5 / 1 / 2 s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in results:
+        push = " / ".join(f"{v:.3g}" for v in r["push"]) if r["push"] else "–"
+        d3t = "diverges" if r["dist_3t_max"] is None else f"{r['dist_3t_max']:.2g}"
+        print(f"| {r['set']} | {r['dim']} | {r['model']} | {r['train_s']:.1f} s | {r['dtwd_sum']:.1f} | {r['dtwd_point']:.3f} | "
+              f"{r['held_dtwd_point']:.3f} | {d3t} | {100 * r['reach_frac']:.0f} % | "
+              f"{100 * r['ood_reach_frac']:.0f} % | {r['f_ns'] / 1000:.1f} µs | {push} |")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("-o", dest="out", default=str(REPO / "out" / "latent"))
@@ -172,13 +186,7 @@ def main() -> int:
             results.append(row)
             print(json.dumps(row), file=sys.stderr)
     (out / "report.json").write_text(json.dumps(results, indent=1))
-    print("| set | D | model | train | DTWD sum | DTWD per point | held-back demo, per point | dist. after 3 T (max) | reach | OOD reach | f(x) | distance to manifold after a push: 0 / 0.5 / 1 / 2 s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in results:
-        push = " / ".join(f"{v:.3g}" for v in r["push"]) if r["push"] else "–"
-        print(f"| {r['set']} | {r['dim']} | {r['model']} | {r['train_s']:.1f} s | {r['dtwd_sum']:.1f} | {r['dtwd_point']:.3f} | "
-              f"{r['held_dtwd_point']:.3f} | {r['dist_3t_max']:.2g} | {100 * r['reach_frac']:.0f} % | "
-              f"{100 * r['ood_reach_frac']:.0f} % | {r['f_ns'] / 1000:.1f} µs | {push} |")
+    print_table(results)
     return 0
 
 
