@@ -160,7 +160,7 @@ def main() -> int:
         train_csv, held_csv = split(data)
         models = [
             (f"{base}{'' if coupling == 'affine' else ', ' + coupling}",
-             flags + ["--coupling", coupling] + (["--epochs", str(a.epochs)] if a.epochs else []))
+             flags + ["--coupling", coupling] + ([] if a.epochs is None else ["--epochs", str(a.epochs)]))
             for coupling in a.couplings.split(",")
             for base, flags in (("direct", []), (f"latent {d}", ["--latent", str(d)]))
             if base.split()[0] in a.models.split(",")

@@ -331,12 +331,6 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         .iter()
         .map(|(_, v)| v.iter().map(|c| (*c as f64).powi(2)).sum::<f64>().sqrt())
         .collect();
-    let grid_rate_max = || {
-        free_grid
-            .par_iter()
-            .filter_map(|(x, v)| lyapunov_rate(&free, x, v))
-            .reduce(|| f64::NEG_INFINITY, f64::max)
-    };
     let (dm, dsd) = mean_std(&sums);
     let (pm, psd) = mean_std(&means);
     let delta = nearby_delta(ds);
@@ -357,7 +351,13 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         reach_frac,
         ood,
         f_at_target: f_t,
-        v_rate_max: has_v.then(|| grid_rate_max().max(lyapunov_rate_max(&free, &demo_pts))),
+        v_rate_max: has_v.then(|| {
+            free_grid
+                .par_iter()
+                .filter_map(|(x, v)| lyapunov_rate(&free, x, v))
+                .reduce(|| f64::NEG_INFINITY, f64::max)
+                .max(lyapunov_rate_max(&free, &demo_pts))
+        }),
         speed_limit: m.header().speed_limit.map(f64::from),
         speed_max_free: free_speeds.iter().copied().fold(0.0, f64::max),
         speed_limited_frac: m.header().speed_limit.map_or(0.0, |l| {
