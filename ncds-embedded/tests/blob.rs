@@ -70,9 +70,9 @@ fn re_encoding_the_example_gives_its_bytes_and_the_weights_are_read_in_place() {
     let m = Model::from_blob(a.as_bytes()).unwrap();
     let mut v = [0.0f32; 2];
     let mut scratch = vec![0.0f32; m.scratch_len::<f32>()];
-    m.velocity(&[30.0f32, 5.0], &mut v, &mut scratch).unwrap();
+    common::velocity(&m, &[30.0f32, 5.0], &mut v, &mut scratch).unwrap();
     assert!(v.iter().all(|v| v.is_finite()));
-    m.velocity(&[5.0f32, 5.0], &mut v, &mut scratch).unwrap();
+    common::velocity(&m, &[5.0f32, 5.0], &mut v, &mut scratch).unwrap();
     assert!(v.iter().all(|c| c.abs() < 1e-5), "f(target) = {v:?}");
 }
 
@@ -303,7 +303,7 @@ fn scratch_and_state_lengths_are_checked_and_every_lane_count_gives_the_same_bit
     let mut v = [0.0f32; 2];
     let mut scratch = vec![0.0f32; need - 1];
     assert_eq!(
-        m.velocity(&[1.0, 2.0], &mut v, &mut scratch),
+        common::velocity(&m, &[1.0, 2.0], &mut v, &mut scratch),
         Err(EvalError::Scratch {
             needed: need,
             found: need - 1
@@ -311,7 +311,7 @@ fn scratch_and_state_lengths_are_checked_and_every_lane_count_gives_the_same_bit
     );
     let mut scratch = vec![0.0f32; need];
     assert_eq!(
-        m.velocity(&[1.0, 2.0, 3.0], &mut v, &mut scratch),
+        common::velocity(&m, &[1.0, 2.0, 3.0], &mut v, &mut scratch),
         Err(EvalError::Dimension {
             expected: 2,
             found: 3
@@ -319,10 +319,10 @@ fn scratch_and_state_lengths_are_checked_and_every_lane_count_gives_the_same_bit
     );
     let mut want = [0.0f32; 2];
     let mut full = vec![0.0f32; m.scratch_len::<f32>()];
-    m.velocity(&[1.0, 2.0], &mut want, &mut full).unwrap();
+    common::velocity(&m, &[1.0, 2.0], &mut want, &mut full).unwrap();
     for lanes in [1, 4] {
         let mut s = vec![0.0f32; m.scratch_len_lanes(lanes)];
-        m.velocity(&[1.0, 2.0], &mut v, &mut s).unwrap();
+        common::velocity(&m, &[1.0, 2.0], &mut v, &mut s).unwrap();
         assert_eq!(v.map(f32::to_bits), want.map(f32::to_bits), "lanes {lanes}");
     }
 }
@@ -386,7 +386,7 @@ fn every_header_byte_set_to_any_value_is_an_error_or_a_valid_model_never_a_panic
                 let mut v = vec![0.0f32; m.dim()];
                 let mut s = vec![0.0f32; m.scratch_len::<f32>()];
                 let x0 = vec![1.0f32; m.dim()];
-                m.velocity(&x0, &mut v, &mut s).unwrap();
+                common::velocity(&m, &x0, &mut v, &mut s).unwrap();
                 accepted += 1;
             };
         }
@@ -466,9 +466,8 @@ fn a_seds_model_is_exact_in_f32_against_f64_and_its_jacobian_against_differences
     for (a, b) in [(3.0f32, -4.0f32), (-20.0, 10.0), (0.5, 0.25), (15.0, 30.0)] {
         let x = [target[0] + a, target[1] + b];
         let (mut v32, mut v64) = ([0.0f32; 2], [0.0f64; 2]);
-        m.velocity(&x, &mut v32, &mut s32).unwrap();
-        m.velocity(&x.map(|v| v as f64), &mut v64, &mut s64)
-            .unwrap();
+        common::velocity(&m, &x, &mut v32, &mut s32).unwrap();
+        common::velocity(&m, &x.map(|v| v as f64), &mut v64, &mut s64).unwrap();
         for i in 0..2 {
             largest = largest.max(v64[i].abs());
             worst = worst.max((v32[i] as f64 - v64[i]).abs());

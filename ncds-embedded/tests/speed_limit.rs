@@ -49,7 +49,7 @@ fn below_the_limit_f_is_untouched_and_above_it_is_scaled_to_it_along_its_directi
         .iter()
         .map(|x| {
             let mut v = [0.0f32; 2];
-            free.velocity(x, &mut v, &mut s).unwrap();
+            common::velocity(&free, x, &mut v, &mut s).unwrap();
             norm(&v.map(f64::from))
         })
         .collect();
@@ -62,8 +62,8 @@ fn below_the_limit_f_is_untouched_and_above_it_is_scaled_to_it_along_its_directi
     let (mut below, mut above) = (0, 0);
     for x in points() {
         let (mut v, mut f) = ([0.0f32; 2], [0.0f32; 2]);
-        m.velocity(&x, &mut v, &mut s).unwrap();
-        free.velocity(&x, &mut f, &mut s).unwrap();
+        common::velocity(&m, &x, &mut v, &mut s).unwrap();
+        common::velocity(&free, &x, &mut f, &mut s).unwrap();
         let (v64, f64_) = (v.map(f64::from), f.map(f64::from));
         if norm(&f64_) <= limit as f64 {
             below += 1;
@@ -95,9 +95,9 @@ fn the_limited_field_is_exact_in_f32_against_f64_and_its_jacobian_against_differ
     let (mut worst, mut checked) = (0.0f64, 0);
     for x in points() {
         let (mut v32, mut v64, mut f) = ([0.0f32; 2], [0.0f64; 2], [0.0f64; 2]);
-        m.velocity(&x, &mut v32, &mut s32).unwrap();
-        m.velocity(&x.map(f64::from), &mut v64, &mut s64).unwrap();
-        free.velocity(&x.map(f64::from), &mut f, &mut s64).unwrap();
+        common::velocity(&m, &x, &mut v32, &mut s32).unwrap();
+        common::velocity(&m, &x.map(f64::from), &mut v64, &mut s64).unwrap();
+        common::velocity(&free, &x.map(f64::from), &mut f, &mut s64).unwrap();
         for i in 0..2 {
             worst = worst.max((v32[i] as f64 - v64[i]).abs());
         }
@@ -135,8 +135,8 @@ fn without_speed_limit_gives_the_field_itself() {
     assert_eq!(free.header().speed_limit, None);
     let mut s = vec![0.0f32; m.scratch_len::<f32>()];
     let (mut v, mut f) = ([0.0f32; 2], [0.0f32; 2]);
-    m.velocity(&[20.0, -3.0], &mut v, &mut s).unwrap();
-    free.velocity(&[20.0, -3.0], &mut f, &mut s).unwrap();
+    common::velocity(&m, &[20.0, -3.0], &mut v, &mut s).unwrap();
+    common::velocity(&free, &[20.0, -3.0], &mut f, &mut s).unwrap();
     assert!(norm(&v.map(f64::from)) <= 1.0001e-3);
     assert!(norm(&f.map(f64::from)) > 1.0);
 }

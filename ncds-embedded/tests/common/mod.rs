@@ -1,6 +1,22 @@
 //! Checks the integration tests share.
 
-use ncds_embedded::{JacobianDual, Model};
+use ncds_embedded::{EvalError, JacobianDual, Model, Real};
+
+/// `m.velocity(x, v, scratch)`, compiled once per scalar type.
+///
+/// [`Model::velocity`] is `inline(always)` on x86-64, so that the
+/// trainer's SIMD-dispatched callers get the whole model inlined; a test
+/// that called it directly would compile a copy of the model at every
+/// call site (two minutes of LLVM time for a test file of a dozen calls).
+#[inline(never)]
+pub fn velocity<T: Real>(
+    m: &Model,
+    x: &[T],
+    v: &mut [T],
+    scratch: &mut [T],
+) -> Result<(), EvalError> {
+    m.velocity(x, v, scratch)
+}
 
 /// Asserts that `m`'s dual-number Jacobian at the 2-D state `x` matches
 /// central differences (step 1e-3) of its f64 velocity, within 1e-3
@@ -19,9 +35,9 @@ pub fn assert_jacobian_matches_differences(
         let (mut up, mut down) = ([0.0f64; 2], [0.0f64; 2]);
         let mut xu = x.map(f64::from);
         xu[c] += h;
-        m.velocity(&xu, &mut up, s64).unwrap();
+        velocity(m, &xu, &mut up, s64).unwrap();
         xu[c] -= 2.0 * h;
-        m.velocity(&xu, &mut down, s64).unwrap();
+        velocity(m, &xu, &mut down, s64).unwrap();
         for r in 0..2 {
             let fd = (up[r] - down[r]) / (2.0 * h);
             let got = j[r * 2 + c] as f64;
