@@ -4,11 +4,15 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 timings=()
+# A failing stage returns its status (also where errexit does not apply, as
+# inside host_checks below, which runs as a condition of `concurrently`).
 stage() {
-  local t0=$SECONDS
+  local t0=$SECONDS rc=0
   echo "==> $*" >&2
-  "$@"
-  timings+=("$(printf '%5d s  %s' $((SECONDS - t0)) "$*")")
+  "$@" || rc=$?
+  [ "$rc" = 0 ] || echo "==> failed ($rc): $*" >&2
+  timings+=("$(printf '%5d s  %s%s' $((SECONDS - t0)) "$*" "$([ "$rc" = 0 ] || echo "  (failed: $rc)")")")
+  return "$rc"
 }
 # concurrently A… -- B…: runs A in the background and B in the foreground,
 # then shows A's output; fails if either fails. One stage in the summary.
@@ -32,23 +36,31 @@ concurrently() {
 }
 stage scripts/setup.sh
 stage cargo fmt --all --check
-stage cargo clippy --workspace --all-targets --release -- -D warnings
-# The no_std core and the control loop must build for the Cortex-M4F; the
-# MCU image is its own workspace (its thumbv7em [build] target stays there).
-stage cargo build -p ncds-embedded --target thumbv7em-none-eabihf --release
-stage cargo build -p firmware-sim --lib --no-default-features --target thumbv7em-none-eabihf --release
 stage cargo fmt --manifest-path firmware-mcu/Cargo.toml --check
-stage env -C firmware-mcu cargo clippy --release -- -D warnings
-stage cargo test --workspace --release --no-run
+# The binaries the SocketCAN and MCU suites run, and their fixture models.
+stage cargo build --release -p ncds-train -p firmware-sim
+stage tests/fixture-models
+export NCDS_BINARIES_BUILT=1
+# Every check that builds or runs on the host: lints, the Cortex-M4F builds,
+# the Rust tests, the emulated MCU and the data generators.
+host_checks() {
+  stage cargo clippy --workspace --all-targets --release -- -D warnings || return
+  # The no_std core and the control loop must build for the Cortex-M4F; the
+  # MCU image is its own workspace (its thumbv7em [build] target stays there).
+  stage cargo build -p ncds-embedded --target thumbv7em-none-eabihf --release || return
+  stage cargo build -p firmware-sim --lib --no-default-features --target thumbv7em-none-eabihf --release || return
+  stage env -C firmware-mcu cargo clippy --release -- -D warnings || return
+  stage cargo test --workspace --release || return
+  # The same loop on an emulated Cortex-M4F, against firmware-sim --replay.
+  stage python3 -m pytest -p no:cacheprovider -q tests/mcu || return
+  # The generators of the 7-DoF and 44-D demonstration sets.
+  stage python3 -m pytest -p no:cacheprovider -q tests/data || return
+}
 # The SocketCAN suite (one VM boot with vcan0 for every python-can test)
-# runs while the Rust tests run: the VM emulates one core and the rig is
-# lock-step, asserting no timings, so sharing the host is safe and saves
-# the shorter of the two.
-concurrently tests/hil/run -- cargo test --workspace --release
-# The same loop on an emulated Cortex-M4F, against firmware-sim --replay.
-stage python3 -m pytest -p no:cacheprovider -q tests/mcu
-# The generators of the 7-DoF and 44-D demonstration sets.
-stage python3 -m pytest -p no:cacheprovider -q tests/data
+# runs while the host checks build and run: the VM emulates the CPU and the
+# rig is lock-step, asserting no timings, so sharing the host is safe; the
+# two take about as long, and together a third less than one after the other.
+concurrently tests/hil/run -- host_checks
 echo "scripts/test.sh: every stage passed; wall time per stage:" >&2
 printf '%s\n' "${timings[@]}" >&2
 echo "$(printf '%5d s' "$SECONDS")  in all" >&2
