@@ -1,7 +1,7 @@
 //! The nearby-rollouts measure sees contraction where it is proven and
 //! reports its absence otherwise.
 
-mod common;
+use crate::common;
 
 use ncds_embedded::blob::{FieldKind, ModelKind};
 use ncds_train::data::{Dataset, Demo};

@@ -1,7 +1,7 @@
 //! The quadrature study measures what it claims: zero error where the
 //! integrand is constant, and an error that falls with Q on a network field.
 
-mod common;
+use crate::common;
 
 use ncds_embedded::blob::{FieldKind, ModelKind};
 use ncds_train::data::{Dataset, Demo};

@@ -2,7 +2,7 @@
 //! against f64 on the same weights, SO(3) rollouts, the CLI's columns and
 //! errors.
 
-mod common;
+use crate::common;
 use common::*;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use ncds_embedded::blob::{ModelKind, PoseSpec};

@@ -4,7 +4,7 @@
 //! binary, so the bound is checked, not assumed. (The MCU's own figure is
 //! measured by stack painting: docs/mcu.md.)
 
-mod common;
+use crate::common;
 use common::*;
 use ncds_embedded::blob::ModelKind;
 use ncds_train::deployed::{self, Deployed};

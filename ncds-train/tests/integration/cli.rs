@@ -1,6 +1,6 @@
 //! The command line as a user scripts it: formats, errors, determinism.
 
-mod common;
+use crate::common;
 use common::*;
 use ncds_embedded::blob::ModelKind;
 use std::path::{Path, PathBuf};

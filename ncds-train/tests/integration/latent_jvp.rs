@@ -2,7 +2,7 @@
 //! with central finite differences, and V̇ = 2(ψ−ψ*)ᵀJ_ψ f obeys the
 //! theorem's V̇ ≤ −2εV on random metric models.
 
-mod common;
+use crate::common;
 
 use ncds_embedded::blob::ModelKind;
 use ncds_train::deployed::load_bytes;

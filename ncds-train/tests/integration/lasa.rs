@@ -10,11 +10,6 @@
 use ncds_embedded::blob::ModelKind;
 use ncds_train::{data, deployed, eval, spec::ModelSpec, train};
 
-/// The binary's allocator (src/main.rs says why): this test trains in
-/// process, and glibc's allocator costs it the same page faults.
-#[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
 /// Shape and the per-point DTWD (mm) it must reach: 1.5× what the
 /// defaults measure at seed 0 (`docs/results.md`, printed by this test), to
 /// absorb floating-point differences between machines, not to hide

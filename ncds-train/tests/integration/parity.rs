@@ -1,7 +1,7 @@
 //! The deployed f32 `no_std` path against the trainer's f64 path on the same
 //! weights, and the deployed Jacobian against finite differences.
 
-mod common;
+use crate::common;
 use common::*;
 use ncds_embedded::blob::{FieldKind, ModelKind};
 use ncds_embedded::Activation;

@@ -1,6 +1,6 @@
 //! The contraction measurement against fields with known eigenvalues.
 
-mod common;
+use crate::common;
 use common::*;
 use ncds_embedded::blob::{FieldKind, ModelKind};
 use ncds_train::{deployed, eval};
