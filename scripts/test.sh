@@ -45,11 +45,11 @@ export NCDS_BINARIES_BUILT=1
 # the Rust tests, the emulated MCU and the data generators.
 host_checks() {
   stage cargo clippy --workspace --all-targets --release -- -D warnings || return
-  # The no_std core and the control loop must build for the Cortex-M4F; the
-  # MCU image is its own workspace (its thumbv7em [build] target stays there).
-  stage cargo build -p ncds-embedded --target thumbv7em-none-eabihf --release || return
-  stage cargo build -p firmware-sim --lib --no-default-features --target thumbv7em-none-eabihf --release || return
+  # The no_std core and the control loop must build for the Cortex-M4F: the
+  # MCU image builds both for thumbv7em-none-eabihf (its own workspace, so
+  # its [build] target stays there), and tests/mcu below runs it.
   stage env -C firmware-mcu cargo clippy --release -- -D warnings || return
+  stage env -C firmware-mcu cargo build --release || return
   stage cargo test --workspace --release || return
   # The same loop on an emulated Cortex-M4F, against firmware-sim --replay.
   stage python3 -m pytest -p no:cacheprovider -q tests/mcu || return
