@@ -58,8 +58,8 @@ host_checks() {
 }
 # The SocketCAN suite (one VM boot with vcan0 for every python-can test)
 # runs while the host checks build and run: the VM emulates the CPU and the
-# rig is lock-step, asserting no timings, so sharing the host is safe; the
-# two take about as long, and together a third less than one after the other.
+# rig is lock-step, asserting no timings, so sharing the host is safe (the
+# wall time per stage below shows what each took beside the other).
 concurrently tests/hil/run -- host_checks
 echo "scripts/test.sh: every stage passed; wall time per stage:" >&2
 printf '%s\n' "${timings[@]}" >&2
