@@ -10,12 +10,15 @@ stage() {
   local t0=$SECONDS rc=0
   echo "==> $*" >&2
   "$@" || rc=$?
-  [ "$rc" = 0 ] || echo "==> failed ($rc): $*" >&2
-  timings+=("$(printf '%5d s  %s%s' $((SECONDS - t0)) "$*" "$([ "$rc" = 0 ] || echo "  (failed: $rc)")")")
-  return "$rc"
+  if [ "$rc" != 0 ]; then
+    echo "==> failed ($rc): $*" >&2
+    return "$rc"
+  fi
+  timings+=("$(printf '%5d s  %s' $((SECONDS - t0)) "$*")")
 }
 # concurrently A… -- B…: runs A in the background and B in the foreground,
-# then shows A's output; fails if either fails. One stage in the summary.
+# then shows A's output; fails if either fails. One line in the summary for
+# the two (after the lines of B's own stages, if B is host_checks).
 concurrently() {
   local a=() t0=$SECONDS log=target/test-concurrent.log
   while [ "$1" != "--" ]; do a+=("$1"); shift; done
