@@ -98,8 +98,17 @@ pub fn eval_csv(
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let report = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
-    (String::from_utf8_lossy(&o.stdout).into_owned(), report)
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        read_json(json),
+    )
+}
+
+/// The JSON document at `path` (e.g. `eval --json`'s report); panics
+/// naming the file when it is missing or not JSON.
+pub fn read_json(path: &std::path::Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 /// The `ncds-train` binary under test.

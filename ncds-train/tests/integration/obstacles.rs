@@ -219,7 +219,7 @@ fn the_cli_rolls_out_evaluates_and_plots_around_obstacles_and_names_bad_lines() 
         table.contains("obstacles                      1"),
         "{table}"
     );
-    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let j = common::read_json(&json);
     assert_eq!(j["obstacles"]["obstacles"], 1);
     assert!(j["obstacles"]["min_gamma"].as_f64().unwrap() >= 1.0);
     assert!(

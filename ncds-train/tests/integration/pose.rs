@@ -441,7 +441,7 @@ fn eval_measures_a_pose_model_around_obstacles_in_its_position() {
         table.contains("a pose model: the obstacles are in its position"),
         "{table}"
     );
-    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let j = read_json(&json);
     let o = &j["obstacles"];
     assert_eq!(o["starts"], 3 + 20);
     assert!(o["min_gamma"].as_f64().unwrap() >= 1.0, "{o}");
