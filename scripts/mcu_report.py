@@ -27,11 +27,13 @@ CPI = 1.5  # assumed cycles per instruction on a 168 MHz M4F (FPU code, flash wa
 # affine couplings × 32, 120 epochs, fit check); the SEDS baseline (H: its
 # 8 Gaussians, Q: none); and a
 # direct LASA-8D model; on the 7-DoF Panda V set (made here from seed 0),
-# the direct default kind, the latent default (d = 2) and the latent
+# the direct default kind, the latent option (d = 2) at the default sizes
+# with affine couplings (the latent default up to 7-D is splines of 8 bins)
+# and the latent
 # `--preset m4f-1khz` (H = 32, Q = 4, 8 couplings × 16, spelled out here:
 # spline couplings of 4 bins in 2-D, affine above; in 2-D the defaults),
 # on Sshape and, with the latent option, on the Panda set, each beside the
-# other coupling. 2-D rows name their coupling: the 2-D default is splines.
+# other coupling. 2-D and latent rows name their coupling.
 AFFINE = ["--coupling", "affine"]
 WIDE = ["--flow-hidden", "64", "--epochs", "200", "--fit-retries", "0", *AFFINE]
 CONFIGS = (
@@ -44,10 +46,10 @@ CONFIGS = (
     + [("Sshape", None, None, ["--kind", "seds"], "-seds")]
     + [("Angle,Line,Sine,JShape", 100, 8, WIDE, "")]
     + [("csv:panda-v", 64, 8, [], "-default")]
-    + [("csv:panda-v", 64, 8, ["--latent", "2"], "-latent2")]
+    + [("csv:panda-v", 64, 8, ["--latent", "2", *AFFINE], "-latent2")]
     + [("Sshape", 32, 4, ["--flow-hidden", "16", "--coupling", "spline", "--spline-bins", "4"], "-m4f-1khz")]
     + [("Sshape", 32, 4, ["--flow-hidden", "16", *AFFINE], "-m4f-1khz-affine")]
-    + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16"], "-latent2-m4f-1khz")]
+    + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16", *AFFINE], "-latent2-m4f-1khz")]
     + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16", "--coupling", "spline", "--spline-bins", "4"],
         "-latent2-m4f-1khz-spline4")]
     # A pose model (R³ × SO(3), scripts/make_pose_demos.py, seed 0) at the

@@ -36,6 +36,13 @@ pub const DEFAULT_SPLINE_BINS: u8 = 8;
 /// where the data span `[−1, 1]`): room for rollouts around the data,
 /// the identity beyond.
 pub const DEFAULT_SPLINE_BOUND: f32 = 3.0;
+/// Largest dimension whose latent models default to spline couplings
+/// ([`ModelSpec::latent_defaults`]). Above it they stay affine: on LASA-8D
+/// splines fit closer but make the field so stiff far from the data that
+/// 20 ms Euler rollouts from 4 of `eval`'s 91 starts do not arrive, and on the
+/// 44-D lift they fit farther from the demos at 28× the training time and
+/// 14× the `f(x)` (docs/results.md, "Couplings").
+pub const LATENT_SPLINE_MAX_DIM: usize = 7;
 /// Default ε (1/s) for the kinds with a guarantee; `ncds` uses 1e-3 as the paper's setting.
 pub const DEFAULT_EPS: f32 = 1.0;
 
@@ -184,6 +191,24 @@ impl ModelSpec {
         } else {
             spec
         }
+    }
+
+    /// The defaults of a latent model (`train --latent d`) of `kind` on
+    /// `dim`-dimensional data (not poses): [`Self::defaults`], with spline
+    /// couplings of [`DEFAULT_SPLINE_BINS`] bins from 3-D up to
+    /// [`LATENT_SPLINE_MAX_DIM`]. There they fit closer than affine ones
+    /// (the 7-DoF Panda sets over six seeds: 10 % on the V, 8 % on the S;
+    /// even on LASA-4D; docs/results.md, "Couplings"), and the latent model
+    /// beats the direct default kind on both 7-DoF sets only with them.
+    pub fn latent_defaults(kind: ModelKind, dim: usize) -> Self {
+        let mut spec = Self::defaults(kind, dim);
+        if (3..=LATENT_SPLINE_MAX_DIM).contains(&dim) {
+            spec.coupling = Coupling::Spline {
+                bins: DEFAULT_SPLINE_BINS,
+                bound: DEFAULT_SPLINE_BOUND,
+            };
+        }
+        spec
     }
 
     /// The defaults of `kind` above 2-D, in dimension `dim`: H = 64 (100

@@ -44,6 +44,9 @@ pub enum Method {
     /// The latent option with [`Method::Spline`]'s couplings, the paper's
     /// decoder.
     LatentSpline,
+    /// The latent option with [`Method::Affine`]'s couplings (above 2-D
+    /// `train --latent 2 --coupling affine`).
+    LatentAffine,
     /// The default kind sized for a 1 kHz loop on a Cortex-M4F (`train
     /// --preset m4f-1khz`).
     #[value(name = "m4f-1khz")]
@@ -55,7 +58,7 @@ pub const SUITE_LATENT_DIM: usize = 2;
 
 impl Method {
     /// Every method, in `--kinds` order.
-    pub const ALL: [Method; 10] = [
+    pub const ALL: [Method; 11] = [
         Method::Metric,
         Method::Ncds,
         Method::Anchored,
@@ -65,6 +68,7 @@ impl Method {
         Method::Affine,
         Method::Spline,
         Method::LatentSpline,
+        Method::LatentAffine,
         Method::M4f1khz,
     ];
 
@@ -76,6 +80,7 @@ impl Method {
             Method::Affine => "affine",
             Method::Spline => "spline",
             Method::LatentSpline => "latent-spline",
+            Method::LatentAffine => "latent-affine",
             Method::M4f1khz => "m4f-1khz",
             k => k.kind().name(),
         }
@@ -90,6 +95,7 @@ impl Method {
             | Method::Affine
             | Method::Spline
             | Method::LatentSpline
+            | Method::LatentAffine
             | Method::M4f1khz => ModelKind::Metric,
             Method::Ncds => ModelKind::Ncds,
             Method::Anchored => ModelKind::Anchored,
@@ -102,10 +108,12 @@ impl Method {
         if self == Method::Seds {
             return seds::spec(dim, &seds::SedsConfig::default());
         }
-        let mut spec = if matches!(self, Method::Affine | Method::Spline | Method::LatentSpline) {
-            ModelSpec::defaults_above_2d(self.kind(), dim)
-        } else {
-            ModelSpec::defaults(self.kind(), dim)
+        let mut spec = match self {
+            Method::Affine | Method::Spline | Method::LatentSpline | Method::LatentAffine => {
+                ModelSpec::defaults_above_2d(self.kind(), dim)
+            }
+            Method::Latent => ModelSpec::latent_defaults(self.kind(), dim),
+            _ => ModelSpec::defaults(self.kind(), dim),
         };
         if self == Method::Eflow {
             spec.field = ncds_embedded::blob::FieldKind::Linear;
@@ -119,7 +127,10 @@ impl Method {
                 bound: crate::spec::DEFAULT_SPLINE_BOUND,
             };
         }
-        if matches!(self, Method::Latent | Method::LatentSpline) {
+        if matches!(
+            self,
+            Method::Latent | Method::LatentSpline | Method::LatentAffine
+        ) {
             spec.latent = Some(ncds_embedded::blob::LatentSpec {
                 dim: SUITE_LATENT_DIM.min(dim - 1) as u16,
                 decay: crate::spec::DEFAULT_LATENT_DECAY,
@@ -756,9 +767,20 @@ mod tests {
         assert_eq!(Method::Spline.spec(4).latent, None);
         assert_eq!(Method::LatentSpline.spec(4).coupling, spline);
         assert_eq!(Method::LatentSpline.spec(4).latent.map(|l| l.dim), Some(2));
+        let affine4 = Method::LatentAffine.spec(4);
+        assert_eq!(affine4.coupling, ncds_embedded::blob::Coupling::Affine);
+        assert_eq!(affine4.latent.map(|l| l.dim), Some(2));
+        // `latent` is `train --latent`'s default: splines from 3-D to 7-D,
+        // affine couplings above.
+        assert_eq!(Method::Latent.spec(4).coupling, spline);
+        assert_eq!(Method::Latent.spec(7).coupling, spline);
         assert_eq!(
-            Method::Latent.spec(4).coupling,
+            Method::Latent.spec(8).coupling,
             ncds_embedded::blob::Coupling::Affine
+        );
+        assert_eq!(
+            Method::Latent.spec(2).coupling,
+            Method::Metric.spec(2).coupling
         );
         // The M4F preset: its structure, splines in 2-D.
         let m = jobs(&motions("Worm").unwrap(), &[Method::M4f1khz], 1);

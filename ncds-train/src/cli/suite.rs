@@ -31,8 +31,8 @@ pub struct SuiteArgs {
     /// (metric with --latent 2, or D − 1 for 2-D motions), affine (metric
     /// at its structure above 2-D: H = 64, Q = 8, 8 affine couplings × 32),
     /// spline (affine's structure with spline couplings of 8 bins),
-    /// latent-spline (spline with --latent) and m4f-1khz (metric with
-    /// --preset m4f-1khz).
+    /// latent-spline (spline with --latent), latent-affine (affine with
+    /// --latent) and m4f-1khz (metric with --preset m4f-1khz).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "metric,ncds")]
     kinds: Vec<Method>,
     /// Seeds per motion and kind (0..N).

@@ -130,7 +130,7 @@ pub struct TrainArgs {
     max_log_scale: f32,
     /// The coupling layers' bijection: affine, or monotone
     /// rational-quadratic splines (docs/method.md) [default: spline on 2-D
-    /// data, affine above].
+    /// data and for --latent models up to 7-D, affine above].
     #[arg(long, value_enum)]
     coupling: Option<CouplingArg>,
     /// Bins of each spline, 2 to 32 [default: 4 on 2-D data, 8 above].
@@ -313,7 +313,7 @@ impl TrainArgs {
     /// demonstrations).
     fn spec(&self, dim: usize, pose: bool) -> ModelSpec {
         let kind = self.kind();
-        let spec = self.spec_flags(dim, kind);
+        let spec = self.spec_flags(dim, kind, pose);
         match self.preset {
             Some(PresetArg::M4f1khz) if pose => spec.m4f_1khz_pose(),
             Some(PresetArg::M4f1khz) => spec.m4f_1khz(),
@@ -322,9 +322,14 @@ impl TrainArgs {
     }
 
     /// The structure the individual flags give, each flag not given at
-    /// its default for `kind` in dimension `dim`.
-    fn spec_flags(&self, dim: usize, kind: ModelKind) -> ModelSpec {
-        let defaults = ModelSpec::defaults(kind, dim);
+    /// its default for `kind` in dimension `dim` (a latent model's own
+    /// defaults unless `pose`).
+    fn spec_flags(&self, dim: usize, kind: ModelKind, pose: bool) -> ModelSpec {
+        let defaults = if self.latent.is_some() && !pose {
+            ModelSpec::latent_defaults(kind, dim)
+        } else {
+            ModelSpec::defaults(kind, dim)
+        };
         let spline = match self.coupling {
             None => matches!(defaults.coupling, Coupling::Spline { .. }),
             Some(c) => matches!(c, CouplingArg::Spline),

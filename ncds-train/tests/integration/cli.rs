@@ -913,10 +913,11 @@ fn the_m4f_preset_sets_the_structure_and_refuses_the_flags_it_replaces() {
 #[test]
 fn the_default_structure_depends_on_the_dimension() {
     // 2-D: the preset's structure with splines of 4 bins; above: H = 64,
-    // Q = 8, 8 affine couplings × 32; each flag overrides its part alone.
+    // Q = 8, 8 affine couplings × 32 (splines of 8 bins for latent models
+    // up to 7-D); each flag overrides its part alone.
     let flow_2d =
         "flow            8 spline couplings, hidden 16, 4 rational-quadratic bins on [-3, 3]";
-    let cases: [(&str, String, &[&str], [&str; 3]); 4] = [
+    let cases: [(&str, String, &[&str], [&str; 3]); 7] = [
         (
             "default2",
             demo_csv(),
@@ -955,6 +956,38 @@ fn the_default_structure_depends_on_the_dimension() {
                 "field           Network, hidden 64, activation tanh",
                 "quadrature      Gauss-Legendre, 8 nodes",
                 "flow            2 spline couplings, hidden 32, 8 rational-quadratic bins on [-3, 3]",
+            ],
+        ),
+        // Latent models up to 7-D take splines of 8 bins; --coupling and
+        // the preset (affine above 2-D) still decide.
+        (
+            "latent3",
+            demo_csv_3d(),
+            &["--latent", "2", "--flow-layers", "2"],
+            [
+                "field           Network, hidden 64, activation tanh",
+                "quadrature      Gauss-Legendre, 8 nodes",
+                "flow            2 spline couplings, hidden 32, 8 rational-quadratic bins on [-3, 3]",
+            ],
+        ),
+        (
+            "latent3-affine",
+            demo_csv_3d(),
+            &["--latent", "2", "--flow-layers", "2", "--coupling", "affine"],
+            [
+                "field           Network, hidden 64, activation tanh",
+                "quadrature      Gauss-Legendre, 8 nodes",
+                "flow            2 affine couplings, hidden 32,",
+            ],
+        ),
+        (
+            "latent3-m4f",
+            demo_csv_3d(),
+            &["--latent", "2", "--preset", "m4f-1khz"],
+            [
+                "field           Network, hidden 32, activation tanh",
+                "quadrature      Gauss-Legendre, 4 nodes",
+                "flow            8 affine couplings, hidden 16,",
             ],
         ),
     ];
