@@ -28,7 +28,7 @@ CPI = 1.5  # assumed cycles per instruction on a 168 MHz M4F (FPU code, flash wa
 # 8 Gaussians, Q: none); and a
 # direct LASA-8D model; on the 7-DoF Panda V set (made here from seed 0),
 # the direct default kind, the latent option (d = 2) at the default sizes
-# with affine couplings (the latent default up to 7-D is splines of 8 bins)
+# with affine couplings and with its default there (splines of 8 bins),
 # and the latent
 # `--preset m4f-1khz` (H = 32, Q = 4, 8 couplings × 16, spelled out here:
 # spline couplings of 4 bins in 2-D, affine above; in 2-D the defaults),
@@ -47,6 +47,7 @@ CONFIGS = (
     + [("Angle,Line,Sine,JShape", 100, 8, WIDE, "")]
     + [("csv:panda-v", 64, 8, [], "-default")]
     + [("csv:panda-v", 64, 8, ["--latent", "2", *AFFINE], "-latent2")]
+    + [("csv:panda-v", 64, 8, ["--latent", "2"], "-latent2-spline8")]
     + [("Sshape", 32, 4, ["--flow-hidden", "16", "--coupling", "spline", "--spline-bins", "4"], "-m4f-1khz")]
     + [("Sshape", 32, 4, ["--flow-hidden", "16", *AFFINE], "-m4f-1khz-affine")]
     + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16", *AFFINE], "-latent2-m4f-1khz")]
