@@ -36,6 +36,13 @@ pub const DEFAULT_SPLINE_BINS: u8 = 8;
 /// where the data span `[−1, 1]`): room for rollouts around the data,
 /// the identity beyond.
 pub const DEFAULT_SPLINE_BOUND: f32 = 3.0;
+/// The spline coupling above 2-D: [`DEFAULT_SPLINE_BINS`] bins on
+/// ±[`DEFAULT_SPLINE_BOUND`] (`train --coupling spline`, and the latent
+/// default up to [`LATENT_SPLINE_MAX_DIM`]).
+pub const DEFAULT_SPLINE: Coupling = Coupling::Spline {
+    bins: DEFAULT_SPLINE_BINS,
+    bound: DEFAULT_SPLINE_BOUND,
+};
 /// Largest dimension whose latent models default to spline couplings
 /// ([`ModelSpec::latent_defaults`]). Above it they stay affine: on LASA-8D
 /// splines fit closer but make the field so stiff far from the data that
@@ -203,10 +210,7 @@ impl ModelSpec {
     pub fn latent_defaults(kind: ModelKind, dim: usize) -> Self {
         let mut spec = Self::defaults(kind, dim);
         if (3..=LATENT_SPLINE_MAX_DIM).contains(&dim) {
-            spec.coupling = Coupling::Spline {
-                bins: DEFAULT_SPLINE_BINS,
-                bound: DEFAULT_SPLINE_BOUND,
-            };
+            spec.coupling = DEFAULT_SPLINE;
         }
         spec
     }

@@ -122,10 +122,7 @@ impl Method {
             return spec.m4f_1khz();
         }
         if matches!(self, Method::Spline | Method::LatentSpline) {
-            spec.coupling = ncds_embedded::blob::Coupling::Spline {
-                bins: crate::spec::DEFAULT_SPLINE_BINS,
-                bound: crate::spec::DEFAULT_SPLINE_BOUND,
-            };
+            spec.coupling = crate::spec::DEFAULT_SPLINE;
         }
         if matches!(
             self,
@@ -759,10 +756,7 @@ mod tests {
         assert_eq!(sp[1].name(), "Angle+Sine-latent-spline-s0");
         let m = Manifest::new(&sp, None);
         assert_eq!(m.jobs[1].job().unwrap(), sp[1]);
-        let spline = ncds_embedded::blob::Coupling::Spline {
-            bins: crate::spec::DEFAULT_SPLINE_BINS,
-            bound: crate::spec::DEFAULT_SPLINE_BOUND,
-        };
+        let spline = crate::spec::DEFAULT_SPLINE;
         assert_eq!(Method::Spline.spec(4).coupling, spline);
         assert_eq!(Method::Spline.spec(4).latent, None);
         assert_eq!(Method::LatentSpline.spec(4).coupling, spline);

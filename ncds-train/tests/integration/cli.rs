@@ -870,27 +870,45 @@ fn spline_couplings_train_deterministically_deploy_and_keep_the_rate() {
     );
 }
 
+/// Trains `name` on `demos` for one epoch with `flags` and checks that
+/// `inspect` reports each of `lines`.
+fn assert_structure(name: &str, demos: &str, flags: &[&str], lines: &[&str]) {
+    let (csv, out) = (tmp(&format!("{name}.csv")), tmp(&format!("{name}.ncds")));
+    write(&csv, demos);
+    run_ok(
+        train_csv(&csv, &out)
+            .args(["--epochs", "1", "--fit-retries", "0", "--quiet"])
+            .args(flags),
+    );
+    let report = run_ok(bin().arg("inspect").arg(&out));
+    for line in lines {
+        assert!(report.contains(line), "{name}: {line}: {report}");
+    }
+}
+
 #[test]
 fn the_m4f_preset_sets_the_structure_and_refuses_the_flags_it_replaces() {
-    // Splines in 2-D; above 2-D the preset keeps affine couplings.
+    // Splines in 2-D; above 2-D the preset keeps affine couplings, latent
+    // models (whose default up to 7-D is splines) included.
     let flow_2d =
         "flow            8 spline couplings, hidden 16, 4 rational-quadratic bins on [-3, 3]";
     let flow_3d = "flow            8 affine couplings, hidden 16,";
-    for (name, demos, flow) in [
-        ("preset", demo_csv(), flow_2d),
-        ("preset3", demo_csv_3d(), flow_3d),
+    for (name, demos, flags, flow) in [
+        ("preset", demo_csv(), &[][..], flow_2d),
+        ("preset3", demo_csv_3d(), &[], flow_3d),
+        ("preset3-latent", demo_csv_3d(), &["--latent", "2"], flow_3d),
     ] {
-        let (csv, out) = (tmp(&format!("{name}.csv")), tmp(&format!("{name}.ncds")));
-        write(&csv, &demos);
-        run_ok(train_csv(&csv, &out).args(["--preset", "m4f-1khz", "--epochs", "1", "--quiet"]));
-        let report = run_ok(bin().arg("inspect").arg(&out));
-        for line in [
-            "field           Network, hidden 32, activation tanh",
-            "quadrature      Gauss-Legendre, 4 nodes",
-            flow,
-        ] {
-            assert!(report.contains(line), "{name}: {line}: {report}");
-        }
+        let flags = [&["--preset", "m4f-1khz"][..], flags].concat();
+        assert_structure(
+            name,
+            &demos,
+            &flags,
+            &[
+                "field           Network, hidden 32, activation tanh",
+                "quadrature      Gauss-Legendre, 4 nodes",
+                flow,
+            ],
+        );
     }
     let csv = tmp("preset.csv");
     assert_train_refuses(
@@ -917,7 +935,7 @@ fn the_default_structure_depends_on_the_dimension() {
     // up to 7-D); each flag overrides its part alone.
     let flow_2d =
         "flow            8 spline couplings, hidden 16, 4 rational-quadratic bins on [-3, 3]";
-    let cases: [(&str, String, &[&str], [&str; 3]); 7] = [
+    let cases: [(&str, String, &[&str], [&str; 3]); 6] = [
         (
             "default2",
             demo_csv(),
@@ -958,8 +976,8 @@ fn the_default_structure_depends_on_the_dimension() {
                 "flow            2 spline couplings, hidden 32, 8 rational-quadratic bins on [-3, 3]",
             ],
         ),
-        // Latent models up to 7-D take splines of 8 bins; --coupling and
-        // the preset (affine above 2-D) still decide.
+        // Latent models up to 7-D take splines of 8 bins; --coupling still
+        // decides (the preset: the test above).
         (
             "latent3",
             demo_csv_3d(),
@@ -980,29 +998,9 @@ fn the_default_structure_depends_on_the_dimension() {
                 "flow            2 affine couplings, hidden 32,",
             ],
         ),
-        (
-            "latent3-m4f",
-            demo_csv_3d(),
-            &["--latent", "2", "--preset", "m4f-1khz"],
-            [
-                "field           Network, hidden 32, activation tanh",
-                "quadrature      Gauss-Legendre, 4 nodes",
-                "flow            8 affine couplings, hidden 16,",
-            ],
-        ),
     ];
     for (name, demos, flags, lines) in cases {
-        let (csv, out) = (tmp(&format!("{name}.csv")), tmp(&format!("{name}.ncds")));
-        write(&csv, &demos);
-        run_ok(
-            train_csv(&csv, &out)
-                .args(["--epochs", "1", "--fit-retries", "0", "--quiet"])
-                .args(flags),
-        );
-        let report = run_ok(bin().arg("inspect").arg(&out));
-        for line in lines {
-            assert!(report.contains(line), "{name}: {line}: {report}");
-        }
+        assert_structure(name, &demos, flags, &lines);
     }
     // Spline settings on a model with affine couplings are refused.
     let csv = tmp("default3.csv");
