@@ -16,7 +16,11 @@ ids it records; the periodic status would keep it awake) have been idle
 for `CAPTURE_IDLE_MS` (killing it at a fixed time once cut the log short by
 1 094 state/answer pairs while the firmware had answered all 10 000). It
 also reports socket drops, so a loss of the capture is told apart from a
-lost answer."""
+lost answer. The VM has two vCPUs, and candump's socket receives each
+frame from the backlog of the vCPU that sent it: its log can list a frame
+before an older one from the other vCPU (95 adjacent pairs of 19 994 in
+one run, up to 3 ms apart). The kernel timestamps frames as they enter
+that backlog, so the analysis orders the capture by timestamp first."""
 
 from __future__ import annotations
 
@@ -61,8 +65,10 @@ def bcm_task(frames, interval_us: int, count: int, fd: bool):
 
 
 def parse_candump(path):
-    """(frames, drops) of a `candump -L -d` log: (timestamp, id, data) of
-    every frame, and the socket drops candump reported (DROPCOUNT lines)."""
+    """(frames, drops, reordered) of a `candump -L -d` log: (timestamp, id,
+    data) of every frame in timestamp order (stable: ties keep the log's
+    order), the socket drops candump reported (DROPCOUNT lines), and how
+    many adjacent pairs the log itself listed out of timestamp order."""
     frames, drops = [], 0
     for line in open(path):
         if line.startswith("DROPCOUNT"):
@@ -76,7 +82,9 @@ def parse_candump(path):
             cid, rest = frame.split("#")
             data = bytes.fromhex(rest)
         frames.append((float(ts.strip("()")), int(cid, 16), data))
-    return frames, drops
+    reordered = sum(a[0] > b[0] for a, b in zip(frames, frames[1:]))
+    frames.sort(key=lambda f: f[0])
+    return frames, drops, reordered
 
 
 def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_dir):
@@ -122,9 +130,11 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
             pass  # drop the backlog: the status below must be a fresh burst
         st = client.status()
         stderr = fw.stderr
-    frames, capture_drops = parse_candump(log)
+    frames, capture_drops, capture_reordered = parse_candump(log)
     sent = [(t, d[0]) for t, i, d in frames if i == BASE + 1]
     answers = [(t, d[0]) for t, i, d in frames if i == BASE + 2]
+    # The BCM sends seq 0..255 cycling: anything else is the capture's fault.
+    sent_in_order = all(s == k % 256 for k, (_, s) in enumerate(sent))
     # Each answer to the next state sent with its seq: the answers are in
     # the order sent (a subsequence of the states) if this walk finds them all.
     rtts, k = [], 0
@@ -153,16 +163,22 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
         "firmware_compute_us_max": st.compute_us_max,
         "counters": st.counters,
         "capture_drops": capture_drops,
+        "capture_reordered_pairs": capture_reordered,
+        "first_answer_out_of_order": None if in_order else len(rtts),
     }
     (out_dir / "load-report.json").write_text(json.dumps(report, indent=2))
     print(json.dumps(report, indent=2))
     print(stderr())
     assert capture_drops == 0, f"candump's socket dropped {capture_drops} frames: the capture, not the firmware"
     assert len(sent) == total, f"the BCM sent {len(sent)} states"
+    assert sent_in_order, "the captured states are not seq 0..255 cycling in timestamp order"
     c = dict(st.counters)
     c.pop("deadline_misses")
     dropped = c.pop("overload_dropped")
-    assert in_order, "answers out of the order the states were sent"
+    assert in_order, (
+        f"answers out of the order the states were sent: answer {len(rtts)} of {len(answers)} "
+        f"(seq {answers[min(len(rtts), len(answers) - 1)][1]}) follows no later state"
+    )
     # Every state answered or, where the emulated VM's loop fell more than
     # three periods behind, dropped for newer ones and counted: none lost.
     assert len(answers) + dropped == total, f"{total - len(answers) - dropped} answers lost"
