@@ -181,12 +181,23 @@ pub struct TrainArgs {
     /// with ε relaxed by --fit-eps-factor.
     #[arg(long, default_value_t = train::DEFAULT_FIT_TOLERANCE)]
     fit_tolerance: f64,
-    /// Retries the fit check may start (0 = measure and report only).
+    /// Retries the fit check may start at a relaxed ε (0 = measure and
+    /// report only: no retraining at all, the reference test off).
     #[arg(long, default_value_t = train::DEFAULT_FIT_RETRIES)]
     fit_retries: usize,
     /// Each fit-check retry multiplies ε by this (1 = retry at the same ε).
     #[arg(long, default_value_t = train::DEFAULT_FIT_EPS_FACTOR)]
     fit_eps_factor: f64,
+    /// Fit check's reference test: a model whose rollout fit is more than R
+    /// times that of a kernel regression of the demos' own velocities is
+    /// trained again at the same ε from another initialization, up to
+    /// --fit-reference-retries times, the best kept [default: 1 for the
+    /// metric kind on 2-D data, off otherwise; 0 = off].
+    #[arg(long, value_name = "R")]
+    fit_reference: Option<f64>,
+    /// Retrainings the reference test may start.
+    #[arg(long, default_value_t = train::DEFAULT_FIT_REFERENCE_RETRIES)]
+    fit_reference_retries: usize,
     /// The latent option of the metric kind: the contractive field acts on
     /// the first d coordinates of the flow ψ, the other D − d decay to the
     /// target's at --decay (1 ≤ d < D).
@@ -235,6 +246,12 @@ impl TrainArgs {
         }
         if !(self.fit_eps_factor > 0.0 && self.fit_eps_factor <= 1.0) {
             bail!("--fit-eps-factor must be in (0, 1]");
+        }
+        if self
+            .fit_reference
+            .is_some_and(|r| !(r.is_finite() && r >= 0.0))
+        {
+            bail!("--fit-reference must be a non-negative ratio (0 = off)");
         }
         if self.lr.is_some_and(|lr| !(lr.is_finite() && lr > 0.0)) {
             bail!("--lr must be positive");
@@ -397,6 +414,8 @@ impl TrainArgs {
             fit_tolerance: self.fit_tolerance,
             fit_retries: self.fit_retries,
             fit_eps_factor: self.fit_eps_factor,
+            fit_reference: self.fit_reference,
+            fit_reference_retries: self.fit_reference_retries,
             manifold_weight: self.manifold_weight,
             // The paper's kind deploys its field as the paper does.
             speed_limit: self.speed_limit.unwrap_or(if kind == ModelKind::Ncds {
@@ -510,15 +529,15 @@ fn run_seds(a: &TrainArgs, ds: &data::Dataset) -> Result<()> {
     Ok(())
 }
 
-/// Prints the fit check of a trained model's header, with a warning when
-/// it (and `hint`) when it stayed above its bound.
+/// Prints the fit check of a trained model's header, with a warning (and
+/// `hint`) when it stayed above its bound.
 fn report_fit(h: &ncds_embedded::blob::Header, hint: &str) {
     if let Some(fit) = h.meta.fit {
         let u = unit_suffix(&h.unit);
         eprintln!("fit check: {}", fit_summary(&fit, &h.unit));
         if fit.dtwd_mean > fit.tolerance {
             eprintln!(
-                "warning: after {} trainings the rollouts from the demo starts stay {:.3}{u} per point from the demos, above the fit check's bound of {:.3}{u}: the model converges but does not follow the demonstrations closely (see `ncds-train plot`; {hint})",
+                "warning: after {} trainings the rollouts from the demo starts stay {:.3}{u} per point from the demos, above the fit check's bound of {:.3}{u} (the lower of --fit-tolerance and, where on, --fit-reference times a kernel regression's rollouts): the model converges but follows the demonstrations less closely than the bound asks (see `ncds-train plot`; {hint})",
                 fit.trainings, fit.dtwd_mean, fit.tolerance
             );
         }

@@ -29,6 +29,16 @@ pub const DEFAULT_FIT_TOLERANCE: f64 = 0.10;
 pub const DEFAULT_FIT_RETRIES: usize = 2;
 /// Default factor on ε from one fit-check retry to the next.
 pub const DEFAULT_FIT_EPS_FACTOR: f64 = 0.5;
+/// Default bound of the fit check's reference test for the default kind on
+/// 2-D data: retrain while the rollouts from the demo starts stay farther
+/// from the demos than those of the kernel regression of the demos' own
+/// velocities ([`reference_fit`](super::reference_fit)), which follows
+/// them without a stability constraint. On the 30 LASA motions at seeds
+/// 0–2 it retrains 10 of 90 jobs (BendedLine, Snake and Trapezoid at every
+/// seed, Leaf_1 at one), each closer afterwards (docs/results.md).
+pub const DEFAULT_FIT_REFERENCE: f64 = 1.0;
+/// Default number of retrainings at the same ε the reference test may start.
+pub const DEFAULT_FIT_REFERENCE_RETRIES: usize = 4;
 /// Default downsampling factor.
 pub const DEFAULT_DOWNSAMPLE: usize = 4;
 
@@ -68,10 +78,20 @@ pub struct TrainConfig {
     /// farther than this from the demos (mean per-point DTWD) is trained
     /// again from another initialization (see [`train`](super::train())).
     pub fit_tolerance: f64,
-    /// Further full trainings the fit check may start (0 = measure only).
+    /// Further full trainings at a relaxed ε the fit check may start (0 =
+    /// measure only: no retraining at all, the reference test off).
     pub fit_retries: usize,
     /// Each retry's ε is the previous one's times this (1 = the same ε).
     pub fit_eps_factor: f64,
+    /// The fit check's reference test: a model whose rollout fit is more
+    /// than this many times the kernel reference's is trained again at the
+    /// same ε from the next generator streams, up to
+    /// `fit_reference_retries` times. `None`: [`DEFAULT_FIT_REFERENCE`] for
+    /// the default kind on 2-D data, off otherwise (measured on the LASA
+    /// motions only); `Some(0)`: off.
+    pub fit_reference: Option<f64>,
+    /// Retrainings the reference test may start.
+    pub fit_reference_retries: usize,
     /// Noisy copies of the training pairs with a corrective velocity (see
     /// [`Augment`]); `None` trains on the demonstrations alone. Not used
     /// with rollout windows (`horizon` above 1).
@@ -224,6 +244,18 @@ pub fn default_augment(kind: ModelKind) -> Option<Augment> {
     }
 }
 
+impl TrainConfig {
+    /// The reference test's bound for a model of `kind` on data of
+    /// dimension `dim`, if it is on.
+    pub fn fit_reference_for(&self, kind: ModelKind, dim: usize) -> Option<f64> {
+        match self.fit_reference {
+            None => (kind == ModelKind::Metric && dim == 2).then_some(DEFAULT_FIT_REFERENCE),
+            Some(r) if r > 0.0 => Some(r),
+            Some(_) => None,
+        }
+    }
+}
+
 impl Default for TrainConfig {
     /// The defaults of the default kind (`metric`).
     fn default() -> Self {
@@ -244,6 +276,8 @@ impl Default for TrainConfig {
             fit_tolerance: DEFAULT_FIT_TOLERANCE,
             fit_retries: DEFAULT_FIT_RETRIES,
             fit_eps_factor: DEFAULT_FIT_EPS_FACTOR,
+            fit_reference: None,
+            fit_reference_retries: DEFAULT_FIT_REFERENCE_RETRIES,
             manifold_weight: DEFAULT_MANIFOLD_WEIGHT,
             speed_limit: DEFAULT_SPEED_LIMIT,
         }

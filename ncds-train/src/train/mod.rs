@@ -14,6 +14,7 @@ mod export;
 mod objective;
 mod optimizer;
 mod pairs;
+mod reference;
 mod restart;
 #[cfg(test)]
 mod tests;
@@ -21,14 +22,16 @@ mod tests;
 pub use config::{
     default_augment, default_epochs, Augment, Loss, RestartScore, SpeedLimit, TrainConfig,
     DEFAULT_AUGMENT, DEFAULT_AUGMENT_SIGMA_OF_SCALE, DEFAULT_DOWNSAMPLE, DEFAULT_EPOCHS,
-    DEFAULT_FIT_EPS_FACTOR, DEFAULT_FIT_RETRIES, DEFAULT_FIT_TOLERANCE, DEFAULT_MANIFOLD_WEIGHT,
-    DEFAULT_METRIC_EPOCHS, DEFAULT_METRIC_EPOCHS_ABOVE_2D, DEFAULT_SPEED_LIMIT,
+    DEFAULT_FIT_EPS_FACTOR, DEFAULT_FIT_REFERENCE, DEFAULT_FIT_REFERENCE_RETRIES,
+    DEFAULT_FIT_RETRIES, DEFAULT_FIT_TOLERANCE, DEFAULT_MANIFOLD_WEIGHT, DEFAULT_METRIC_EPOCHS,
+    DEFAULT_METRIC_EPOCHS_ABOVE_2D, DEFAULT_SPEED_LIMIT,
 };
 pub use export::dataset_header;
 pub use objective::rollout_fit;
 pub use optimizer::{clip_factor, cosine_lr, Adam};
 pub(crate) use pairs::model_coords;
 pub use pairs::{training_pairs, training_windows, Windows};
+pub use reference::{reference_fit, KernelField, REFERENCE_BANDWIDTH};
 
 use crate::data::Dataset;
 use crate::net::Net;
@@ -65,6 +68,14 @@ pub struct Trained {
 /// The one-step loss cannot see a model whose rollouts cut across a loop of
 /// the demonstrations, the rollouts can; and a floor ε too high for demos
 /// that linger far from the target is the usual cause (docs/method.md).
+///
+/// With the reference test on ([`TrainConfig::fit_reference_for`]; never
+/// with `cfg.fit_retries = 0`, which only measures), a
+/// model within that bound whose mean is above `cfg.fit_reference` times
+/// the [`reference_fit`] of the same demos trains again at the same ε on
+/// the next streams, up to `cfg.fit_reference_retries` times: its ε is not
+/// what keeps it from the demos, its initialization is. The header's
+/// tolerance is the bound in force, the lower of the two.
 pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     let start = Instant::now();
     let streams = cfg.restarts.max(1);
@@ -73,17 +84,27 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
     let bar = progress_bar(cfg, per_training);
     let mut kept: Option<Kept> = None;
     let mut trainings = 0;
-    for retry in 0..=cfg.fit_retries {
-        if retry > 0 {
+    // Retries so far that relaxed ε, and that kept it.
+    let (mut relaxed, mut same_eps) = (0, 0);
+    let mut reference_bound = None;
+    loop {
+        if trainings > 0 {
             bar.inc_length(per_training as u64);
         }
-        // Each retry starts from fresh generator streams with the
-        // contraction floor relaxed by `fit_eps_factor`.
+        // Each retry starts from fresh generator streams, the contraction
+        // floor relaxed by `fit_eps_factor` once per failed tolerance.
         let mut spec_r = spec.clone();
-        spec_r.eps = (spec.eps as f64 * cfg.fit_eps_factor.powi(retry as i32)) as f32;
+        spec_r.eps = (spec.eps as f64 * cfg.fit_eps_factor.powi(relaxed as i32)) as f32;
         let ts = TrainingSet::new(&spec_r, ds, cfg);
         let ob = ts.objective(cfg);
-        let mut run = restart::search(&ts, &ob, &bar, retry * streams);
+        // With no retries the check only measures: no reference either.
+        if trainings == 0 && cfg.fit_retries > 0 {
+            reference_bound = cfg
+                .fit_reference_for(spec.kind, ts.net.dim())
+                .map(|r| r * ob.reference_dtwd().0)
+                .filter(|b| b.is_finite());
+        }
+        let mut run = restart::search(&ts, &ob, &bar, trainings * streams);
         for _ in warm..cfg.epochs {
             run.epoch(&ob);
             bar.set_message(format!("{:.3e}", run.last_loss));
@@ -93,7 +114,8 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         let manifold = ts.net.header.latent.map(|_| ob.terms(&params).1);
         let (mean, max) = ob.rollout_dtwd(&params);
         trainings += 1;
-        let fits = mean <= cfg.fit_tolerance;
+        let within_tolerance = mean <= cfg.fit_tolerance;
+        let within_reference = reference_bound.is_none_or(|b| mean <= b);
         if kept.as_ref().is_none_or(|k| mean < k.mean) {
             let TrainingSet { net, .. } = ts;
             kept = Some(Kept {
@@ -105,7 +127,11 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
                 params,
             });
         }
-        if fits {
+        if !within_tolerance && relaxed < cfg.fit_retries {
+            relaxed += 1;
+        } else if within_tolerance && !within_reference && same_eps < cfg.fit_reference_retries {
+            same_eps += 1;
+        } else {
             break;
         }
     }
@@ -129,7 +155,8 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         fit: Some(FitCheck {
             dtwd_mean: (mean * scale) as f32,
             dtwd_max: (max * scale) as f32,
-            tolerance: (cfg.fit_tolerance * scale) as f32,
+            tolerance: (reference_bound.map_or(cfg.fit_tolerance, |b| b.min(cfg.fit_tolerance))
+                * scale) as f32,
             trainings: trainings.min(u8::MAX as usize) as u8,
         }),
     };

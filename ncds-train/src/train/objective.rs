@@ -181,6 +181,14 @@ impl<'a> Objective<'a> {
     }
 }
 
+impl Objective<'_> {
+    /// The fit check's reference on the training demos:
+    /// [`reference_fit`](super::reference_fit), in model units.
+    pub fn reference_dtwd(&self) -> (f64, f64) {
+        super::reference_fit(self.demos.iter().map(|m| (&m.x[..], m.dt)))
+    }
+}
+
 /// The fit check's measurement for any model: per-point DTWD between each
 /// demo (states in model coordinates, mean step `dt`) and an explicit
 /// Euler rollout of `velocity` from its start, one step per sample;

@@ -45,6 +45,7 @@ fn short_run() -> TrainConfig {
         batch: 16,
         progress: false,
         fit_retries: 0,
+        fit_reference: Some(0.0),
         ..Default::default()
     }
 }
@@ -390,4 +391,89 @@ fn the_fit_check_stores_the_kept_models_rollout_fit_and_retrains_above_its_bound
         runs[1].1, alone[1],
         "a different ε trains a different model"
     );
+}
+
+#[test]
+fn the_reference_test_retrains_at_the_same_eps_and_keeps_the_best() {
+    let base = short_run();
+    let ds = spirals();
+    let su = TrainingSet::new(&small_spec(), &ds, &base);
+    let ob = su.objective(&base);
+    let (reference, _) = ob.reference_dtwd();
+    assert!(reference.is_finite() && reference > 0.0, "{reference}");
+    let scale = su.net.header.scale as f64;
+
+    // A bound nothing meets: every retraining runs at the same ε on its own
+    // streams, the best is kept, and the header's bound is the reference's.
+    let strict = TrainConfig {
+        fit_reference: Some(1e-6),
+        fit_reference_retries: 2,
+        // Within the tolerance always: no retry relaxes ε.
+        fit_tolerance: 1e6,
+        fit_retries: 2,
+        ..base.clone()
+    };
+    let got = train(&small_spec(), &ds, &strict);
+    let fit = got.net.header.meta.fit.unwrap();
+    assert_eq!(fit.trainings, 3);
+    assert_eq!(got.net.header.eps, small_spec().eps);
+    assert_eq!(fit.tolerance, (1e-6 * reference * scale) as f32);
+    let alone: Vec<Vec<f64>> = (0..3).map(|k| candidate_alone(k, 6, &base).1).collect();
+    let means: Vec<f64> = alone.iter().map(|p| ob.rollout_dtwd(p).0).collect();
+    let best = (0..3)
+        .min_by(|&a, &b| means[a].total_cmp(&means[b]))
+        .unwrap();
+    assert_eq!(got.params, alone[best], "best {best} of {means:?}");
+
+    // A bound the first training meets: no retraining, the plain result,
+    // and the header's bound the lower of the two.
+    let plain = train(&small_spec(), &ds, &base);
+    let loose = TrainConfig {
+        fit_reference: Some(1e6),
+        ..strict.clone()
+    };
+    let kept = train(&small_spec(), &ds, &loose);
+    assert_eq!(kept.params, plain.params);
+    let fit = kept.net.header.meta.fit.unwrap();
+    assert_eq!(fit.trainings, 1);
+    assert_eq!(fit.tolerance, ((1e6 * reference).min(1e6) * scale) as f32);
+
+    // Without retries the check only measures: no reference test either.
+    let measure_only = TrainConfig {
+        fit_retries: 0,
+        ..strict.clone()
+    };
+    let one = train(&small_spec(), &ds, &measure_only);
+    let fit = one.net.header.meta.fit.unwrap();
+    assert_eq!((fit.trainings, &one.params), (1, &plain.params));
+    assert_eq!(fit.tolerance, (1e6 * scale) as f32);
+}
+
+#[test]
+fn the_reference_test_is_on_by_default_for_the_default_kind_on_2d_data_only() {
+    let cfg = TrainConfig::default();
+    assert_eq!(
+        cfg.fit_reference_for(ModelKind::Metric, 2),
+        Some(DEFAULT_FIT_REFERENCE)
+    );
+    for dim in [3, 7, 44] {
+        assert_eq!(
+            cfg.fit_reference_for(ModelKind::Metric, dim),
+            None,
+            "{dim}-D"
+        );
+    }
+    for kind in [ModelKind::Ncds, ModelKind::Anchored] {
+        assert_eq!(cfg.fit_reference_for(kind, 2), None, "{kind:?}");
+    }
+    let off = TrainConfig {
+        fit_reference: Some(0.0),
+        ..cfg.clone()
+    };
+    assert_eq!(off.fit_reference_for(ModelKind::Metric, 2), None);
+    let set = TrainConfig {
+        fit_reference: Some(1.2),
+        ..cfg
+    };
+    assert_eq!(set.fit_reference_for(ModelKind::Ncds, 7), Some(1.2));
 }
