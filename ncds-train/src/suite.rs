@@ -306,6 +306,10 @@ pub fn load_motion(lasa_dir: &Path, motion: &str) -> Result<data::Dataset> {
 pub struct Manifest {
     /// Epochs for every job (`None`: each kind's default).
     pub epochs: Option<usize>,
+    /// The fit check's reference test for every network job (`None`: each
+    /// kind's default; `Some(0)`: off), `train --fit-reference`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit_reference: Option<f64>,
     /// The jobs, in summary order.
     pub jobs: Vec<PlannedJob>,
 }
@@ -328,6 +332,7 @@ impl Manifest {
     pub fn new(jobs: &[Job], epochs: Option<usize>) -> Self {
         Self {
             epochs,
+            fit_reference: None,
             jobs: jobs
                 .iter()
                 .map(|j| PlannedJob {
@@ -372,7 +377,7 @@ impl Manifest {
             let old = Self::read(dir)?;
             if &old != self {
                 bail!(
-                    "{} holds another suite's plan (other motions, kinds, seeds or epochs); use another -o folder",
+                    "{} holds another suite's plan (other motions, kinds, seeds, epochs or fit reference); use another -o folder",
                     path.display()
                 );
             }
@@ -476,12 +481,14 @@ pub fn jobs(motions: &[String], kinds: &[Method], seeds: u64) -> Vec<Job> {
 }
 
 /// Trains and evaluates one job at the kind's defaults (`epochs`
-/// overrides the epoch count), writing its blob to `model`. The paper's
-/// `ncds` trains as the paper does, without the fit check's retries.
+/// overrides the epoch count, `fit_reference` the reference test of the
+/// network kinds), writing its blob to `model`. The paper's `ncds` trains
+/// as the paper does, without the fit check's retries.
 pub fn run_job(
     job: &Job,
     lasa_dir: &Path,
     epochs: Option<usize>,
+    fit_reference: Option<f64>,
     model: &Path,
 ) -> Result<JobResult> {
     let raw = load_motion(lasa_dir, &job.motion)?;
@@ -497,7 +504,7 @@ pub fn run_job(
             },
         )
         .to_blob(),
-        _ => train_network(job, &train_ds, epochs),
+        _ => train_network(job, &train_ds, epochs, fit_reference),
     };
     let train_s = t0.elapsed().as_secs_f64();
     ncds_output::write_atomic(model, &blob)?;
@@ -523,7 +530,12 @@ pub fn run_job(
 }
 
 /// The blob of a network kind's job trained at its defaults.
-fn train_network(job: &Job, train_ds: &data::Dataset, epochs: Option<usize>) -> Vec<u8> {
+fn train_network(
+    job: &Job,
+    train_ds: &data::Dataset,
+    epochs: Option<usize>,
+    fit_reference: Option<f64>,
+) -> Vec<u8> {
     let spec = job.kind.spec(train_ds.dim());
     let cfg = TrainConfig {
         seed: job.seed,
@@ -534,6 +546,11 @@ fn train_network(job: &Job, train_ds: &data::Dataset, epochs: Option<usize>) -> 
             0
         } else {
             train::DEFAULT_FIT_RETRIES
+        },
+        fit_reference: if job.kind == Method::Ncds {
+            Some(0.0)
+        } else {
+            fit_reference
         },
         // The baselines deploy their field as their papers do: no limit.
         speed_limit: if matches!(job.kind, Method::Ncds | Method::Eflow) {
@@ -850,5 +867,24 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("| ncds | 1 | median | 2.000 |"), "{md}");
+    }
+
+    #[test]
+    fn a_plan_records_the_reference_test_and_reads_plans_without_it() {
+        let j = jobs(&motions("Worm").unwrap(), &[Method::Metric], 1);
+        let plain = Manifest::new(&j, None);
+        let text = serde_json::to_string(&plain).unwrap();
+        assert!(!text.contains("fit_reference"), "{text}");
+        let set = Manifest {
+            fit_reference: Some(0.0),
+            ..plain.clone()
+        };
+        let text = serde_json::to_string(&set).unwrap();
+        let back: Manifest = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.fit_reference, Some(0.0));
+        assert_ne!(back, plain, "another setting, another plan");
+        let old = r#"{"epochs":null,"jobs":[{"name":"Worm-metric-s0","motion":"Worm","kind":"metric","seed":0}]}"#;
+        let read: Manifest = serde_json::from_str(old).unwrap();
+        assert_eq!(read, plain);
     }
 }

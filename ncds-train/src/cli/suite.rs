@@ -50,6 +50,10 @@ pub struct SuiteArgs {
     /// kind's default].
     #[arg(long)]
     epochs: Option<usize>,
+    /// The fit check's reference test of every network job, as `train
+    /// --fit-reference` (0 = off) [default: each kind's].
+    #[arg(long, value_name = "R")]
+    fit_reference: Option<f64>,
     /// Write the plan (manifest.json, jobs.txt) and stop, to run the jobs
     /// with --job or --job-index elsewhere.
     #[arg(long, conflicts_with_all = ["job", "job_index", "merge"])]
@@ -82,7 +86,7 @@ pub fn run(a: SuiteArgs) -> Result<()> {
         } else {
             data::lasa_dir(a.lasa_dir.as_deref())?
         };
-        return match run_planned(out, planned, m.epochs, &dir)? {
+        return match run_planned(out, planned, &m, &dir)? {
             Some(r) => {
                 eprintln!(
                     "{}: DTWD {:.2}{}, reach {:.0} %, trained in {:.1} s",
@@ -117,8 +121,16 @@ pub fn run(a: SuiteArgs) -> Result<()> {
     if a.seeds == 0 {
         bail!("--seeds must be at least 1");
     }
+    if a.fit_reference
+        .is_some_and(|r| !(r.is_finite() && r >= 0.0))
+    {
+        bail!("--fit-reference must be a non-negative ratio (0 = off)");
+    }
     let jobs: Vec<Job> = suite::jobs(&motions, &kinds, a.seeds);
-    let m = Manifest::new(&jobs, a.epochs);
+    let m = Manifest {
+        fit_reference: a.fit_reference,
+        ..Manifest::new(&jobs, a.epochs)
+    };
     let dir = lasa_dir_for(&m, a.lasa_dir.as_deref())?;
     m.write(out)?;
     if a.plan {
@@ -162,7 +174,7 @@ fn run_all(out: &Path, m: &Manifest, dir: &Path, parallel: Option<usize>) -> Res
     let done = AtomicUsize::new(0);
     pool.install(|| {
         pending.par_iter().with_max_len(1).try_for_each(|j| {
-            let r = run_planned(out, j, m.epochs, dir)?.expect("pending jobs have no result");
+            let r = run_planned(out, j, m, dir)?.expect("pending jobs have no result");
             let ran = done.fetch_add(1, Ordering::SeqCst) + 1;
             let left = t0.elapsed().as_secs_f64() / ran as f64 * (pending.len() - ran) as f64;
             eprintln!(
@@ -197,7 +209,7 @@ fn job_json(out: &Path, name: &str) -> PathBuf {
 fn run_planned(
     out: &Path,
     planned: &PlannedJob,
-    epochs: Option<usize>,
+    m: &Manifest,
     lasa_dir: &Path,
 ) -> Result<Option<JobResult>> {
     let json = job_json(out, &planned.name);
@@ -209,7 +221,7 @@ fn run_planned(
     std::fs::create_dir_all(&model_dir)?;
     std::fs::create_dir_all(out.join("jobs"))?;
     let model = model_dir.join(format!("{}.ncds", job.name()));
-    let r = suite::run_job(&job, lasa_dir, epochs, &model)?;
+    let r = suite::run_job(&job, lasa_dir, m.epochs, m.fit_reference, &model)?;
     suite::write_job(&json, &r)?;
     Ok(Some(r))
 }
