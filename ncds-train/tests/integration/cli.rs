@@ -1175,3 +1175,44 @@ fn the_default_kind_trains_120_epochs_on_2d_data_and_480_above() {
         assert!(info.contains(&format!("epochs {epochs},")), "{info}");
     }
 }
+
+#[test]
+fn the_fit_reference_flag_bounds_the_fit_check_and_is_checked() {
+    let csv = tmp("reference.csv");
+    write(&csv, &demo_csv());
+    // The reference test on (the 2-D default) bounds the fit check by the
+    // kernel reference, here the lower bound (2.98 against 4.56); off, by
+    // the tolerance.
+    let bound = |extra: &[&str]| -> f64 {
+        let out = tmp("reference.ncds");
+        train_tiny(&csv, &out, extra);
+        let text = run_ok(bin().args(["inspect", out.to_str().unwrap()]));
+        let line = text.lines().find(|l| l.starts_with("fit check")).unwrap();
+        let after = line.split("(bound ").nth(1).unwrap();
+        let digits: String = after
+            .chars()
+            .take_while(|c| c.is_ascii_digit() || *c == '.')
+            .collect();
+        digits.parse().unwrap()
+    };
+    let (on, off) = (bound(&[]), bound(&["--fit-reference", "0"]));
+    assert!(on > 0.0 && on < off, "on {on}, off {off}");
+    assert!(bound(&["--fit-reference", "1000", "--fit-reference-retries", "0"]) == off);
+    assert_train_refuses(
+        &csv,
+        &[
+            (&["--fit-reference=-1"], "--fit-reference"),
+            (&["--fit-reference", "nan"], "--fit-reference"),
+        ],
+    );
+    let e = run_err(bin().args([
+        "suite",
+        "--lasa",
+        "Worm",
+        "--fit-reference=-1",
+        "--plan",
+        "-o",
+        tmp("reference-suite").to_str().unwrap(),
+    ]));
+    assert!(e.contains("--fit-reference"), "{e}");
+}
