@@ -1,7 +1,7 @@
 //! The training loop as a whole: noisy copies, the restart search, windows.
 
 use super::candidate::{candidate_rng, Candidate};
-use super::objective::TrainingSet;
+use super::objective::{Objective, TrainingSet};
 use super::pairs::model_coords;
 use super::*;
 use crate::data::Demo;
@@ -54,6 +54,21 @@ fn short_run() -> TrainConfig {
 /// last-epoch loss and the parameters `train` would keep from it.
 fn candidate_alone(k: usize, epochs: usize, cfg: &TrainConfig) -> (f64, Vec<f64>) {
     candidate_alone_with(&small_spec(), k, epochs, cfg)
+}
+
+/// Trainings `0..n` (streams `0..n`, 6 epochs each) alone: their
+/// parameters, their rollout fits on `ob` and the index of the best.
+fn best_of_trainings_alone(
+    n: usize,
+    ob: &Objective,
+    cfg: &TrainConfig,
+) -> (Vec<Vec<f64>>, Vec<f64>, usize) {
+    let alone: Vec<Vec<f64>> = (0..n).map(|k| candidate_alone(k, 6, cfg).1).collect();
+    let means: Vec<f64> = alone.iter().map(|p| ob.rollout_dtwd(p).0).collect();
+    let best = (0..n)
+        .min_by(|&a, &b| means[a].total_cmp(&means[b]))
+        .expect("at least one training");
+    (alone, means, best)
 }
 
 /// [`candidate_alone`] for another spec.
@@ -333,15 +348,11 @@ fn the_fit_check_stores_the_kept_models_rollout_fit_and_retrains_above_its_bound
     assert_eq!(got_fit.trainings, 3);
     let su = TrainingSet::new(&small_spec(), &ds, &base);
     let ob = su.objective(&base);
-    let alone: Vec<Vec<f64>> = (0..3).map(|k| candidate_alone(k, 6, &base).1).collect();
-    let means: Vec<f64> = alone.iter().map(|p| ob.rollout_dtwd(p).0).collect();
+    let (alone, means, best) = best_of_trainings_alone(3, &ob, &base);
     assert!(
         means.windows(2).all(|w| w[0] != w[1]),
         "trainings must differ: {means:?}"
     );
-    let best = (0..3)
-        .min_by(|&a, &b| means[a].total_cmp(&means[b]))
-        .unwrap();
     assert_eq!(got.params, alone[best], "best {best} of {means:?}");
     assert_eq!(got_fit.dtwd_mean, (means[best] * scale) as f32);
 
@@ -418,11 +429,7 @@ fn the_reference_test_retrains_at_the_same_eps_and_keeps_the_best() {
     assert_eq!(fit.trainings, 3);
     assert_eq!(got.net.header.eps, small_spec().eps);
     assert_eq!(fit.tolerance, (1e-6 * reference * scale) as f32);
-    let alone: Vec<Vec<f64>> = (0..3).map(|k| candidate_alone(k, 6, &base).1).collect();
-    let means: Vec<f64> = alone.iter().map(|p| ob.rollout_dtwd(p).0).collect();
-    let best = (0..3)
-        .min_by(|&a, &b| means[a].total_cmp(&means[b]))
-        .unwrap();
+    let (alone, means, best) = best_of_trainings_alone(3, &ob, &base);
     assert_eq!(got.params, alone[best], "best {best} of {means:?}");
 
     // A bound the first training meets: no retraining, the plain result,
