@@ -62,6 +62,19 @@ impl Demo {
     }
 }
 
+/// Bounding box `(lo, hi)` of `points` in `d` dimensions (infinite
+/// bounds, lo above hi, without points).
+pub fn bbox<'a>(d: usize, points: impl IntoIterator<Item = &'a Vec<f64>>) -> (Vec<f64>, Vec<f64>) {
+    let (mut lo, mut hi) = (vec![f64::INFINITY; d], vec![f64::NEG_INFINITY; d]);
+    for x in points {
+        for k in 0..d {
+            lo[k] = lo[k].min(x[k]);
+            hi[k] = hi[k].max(x[k]);
+        }
+    }
+    (lo, hi)
+}
+
 /// A set of demonstrations of one task.
 #[derive(Clone, Debug)]
 pub struct Dataset {
@@ -95,17 +108,7 @@ impl Dataset {
     }
     /// Bounding box `(lo, hi)` of all samples.
     pub fn bbox(&self) -> (Vec<f64>, Vec<f64>) {
-        let d = self.dim();
-        let (mut lo, mut hi) = (vec![f64::INFINITY; d], vec![f64::NEG_INFINITY; d]);
-        for demo in &self.demos {
-            for x in &demo.x {
-                for k in 0..d {
-                    lo[k] = lo[k].min(x[k]);
-                    hi[k] = hi[k].max(x[k]);
-                }
-            }
-        }
-        (lo, hi)
+        bbox(self.dim(), self.demos.iter().flat_map(|d| d.x.iter()))
     }
     /// The bounding box with `frac` of its extent added on every side.
     pub fn margin_box(&self, frac: f64) -> (Vec<f64>, Vec<f64>) {

@@ -547,11 +547,8 @@ fn train_network(
         } else {
             train::DEFAULT_FIT_RETRIES
         },
-        fit_reference: if job.kind == Method::Ncds {
-            Some(0.0)
-        } else {
-            fit_reference
-        },
+        // Without retries (`ncds`) the reference test is off as well.
+        fit_reference,
         // The baselines deploy their field as their papers do: no limit.
         speed_limit: if matches!(job.kind, Method::Ncds | Method::Eflow) {
             train::SpeedLimit::Off

@@ -121,11 +121,7 @@ pub fn run(a: SuiteArgs) -> Result<()> {
     if a.seeds == 0 {
         bail!("--seeds must be at least 1");
     }
-    if a.fit_reference
-        .is_some_and(|r| !(r.is_finite() && r >= 0.0))
-    {
-        bail!("--fit-reference must be a non-negative ratio (0 = off)");
-    }
+    super::train::check_fit_reference(a.fit_reference)?;
     let jobs: Vec<Job> = suite::jobs(&motions, &kinds, a.seeds);
     let m = Manifest {
         fit_reference: a.fit_reference,

@@ -247,12 +247,7 @@ impl TrainArgs {
         if !(self.fit_eps_factor > 0.0 && self.fit_eps_factor <= 1.0) {
             bail!("--fit-eps-factor must be in (0, 1]");
         }
-        if self
-            .fit_reference
-            .is_some_and(|r| !(r.is_finite() && r >= 0.0))
-        {
-            bail!("--fit-reference must be a non-negative ratio (0 = off)");
-        }
+        check_fit_reference(self.fit_reference)?;
         if self.lr.is_some_and(|lr| !(lr.is_finite() && lr > 0.0)) {
             bail!("--lr must be positive");
         }
@@ -526,6 +521,15 @@ fn run_seds(a: &TrainArgs, ds: &data::Dataset) -> Result<()> {
         &trained.header,
         "SEDS's quadratic Lyapunov function cannot follow demos that move away from the target; more --components may help elsewhere",
     );
+    Ok(())
+}
+
+/// Refuses a `--fit-reference` that is negative or not finite (`train`
+/// and `suite` take the same flag).
+pub fn check_fit_reference(r: Option<f64>) -> Result<()> {
+    if r.is_some_and(|r| !(r.is_finite() && r >= 0.0)) {
+        bail!("--fit-reference must be a non-negative ratio (0 = off)");
+    }
     Ok(())
 }
 

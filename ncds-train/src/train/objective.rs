@@ -179,9 +179,7 @@ impl<'a> Objective<'a> {
             self.net.velocity(p, x.view()).row(0).to_vec()
         })
     }
-}
 
-impl Objective<'_> {
     /// The fit check's reference on the training demos:
     /// [`reference_fit`](super::reference_fit), in model units.
     pub fn reference_dtwd(&self) -> (f64, f64) {

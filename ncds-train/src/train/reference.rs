@@ -6,6 +6,7 @@
 //! could fit closer from one that fits as closely as the data allow.
 
 use super::objective::rollout_fit;
+use crate::data::bbox;
 
 /// Kernel width, as a share of the demos' largest coordinate extent.
 pub const REFERENCE_BANDWIDTH: f64 = 0.08;
@@ -28,22 +29,14 @@ impl KernelField {
         demos: impl IntoIterator<Item = (&'d [Vec<f64>], f64)>,
         bandwidth: f64,
     ) -> Option<Self> {
+        let demos: Vec<(&[Vec<f64>], f64)> = demos.into_iter().collect();
+        let dim = demos
+            .iter()
+            .find_map(|(xs, _)| xs.first())
+            .map_or(0, Vec::len);
+        let (lo, hi) = bbox(dim, demos.iter().flat_map(|(xs, _)| xs.iter()));
         let (mut x, mut v) = (Vec::new(), Vec::new());
-        let (mut lo, mut hi): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
-        for (xs, dt) in demos {
-            for p in xs {
-                if lo.is_empty() {
-                    lo.clone_from(p);
-                    hi.clone_from(p);
-                }
-                for ((l, h), c) in lo.iter_mut().zip(hi.iter_mut()).zip(p) {
-                    *l = l.min(*c);
-                    *h = h.max(*c);
-                }
-            }
-            if dt <= 0.0 {
-                continue;
-            }
+        for &(xs, dt) in demos.iter().filter(|(_, dt)| *dt > 0.0) {
             for w in xs.windows(2) {
                 x.push(w[0].clone());
                 v.push(w[1].iter().zip(&w[0]).map(|(b, a)| (b - a) / dt).collect());
