@@ -214,8 +214,8 @@ pub struct TrainArgs {
     /// demonstrated speed), a speed in the data's units per second, or
     /// `none`. Where ‖f(x)‖ exceeds it, f(x) is scaled down to it along its
     /// direction (convergence is kept; docs/method.md "Speed limit")
-    /// [default: 2x on 2-D data, none above; none for the paper's ncds
-    /// kind; the seds kind has none].
+    /// [default: 2x on 2-D data and for direct models above 8-D, none
+    /// otherwise; none for the paper's ncds kind; the seds kind has none].
     #[arg(long)]
     speed_limit: Option<train::SpeedLimit>,
     /// No progress bar.

@@ -110,9 +110,14 @@ pub struct TrainConfig {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SpeedLimit {
     /// The default: [`DEFAULT_SPEED_LIMIT_FACTOR`] times the fastest
-    /// demonstrated speed on 2-D data, none above 2-D (measured in
-    /// docs/results.md: in 2-D the limit shortens far-start routes at no
-    /// cost, above 2-D some far starts then take longer than 3 durations).
+    /// demonstrated speed on 2-D data and for direct (not latent) models
+    /// above [`UNLIMITED_UP_TO_DIM`] dimensions, none otherwise
+    /// ([`limited_by_default`]; measured in docs/results.md "Speed limit
+    /// above 2-D": in 2-D the limit shortens far-start routes at no cost;
+    /// from 4-D to 8-D some far starts then take longer than 3 durations;
+    /// on the 20-D to 44-D lifts it brings every far start of the direct
+    /// model to the target at 20 ms steps, where without it some diverge,
+    /// and the latent models reach it from every start without it).
     Default,
     /// This many times the fastest speed of the training demonstrations
     /// (forward differences of the samples kept, physical units).
@@ -126,15 +131,25 @@ pub enum SpeedLimit {
 /// The default speed limit ([`SpeedLimit::Default`]).
 pub const DEFAULT_SPEED_LIMIT: SpeedLimit = SpeedLimit::Default;
 
-/// The default limit's factor on the fastest demonstrated speed (2-D data).
+/// The default limit's factor on the fastest demonstrated speed.
 pub const DEFAULT_SPEED_LIMIT_FACTOR: f64 = 2.0;
 
+/// From 3-D up to this dimension the default is no speed limit.
+pub const UNLIMITED_UP_TO_DIM: usize = 8;
+
+/// Whether [`SpeedLimit::Default`] limits a model of dimension `dim`
+/// (`latent`: with the latent option).
+pub fn limited_by_default(dim: usize, latent: bool) -> bool {
+    dim == 2 || (dim > UNLIMITED_UP_TO_DIM && !latent)
+}
+
 impl SpeedLimit {
-    /// The limit for the demonstrations `ds` (physical units per second).
-    pub fn resolve(self, ds: &crate::data::Dataset) -> Option<f32> {
+    /// The limit of a model (`latent`: with the latent option) of the
+    /// demonstrations `ds` (physical units per second).
+    pub fn resolve(self, ds: &crate::data::Dataset, latent: bool) -> Option<f32> {
         match self {
-            SpeedLimit::Default if ds.dim() == 2 => {
-                SpeedLimit::OfDemos(DEFAULT_SPEED_LIMIT_FACTOR).resolve(ds)
+            SpeedLimit::Default if limited_by_default(ds.dim(), latent) => {
+                SpeedLimit::OfDemos(DEFAULT_SPEED_LIMIT_FACTOR).resolve(ds, latent)
             }
             SpeedLimit::Default | SpeedLimit::Off => None,
             SpeedLimit::OfDemos(k) => Some((k * ds.max_speed()) as f32),
@@ -287,6 +302,20 @@ impl Default for TrainConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_default_speed_limit_acts_in_2d_and_on_direct_models_above_8d() {
+        let limited = |latent| -> Vec<usize> {
+            (1..=64)
+                .filter(|&d| limited_by_default(d, latent))
+                .collect()
+        };
+        assert_eq!(
+            limited(false),
+            [&[2][..], &(9..=64).collect::<Vec<_>>()].concat()
+        );
+        assert_eq!(limited(true), [2]);
+    }
 
     #[test]
     fn the_default_kind_trains_four_times_longer_above_2d() {

@@ -145,7 +145,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         params,
     } = kept.expect("at least one training");
     let scale = net.header.scale as f64;
-    net.header.speed_limit = cfg.speed_limit.resolve(ds);
+    net.header.speed_limit = cfg.speed_limit.resolve(ds, net.header.latent.is_some());
     net.header.meta = TrainMeta {
         seed: cfg.seed,
         epochs: cfg.epochs as u32,

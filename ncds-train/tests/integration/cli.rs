@@ -735,11 +735,23 @@ fn a_planned_suite_runs_job_by_job_in_two_folders_and_merges_to_the_plain_runs_s
 /// The spirals of [`demo_csv`] lifted into 3-D: `x3 = 0.4 x1 − 0.2 x2 + 1`,
 /// a plane, so a latent model of d = 2 can hold them on its manifold.
 fn demo_csv_3d() -> String {
-    let mut s = String::from("demo,t,x1,x2,x3\n");
+    demo_csv_nd(3)
+}
+
+/// [`demo_csv`]'s demos with `dim − 2` more coordinates, the `k`-th
+/// `(0.4 − 0.1 k) x1 − 0.2 x2 + 1 + k` (`k` from 0).
+fn demo_csv_nd(dim: usize) -> String {
+    let cols: Vec<String> = (1..=dim).map(|k| format!("x{k}")).collect();
+    let mut s = format!("demo,t,{}\n", cols.join(","));
     for line in demo_csv().lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
         let (x1, x2): (f64, f64) = (f[2].parse().unwrap(), f[3].parse().unwrap());
-        s += &format!("{line},{}\n", 0.4 * x1 - 0.2 * x2 + 1.0);
+        s += line;
+        for k in 0..dim - 2 {
+            let k = k as f64;
+            s += &format!(",{}", (0.4 - 0.1 * k) * x1 - 0.2 * x2 + 1.0 + k);
+        }
+        s += "\n";
     }
     s
 }
@@ -1057,7 +1069,7 @@ fn speed_limit_of(model: &Path) -> Option<f64> {
 }
 
 #[test]
-fn the_speed_limit_is_twice_the_fastest_demo_by_default_in_2d_and_caps_every_answer() {
+fn the_speed_limit_is_twice_the_fastest_demo_by_default_in_2d_and_above_8d_and_caps_every_answer() {
     let csv = tmp("demos-speed.csv");
     write(&csv, &demo_csv());
     // The fastest demonstrated speed, from the CSV's own samples.
@@ -1091,7 +1103,8 @@ fn the_speed_limit_is_twice_the_fastest_demo_by_default_in_2d_and_caps_every_ans
     assert_eq!(speed_limit_of(&fixed), Some(25.0));
     let free = model("speed-none.ncds", &["--speed-limit", "none"]);
     assert_eq!(speed_limit_of(&free), None);
-    // Above 2-D the default is no limit; asked for, there is one.
+    // From 3-D to 8-D the default is no limit; asked for, there is one.
+    // Above 8-D the default is the limit again, for direct models.
     let csv3 = tmp("demos-speed-3d.csv");
     write(&csv3, &demo_csv_3d());
     let (plain3, limited3) = (tmp("speed-3d.ncds"), tmp("speed-3d-2x.ncds"));
@@ -1099,6 +1112,23 @@ fn the_speed_limit_is_twice_the_fastest_demo_by_default_in_2d_and_caps_every_ans
     train_tiny(&csv3, &limited3, &["--speed-limit", "2x"]);
     assert_eq!(speed_limit_of(&plain3), None);
     assert!(speed_limit_of(&limited3).is_some_and(|l| l > 0.0));
+    for (dim, limited) in [(8, false), (9, true)] {
+        let csv = tmp(&format!("demos-speed-{dim}d.csv"));
+        write(&csv, &demo_csv_nd(dim));
+        let (plain, asked) = (
+            tmp(&format!("speed-{dim}d.ncds")),
+            tmp(&format!("speed-{dim}d-2x.ncds")),
+        );
+        train_tiny(&csv, &plain, &["--downsample", "1"]);
+        train_tiny(&csv, &asked, &["--downsample", "1", "--speed-limit", "2x"]);
+        let want = speed_limit_of(&asked).unwrap();
+        assert!(want > 2.0 * fastest, "{dim}-D: {want} vs 2 × {fastest}");
+        let got = speed_limit_of(&plain);
+        assert_eq!(got, limited.then_some(want), "{dim}-D default");
+        let latent = tmp(&format!("speed-{dim}d-latent.ncds"));
+        train_tiny(&csv, &latent, &["--downsample", "1", "--latent", "2"]);
+        assert_eq!(speed_limit_of(&latent), None, "{dim}-D latent default");
+    }
     // The paper's kind deploys its field as the paper does.
     let paper = model("speed-ncds.ncds", &["--kind", "ncds"]);
     assert_eq!(speed_limit_of(&paper), None);
