@@ -26,23 +26,17 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from latent_report import REPO, SETS, build, evaluate, make_csv, train  # noqa: E402
+from latent_report import REPO, SETS, build, evaluate, hold_out, make_csv, train  # noqa: E402
 
 
 def folds(path: Path, out: Path) -> list[tuple[str, Path, Path]]:
     """One (demo, training CSV without it, CSV of it alone) per demo."""
     with open(path) as f:
         rows = list(csv.reader(f))
-    header, body = rows[0], rows[1:]
-    names = list(dict.fromkeys(r[0] for r in body))
     result = []
-    for name in names:
+    for name in dict.fromkeys(r[0] for r in rows[1:]):
         tr, ho = out / f"{path.stem}.no-{name}.csv", out / f"{path.stem}.only-{name}.csv"
-        for p, keep in ((tr, lambda r: r[0] != name), (ho, lambda r: r[0] == name)):
-            with open(p, "w", newline="") as f:
-                w = csv.writer(f)
-                w.writerow(header)
-                w.writerows(r for r in body if keep(r))
+        hold_out(rows, name, tr, ho)
         result.append((name, tr, ho))
     return result
 

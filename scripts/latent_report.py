@@ -88,17 +88,22 @@ def make_csv(name: str, out: Path, seed: int) -> Path:
     return path
 
 
-def split(path: Path) -> tuple[Path, Path]:
-    """All demos but the last, and the last alone."""
-    with open(path) as f:
-        rows = list(csv.reader(f))
-    last = rows[-1][0]
-    train, held = path.with_suffix(".train.csv"), path.with_suffix(".held.csv")
-    for p, keep in ((train, lambda r: r[0] != last), (held, lambda r: r[0] == last)):
+def hold_out(rows: list[list[str]], demo: str, train: Path, held: Path):
+    """Writes the demos CSV `rows` (header first) without `demo` to `train`
+    and with it alone to `held`."""
+    for p, keep in ((train, lambda r: r[0] != demo), (held, lambda r: r[0] == demo)):
         with open(p, "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(rows[0])
             w.writerows(r for r in rows[1:] if keep(r))
+
+
+def split(path: Path) -> tuple[Path, Path]:
+    """All demos but the last, and the last alone."""
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    train, held = path.with_suffix(".train.csv"), path.with_suffix(".held.csv")
+    hold_out(rows, rows[-1][0], train, held)
     return train, held
 
 
