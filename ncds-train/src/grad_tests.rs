@@ -261,3 +261,74 @@ fn manifold_term_gradient_matches_finite_differences() {
         0.0
     );
 }
+
+/// The data-space manifold term `(1/N) Σ ‖J_ψ(x)⁻¹ (0, n(x) − n*)‖²` and
+/// its gradient (through `ψ(x)`, `J_ψ(x)⁻¹` and `ψ(x*)`) against central
+/// finite differences, affine and spline couplings; by hand, the step `u`
+/// it measures solves `J_ψ(x) u = (0, n − n*)` (central differences of `ψ`);
+/// it vanishes for models without the latent option.
+#[test]
+fn data_space_manifold_term_gradient_matches_finite_differences() {
+    for (s, dim, d) in [
+        (latent(3, 1), 3, 1),
+        (latent(5, 2), 5, 2),
+        (with_splines(latent(4, 2), 4, 1.5), 4, 2),
+    ] {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let net = Net::new(s.header());
+        let mut p = net.init(&mut rng);
+        for x in p.iter_mut() {
+            *x += rng.gen_range(-0.3..0.3);
+        }
+        let x = Array2::from_shape_fn((5, dim), |_| rng.gen_range(-1.0..1.0));
+        let mut grad = vec![0.0; p.len()];
+        let l0 = net.manifold_data_loss_and_grad(&p, x.view(), 1.0, &mut grad);
+        assert!(l0 > 1e-3, "D {dim} d {d}: the rows are off the manifold");
+        let loss =
+            |p: &[f64]| net.manifold_data_loss_and_grad(p, x.view(), 0.0, &mut vec![0.0; p.len()]);
+        assert_matches_central_differences(
+            &p,
+            &grad,
+            loss,
+            &format!("data manifold D {dim} d {d}"),
+        );
+        // By hand: per row, solve J_ψ u = (0, n − n*) with J_ψ by central
+        // differences of ψ, and average ‖u‖².
+        let flow = net.flow.as_ref().unwrap();
+        let psi = |x: &[f64]| {
+            let a = Array2::from_shape_vec((1, dim), x.to_vec()).unwrap();
+            flow.forward(&p, a.view()).0.row(0).to_vec()
+        };
+        let y0 = psi(&vec![0.0; dim]);
+        let mut by_hand = 0.0;
+        for r in 0..5 {
+            let xr = x.row(r).to_vec();
+            let y = psi(&xr);
+            let mut jac = nalgebra::DMatrix::<f64>::zeros(dim, dim);
+            for c in 0..dim {
+                let h = 1e-6;
+                let (mut a, mut b) = (xr.clone(), xr.clone());
+                a[c] += h;
+                b[c] -= h;
+                let (ya, yb) = (psi(&a), psi(&b));
+                for k in 0..dim {
+                    jac[(k, c)] = (ya[k] - yb[k]) / (2.0 * h);
+                }
+            }
+            let g = nalgebra::DVector::from_fn(dim, |k, _| if k < d { 0.0 } else { y[k] - y0[k] });
+            by_hand += jac.lu().solve(&g).unwrap().norm_squared();
+        }
+        by_hand /= 5.0;
+        assert!(
+            (l0 - by_hand).abs() < 1e-6 * by_hand,
+            "D {dim} d {d}: {l0} vs {by_hand}"
+        );
+    }
+    let plain = Net::new(spec(ModelKind::Metric, 3).header());
+    let p = plain.init(&mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+    let x = Array2::from_elem((2, 3), 0.5);
+    assert_eq!(
+        plain.manifold_data_loss_and_grad(&p, x.view(), 1.0, &mut vec![0.0; p.len()]),
+        0.0
+    );
+}

@@ -175,15 +175,10 @@ impl Net {
         weight: f64,
         grad: &mut [f64],
     ) -> f64 {
-        let (Some(l), Some(flow)) = (self.header.latent, &self.flow) else {
+        let Some((flow, df, n)) = self.latent_rows(x) else {
             return 0.0;
         };
-        if x.nrows() == 0 {
-            return 0.0;
-        }
-        let (d, df) = (self.dim(), l.dim as usize);
-        let n = x.nrows() as f64;
-        let (ystar, star) = flow.forward(p, Array2::zeros((1, d)).view());
+        let (ystar, star) = flow.forward(p, Array2::zeros((1, self.dim())).view());
         let (y, fwd) = flow.forward(p, x);
         let mut r = &y - &ystar.row(0);
         r.slice_mut(ndarray::s![.., ..df]).fill(0.0);
@@ -193,6 +188,59 @@ impl Net {
         let sbar = -ybar.sum_axis(Axis(0)).insert_axis(Axis(0));
         flow.backward_forward_only(p, &star, sbar.view(), grad);
         loss
+    }
+
+    /// The manifold term measured in data space: `(1/N) Σ ‖J_ψ(x_r)⁻¹ (0,
+    /// n(x_r) − n*)‖²`, the squared length in model coordinates of the
+    /// step that takes `x_r` to the manifold to first order (`ψ⁻¹(z, n*) −
+    /// x = −J_ψ⁻¹ (0, n − n*) + O(‖n − n*‖²)`), equal to the squared
+    /// data-space velocity the decay adds at `x_r`, over `k²`. Unlike the
+    /// flow-coordinate term it cannot be lowered by the flow shrinking the
+    /// `n` directions. Gradient added into `grad` scaled by `weight`; 0 for
+    /// other models.
+    pub fn manifold_data_loss_and_grad(
+        &self,
+        p: &[f64],
+        x: ArrayView2<f64>,
+        weight: f64,
+        grad: &mut [f64],
+    ) -> f64 {
+        let Some((flow, df, n)) = self.latent_rows(x) else {
+            return 0.0;
+        };
+        let d = self.dim();
+        let (ystar, star) = flow.forward(p, Array2::zeros((1, d)).view());
+        let (y, fwd) = flow.forward(p, x);
+        let mut g = &y - &ystar.row(0);
+        g.slice_mut(ndarray::s![.., ..df]).fill(0.0);
+        let (u, pull) = flow.pullback(p, &fwd, g.view());
+        let loss = u.mapv(|e| e * e).sum() / n;
+        let ubar = u * (2.0 * weight / n);
+        let mut cbar = Array1::<f64>::zeros(d);
+        flow.backward(
+            p,
+            &fwd,
+            &pull,
+            ubar.view(),
+            |gbar| {
+                // g = (0, y_n − c_n): ȳ = (0, ḡ_n), c̄ = −Σ (0, ḡ_n).
+                let mut ybar = gbar.to_owned();
+                ybar.slice_mut(ndarray::s![.., ..df]).fill(0.0);
+                cbar -= &ybar.sum_axis(Axis(0));
+                ybar
+            },
+            grad,
+        );
+        let cbar = cbar.insert_axis(Axis(0));
+        flow.backward_forward_only(p, &star, cbar.view(), grad);
+        loss
+    }
+
+    /// A latent model's flow, latent size and the row count of `x` as a
+    /// float, or `None` for other models and for no rows.
+    fn latent_rows(&self, x: ArrayView2<f64>) -> Option<(&Flow, usize, f64)> {
+        let (l, flow) = (self.header.latent?, self.flow.as_ref()?);
+        (x.nrows() > 0).then_some((flow, l.dim as usize, x.nrows() as f64))
     }
 
     /// Velocities `f(x)` for the rows of `x`, keeping what

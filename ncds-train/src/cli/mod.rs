@@ -32,7 +32,7 @@ pub struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// Train a model and write its weight blob.
-    Train(train::TrainArgs),
+    Train(Box<train::TrainArgs>),
     /// Roll out trajectories (explicit Euler on the deployed f32 model).
     Rollout(rollout::RolloutArgs),
     /// Velocities (and Jacobians) of the deployed model at given points.
@@ -57,7 +57,7 @@ enum Cmd {
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
-        Cmd::Train(a) => train::run(a),
+        Cmd::Train(a) => train::run(*a),
         Cmd::Rollout(a) => rollout::run(a),
         Cmd::Query(a) => query::run(a),
         Cmd::Inspect(a) => inspect::run(a),

@@ -210,6 +210,12 @@ pub struct TrainArgs {
     /// demonstrations) beside the velocity loss.
     #[arg(long, default_value_t = train::DEFAULT_MANIFOLD_WEIGHT)]
     manifold_weight: f64,
+    /// Where a latent model's manifold term measures the demonstrations'
+    /// distance from the manifold: `flow`, ‖n − n*‖² in the flow's
+    /// coordinates, or `data`, ‖J_ψ⁻¹ (0, n − n*)‖², the data-space step
+    /// onto the manifold to first order.
+    #[arg(long, value_enum, default_value_t = train::ManifoldTerm::default())]
+    manifold_term: train::ManifoldTerm,
     /// Speed limit of the deployed velocity: `Kx` (K times the fastest
     /// demonstrated speed), a speed in the data's units per second, or
     /// `none`. Where ‖f(x)‖ exceeds it, f(x) is scaled down to it along its
@@ -412,6 +418,7 @@ impl TrainArgs {
             fit_reference: self.fit_reference,
             fit_reference_retries: self.fit_reference_retries,
             manifold_weight: self.manifold_weight,
+            manifold_term: self.manifold_term,
             // The paper's kind deploys its field as the paper does.
             speed_limit: self.speed_limit.unwrap_or(if kind == ModelKind::Ncds {
                 train::SpeedLimit::Off
@@ -481,9 +488,13 @@ pub fn run(a: TrainArgs) -> Result<()> {
         a.output.display(),
         blob.len()
     );
-    if let (Some(l), Some(m)) = (spec.latent, trained.net.header.meta.manifold_loss) {
+    if let (Some(l), Some(m), Some(md)) = (
+        spec.latent,
+        trained.net.header.meta.manifold_loss,
+        trained.manifold_data,
+    ) {
         eprintln!(
-            "latent d = {} of D = {}: manifold term (mean ‖n − n*‖² on the demos, model units) {m:.3e}",
+            "latent d = {} of D = {}: manifold term (mean on the demos, model units) {m:.3e} in the flow's coordinates (‖n − n*‖²), {md:.3e} in data space (‖J_ψ⁻¹ (0, n − n*)‖²)",
             l.dim,
             spec.dim
         );

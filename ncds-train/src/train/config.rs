@@ -45,6 +45,20 @@ pub const DEFAULT_DOWNSAMPLE: usize = 4;
 /// Default weight of the manifold term of a latent model.
 pub const DEFAULT_MANIFOLD_WEIGHT: f64 = 1.0;
 
+/// Where a latent model's manifold term measures the demonstrations'
+/// distance from the manifold `n = n*`
+/// ([`Net::manifold_loss_and_grad`](crate::net::Net::manifold_loss_and_grad),
+/// [`Net::manifold_data_loss_and_grad`](crate::net::Net::manifold_data_loss_and_grad)).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum ManifoldTerm {
+    /// In the flow's coordinates: the mean of ‖n(x) − n*‖² over the demos.
+    #[default]
+    Flow,
+    /// In data space, to first order: the mean of ‖J_ψ(x)⁻¹ (0, n(x) − n*)‖²
+    /// over the demos.
+    Data,
+}
+
 /// Training settings.
 #[derive(Clone, Debug)]
 pub struct TrainConfig {
@@ -100,6 +114,8 @@ pub struct TrainConfig {
     /// `‖n(x) − n*‖²` over the demonstrations' samples, beside the velocity
     /// loss ([`Net::manifold_loss_and_grad`](crate::net::Net::manifold_loss_and_grad)).
     pub manifold_weight: f64,
+    /// Which manifold term the weight multiplies.
+    pub manifold_term: ManifoldTerm,
     /// The speed limit the blob carries (`Header::speed_limit`).
     pub speed_limit: SpeedLimit,
 }
@@ -294,6 +310,7 @@ impl Default for TrainConfig {
             fit_reference: None,
             fit_reference_retries: DEFAULT_FIT_REFERENCE_RETRIES,
             manifold_weight: DEFAULT_MANIFOLD_WEIGHT,
+            manifold_term: ManifoldTerm::default(),
             speed_limit: DEFAULT_SPEED_LIMIT,
         }
     }

@@ -20,14 +20,14 @@ mod restart;
 mod tests;
 
 pub use config::{
-    default_augment, default_epochs, Augment, Loss, RestartScore, SpeedLimit, TrainConfig,
-    DEFAULT_AUGMENT, DEFAULT_AUGMENT_SIGMA_OF_SCALE, DEFAULT_DOWNSAMPLE, DEFAULT_EPOCHS,
-    DEFAULT_FIT_EPS_FACTOR, DEFAULT_FIT_REFERENCE, DEFAULT_FIT_REFERENCE_RETRIES,
+    default_augment, default_epochs, Augment, Loss, ManifoldTerm, RestartScore, SpeedLimit,
+    TrainConfig, DEFAULT_AUGMENT, DEFAULT_AUGMENT_SIGMA_OF_SCALE, DEFAULT_DOWNSAMPLE,
+    DEFAULT_EPOCHS, DEFAULT_FIT_EPS_FACTOR, DEFAULT_FIT_REFERENCE, DEFAULT_FIT_REFERENCE_RETRIES,
     DEFAULT_FIT_RETRIES, DEFAULT_FIT_TOLERANCE, DEFAULT_MANIFOLD_WEIGHT, DEFAULT_METRIC_EPOCHS,
     DEFAULT_METRIC_EPOCHS_ABOVE_2D, DEFAULT_SPEED_LIMIT,
 };
 pub use export::dataset_header;
-pub use objective::rollout_fit;
+pub use objective::{rollout_fit, ManifoldTerms};
 pub use optimizer::{clip_factor, cosine_lr, Adam};
 pub(crate) use pairs::model_coords;
 pub use pairs::{training_pairs, training_windows, Windows};
@@ -49,6 +49,9 @@ pub struct Trained {
     pub params: Vec<f64>,
     /// Wall time of training (s); not stored in the blob.
     pub seconds: f64,
+    /// A latent model's manifold term in data space, to first order
+    /// ([`ManifoldTerm::Data`]); the blob keeps the flow-coordinate one.
+    pub manifold_data: Option<f64>,
 }
 
 /// Trains `spec` on `ds` (already preprocessed).
@@ -111,7 +114,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
             bar.inc(1);
         }
         let (loss, params) = run.into_kept(&ob);
-        let manifold = ts.net.header.latent.map(|_| ob.terms(&params).1);
+        let manifold = ts.net.header.latent.map(|_| ob.manifold_terms(&params));
         let (mean, max) = ob.rollout_dtwd(&params);
         trainings += 1;
         let within_tolerance = mean <= cfg.fit_tolerance;
@@ -151,7 +154,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         epochs: cfg.epochs as u32,
         loss: loss as f32,
         source: net.header.meta.source.clone(),
-        manifold_loss: manifold.map(|m| m as f32),
+        manifold_loss: manifold.map(|m| m.flow as f32),
         fit: Some(FitCheck {
             dtwd_mean: (mean * scale) as f32,
             dtwd_max: (max * scale) as f32,
@@ -164,6 +167,7 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
         net,
         params,
         seconds: start.elapsed().as_secs_f64(),
+        manifold_data: manifold.map(|m| m.data),
     }
 }
 
@@ -173,8 +177,8 @@ pub fn train(spec: &ModelSpec, ds: &Dataset, cfg: &TrainConfig) -> Trained {
 struct Kept {
     net: Net,
     loss: f64,
-    /// The manifold term of a latent model (model coordinates).
-    manifold: Option<f64>,
+    /// The manifold term of a latent model, in both forms.
+    manifold: Option<ManifoldTerms>,
     mean: f64,
     max: f64,
     params: Vec<f64>,

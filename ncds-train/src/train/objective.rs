@@ -2,13 +2,22 @@
 //! the training set (or a minibatch of it), its gradient, and the rollout
 //! score a restart search can rank by.
 
-use super::config::TrainConfig;
+use super::config::{ManifoldTerm, TrainConfig};
 use super::export::dataset_header;
 use super::pairs::{augmented, model_coords, training_pairs, training_windows, Windows};
 use crate::data::Dataset;
 use crate::net::Net;
 use crate::spec::ModelSpec;
 use ndarray::Array2;
+
+/// A latent model's manifold term in both forms, on all the demo samples.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ManifoldTerms {
+    /// In the flow's coordinates ([`ManifoldTerm::Flow`]).
+    pub flow: f64,
+    /// In data space, to first order ([`ManifoldTerm::Data`]).
+    pub data: f64,
+}
 
 /// What every epoch of a training run works on: the network, the pairs
 /// (or windows) and the schedule.
@@ -81,20 +90,24 @@ impl<'a> Objective<'a> {
             return velocity;
         }
         let lambda = self.cfg.manifold_weight;
-        velocity + lambda * self.manifold_loss_and_grad(p, idx, lambda * weight, grad)
+        let term = self.cfg.manifold_term;
+        velocity + lambda * self.manifold_loss_and_grad(term, p, idx, lambda * weight, grad)
     }
 
-    /// `(velocity loss, manifold term)` of `p` on all the data (the
-    /// manifold term is 0 for models without the latent option).
-    pub fn terms(&self, p: &[f64]) -> (f64, f64) {
-        let mut g = vec![0.0; p.len()];
-        let velocity = self.velocity_loss_and_grad(p, None, 0.0, &mut g);
-        (velocity, self.manifold_loss_and_grad(p, None, 0.0, &mut g))
+    /// The manifold term of `p` in both forms on all the demo samples
+    /// (both 0 for models without the latent option).
+    pub fn manifold_terms(&self, p: &[f64]) -> ManifoldTerms {
+        let term = |t| self.manifold_loss_and_grad(t, p, None, 0.0, &mut vec![0.0; p.len()]);
+        ManifoldTerms {
+            flow: term(ManifoldTerm::Flow),
+            data: term(ManifoldTerm::Data),
+        }
     }
 
-    /// The manifold term on the demonstration samples among `idx`.
+    /// The manifold term `term` on the demonstration samples among `idx`.
     fn manifold_loss_and_grad(
         &self,
+        term: ManifoldTerm,
         p: &[f64],
         idx: Option<&[usize]>,
         weight: f64,
@@ -120,9 +133,17 @@ impl<'a> Objective<'a> {
             Some(idx) if !idx.is_empty() => rows.len() as f64 / idx.len() as f64,
             _ => 1.0,
         };
-        self.net
-            .manifold_loss_and_grad(p, x.view(), weight * share, grad)
-            * share
+        let loss = match term {
+            ManifoldTerm::Flow => {
+                self.net
+                    .manifold_loss_and_grad(p, x.view(), weight * share, grad)
+            }
+            ManifoldTerm::Data => {
+                self.net
+                    .manifold_data_loss_and_grad(p, x.view(), weight * share, grad)
+            }
+        };
+        loss * share
     }
 
     /// The velocity loss of `p` on the rows `idx`, gradient as above.

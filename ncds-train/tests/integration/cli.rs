@@ -814,6 +814,56 @@ fn latent_models_train_deterministically_report_both_terms_and_keep_their_rate()
     );
 }
 
+/// The data-space manifold term `train` prints for a latent model
+/// (`… {m} in data space …`).
+fn data_space_term(stderr: &str) -> f64 {
+    let line = stderr
+        .lines()
+        .find(|l| l.contains("manifold term"))
+        .unwrap_or_else(|| panic!("no manifold term in {stderr}"));
+    let before = line.split(" in data space").next().unwrap();
+    before.rsplit(' ').next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn the_data_space_manifold_term_is_the_one_trained_on_when_asked() {
+    let csv = tmp("latent-term.csv");
+    write(&csv, &demo_csv_3d());
+    let mut terms = Vec::new();
+    for term in ["flow", "data"] {
+        let out = tmp(&format!("latent-term-{term}.ncds"));
+        let o = train_csv(&csv, &out)
+            .args(["--epochs", "40", "--hidden", "16", "--quiet"])
+            .args(["--flow-layers", "2", "--flow-hidden", "8"])
+            .args(["--latent", "1", "--manifold-weight", "10"])
+            .args(["--manifold-term", term, "--fit-retries", "0"])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{stderr}");
+        assert!(
+            stderr.contains("in the flow's coordinates (‖n − n*‖²)")
+                && stderr.contains("in data space (‖J_ψ⁻¹ (0, n − n*)‖²)"),
+            "{stderr}"
+        );
+        terms.push(data_space_term(&stderr));
+    }
+    // Trained on, the data-space term ends lower than when the flow's is.
+    assert!(
+        terms[1] < terms[0],
+        "data-space term: flow {} data {}",
+        terms[0],
+        terms[1]
+    );
+    assert_train_refuses(
+        &csv,
+        &[(
+            &["--latent", "1", "--manifold-term", "ambient"],
+            "invalid value 'ambient'",
+        )],
+    );
+}
+
 #[test]
 fn spline_couplings_train_deterministically_deploy_and_keep_the_rate() {
     let csv = tmp("spline.csv");

@@ -70,6 +70,7 @@ pub fn random_model(spec: &ModelSpec, seed: u64) -> Trained {
         net,
         params: p,
         seconds: 0.0,
+        manifold_data: None,
     }
 }
 
