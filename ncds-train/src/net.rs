@@ -175,18 +175,14 @@ impl Net {
         weight: f64,
         grad: &mut [f64],
     ) -> f64 {
-        let Some((flow, df, n)) = self.latent_rows(x) else {
+        let Some(m) = self.off_manifold(p, x) else {
             return 0.0;
         };
-        let (ystar, star) = flow.forward(p, Array2::zeros((1, self.dim())).view());
-        let (y, fwd) = flow.forward(p, x);
-        let mut r = &y - &ystar.row(0);
-        r.slice_mut(ndarray::s![.., ..df]).fill(0.0);
-        let loss = r.mapv(|e| e * e).sum() / n;
-        let ybar = r * (2.0 * weight / n);
-        flow.backward_forward_only(p, &fwd, ybar.view(), grad);
+        let loss = m.offset.mapv(|e| e * e).sum() / m.rows;
+        let ybar = m.offset * (2.0 * weight / m.rows);
+        m.flow.backward_forward_only(p, &m.fwd, ybar.view(), grad);
         let sbar = -ybar.sum_axis(Axis(0)).insert_axis(Axis(0));
-        flow.backward_forward_only(p, &star, sbar.view(), grad);
+        m.flow.backward_forward_only(p, &m.star, sbar.view(), grad);
         loss
     }
 
@@ -205,21 +201,17 @@ impl Net {
         weight: f64,
         grad: &mut [f64],
     ) -> f64 {
-        let Some((flow, df, n)) = self.latent_rows(x) else {
+        let Some(m) = self.off_manifold(p, x) else {
             return 0.0;
         };
-        let d = self.dim();
-        let (ystar, star) = flow.forward(p, Array2::zeros((1, d)).view());
-        let (y, fwd) = flow.forward(p, x);
-        let mut g = &y - &ystar.row(0);
-        g.slice_mut(ndarray::s![.., ..df]).fill(0.0);
-        let (u, pull) = flow.pullback(p, &fwd, g.view());
-        let loss = u.mapv(|e| e * e).sum() / n;
-        let ubar = u * (2.0 * weight / n);
-        let mut cbar = Array1::<f64>::zeros(d);
+        let (flow, df) = (m.flow, m.latent);
+        let (u, pull) = flow.pullback(p, &m.fwd, m.offset.view());
+        let loss = u.mapv(|e| e * e).sum() / m.rows;
+        let ubar = u * (2.0 * weight / m.rows);
+        let mut cbar = Array1::<f64>::zeros(self.dim());
         flow.backward(
             p,
-            &fwd,
+            &m.fwd,
             &pull,
             ubar.view(),
             |gbar| {
@@ -232,15 +224,32 @@ impl Net {
             grad,
         );
         let cbar = cbar.insert_axis(Axis(0));
-        flow.backward_forward_only(p, &star, cbar.view(), grad);
+        flow.backward_forward_only(p, &m.star, cbar.view(), grad);
         loss
     }
 
-    /// A latent model's flow, latent size and the row count of `x` as a
-    /// float, or `None` for other models and for no rows.
-    fn latent_rows(&self, x: ArrayView2<f64>) -> Option<(&Flow, usize, f64)> {
+    /// The rows of `x` in the flow's coordinates relative to the target,
+    /// with their first `d` coordinates zeroed: `(0, n(x) − n*)`, and the
+    /// tapes to differentiate them; `None` for other models and for no
+    /// rows.
+    fn off_manifold(&self, p: &[f64], x: ArrayView2<f64>) -> Option<OffManifold<'_>> {
         let (l, flow) = (self.header.latent?, self.flow.as_ref()?);
-        (x.nrows() > 0).then_some((flow, l.dim as usize, x.nrows() as f64))
+        if x.nrows() == 0 {
+            return None;
+        }
+        let df = l.dim as usize;
+        let (ystar, star) = flow.forward(p, Array2::zeros((1, self.dim())).view());
+        let (y, fwd) = flow.forward(p, x);
+        let mut offset = &y - &ystar.row(0);
+        offset.slice_mut(ndarray::s![.., ..df]).fill(0.0);
+        Some(OffManifold {
+            flow,
+            latent: df,
+            rows: x.nrows() as f64,
+            offset,
+            star,
+            fwd,
+        })
     }
 
     /// Velocities `f(x)` for the rows of `x`, keeping what
@@ -400,6 +409,22 @@ impl Net {
         }
         loss
     }
+}
+
+/// A batch's offsets from the manifold in the flow's coordinates
+/// ([`Net::off_manifold`]).
+struct OffManifold<'a> {
+    flow: &'a Flow,
+    /// The latent size `d`.
+    latent: usize,
+    /// The batch's row count.
+    rows: f64,
+    /// `(0, n(x) − n*)` per row.
+    offset: Array2<f64>,
+    /// The flow's tape at `x*`.
+    star: ForwardTape,
+    /// The flow's tape at the rows.
+    fwd: ForwardTape,
 }
 
 /// What [`Net::velocity_backward`] needs of a batch.
