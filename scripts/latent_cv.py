@@ -12,7 +12,7 @@ folds the latent model is closer than the direct one, and the paired
 difference's mean and standard error.
 
 usage: scripts/latent_cv.py [-o OUT] [--sets NAME,...] [--seed N] [--epochs N]
-                           [--latent-flags "..."] [--jobs N]"""
+                           [--latent-flags "..."] [--direct-flags "..."] [--jobs N]"""
 
 from __future__ import annotations
 
@@ -49,6 +49,17 @@ def mean_se(xs: list[float]) -> tuple[float, float]:
     return m, math.sqrt(var / len(xs))
 
 
+def models(d: int, latent_flags: str | None, direct_flags: str | None,
+           epochs: int | None) -> list[tuple[str, list[str]]]:
+    """The two models of a fold and their `train` flags: the direct one
+    with `direct_flags` (train's defaults without), the latent one with
+    `latent_flags` (`--latent d` without), both with `--epochs` if given."""
+    tail = [] if epochs is None else ["--epochs", str(epochs)]
+    direct = shlex.split(direct_flags) if direct_flags else []
+    latent = shlex.split(latent_flags) if latent_flags else ["--latent", str(d)]
+    return [("direct", direct + tail), ("latent", latent + tail)]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("-o", dest="out", default=str(REPO / "out" / "latent-cv"))
@@ -56,20 +67,19 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, help="train every model this many epochs (default: train's own)")
     ap.add_argument("--latent-flags", help="the latent model's flags (default: --latent d of the set)")
+    ap.add_argument("--direct-flags", help="the direct model's extra flags (default: none, train's defaults)")
     ap.add_argument("--jobs", type=int, default=2, help="trainings at a time")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     build()
-    epochs = [] if a.epochs is None else ["--epochs", str(a.epochs)]
     tasks = []
     for name in a.sets.split(","):
         _, _, d = SETS[name]
-        latent = shlex.split(a.latent_flags) if a.latent_flags else ["--latent", str(d)]
         data = make_csv(name, out, a.seed)
         for demo, tr, ho in folds(data, out):
-            for label, flags in (("direct", []), ("latent", latent)):
-                tasks.append((name, label, demo, tr, ho, flags + epochs))
+            for label, flags in models(d, a.latent_flags, a.direct_flags, a.epochs):
+                tasks.append((name, label, demo, tr, ho, flags))
 
     def job(t):
         name, label, demo, tr, ho, flags = t
@@ -87,7 +97,8 @@ def main() -> int:
     (out / "cv.json").write_text(json.dumps(rows, indent=1))
     print(f"Produced by `python3 scripts/latent_cv.py --sets {a.sets} --seed {a.seed}"
           + (f" --epochs {a.epochs}" if a.epochs else "")
-          + (f" --latent-flags \"{a.latent_flags}\"" if a.latent_flags else "") + "`.\n")
+          + (f" --latent-flags \"{a.latent_flags}\"" if a.latent_flags else "")
+          + (f" --direct-flags \"{a.direct_flags}\"" if a.direct_flags else "") + "`.\n")
     print("| set | model | folds | held-out DTWD per point, mean (s.e.) | worst fold | reach | train (s, mean) |")
     print("|---|---|---|---|---|---|---|")
     for name in a.sets.split(","):

@@ -38,3 +38,11 @@ def test_the_standard_error_is_the_sample_deviation_over_root_n():
     assert math.isclose(m, statistics.mean(xs))
     assert math.isclose(se, statistics.stdev(xs) / math.sqrt(len(xs)))
     assert math.isnan(latent_cv.mean_se([1.0])[1])
+
+
+def test_each_model_gets_its_own_flags_and_both_the_epochs():
+    assert latent_cv.models(2, None, None, None) == [("direct", []), ("latent", ["--latent", "2"])]
+    assert latent_cv.models(3, "--latent 2 --manifold-term data", "--augment-sigma 1.5", 120) == [
+        ("direct", ["--augment-sigma", "1.5", "--epochs", "120"]),
+        ("latent", ["--latent", "2", "--manifold-term", "data", "--epochs", "120"]),
+    ]
