@@ -76,9 +76,10 @@ def main() -> int:
     tasks = []
     for name in a.sets.split(","):
         _, _, d = SETS[name]
+        pair = models(d, a.latent_flags, a.direct_flags, a.epochs)
         data = make_csv(name, out, a.seed)
         for demo, tr, ho in folds(data, out):
-            for label, flags in models(d, a.latent_flags, a.direct_flags, a.epochs):
+            for label, flags in pair:
                 tasks.append((name, label, demo, tr, ho, flags))
 
     def job(t):
