@@ -15,6 +15,7 @@ pub mod deployed;
 pub mod eval;
 pub mod field;
 pub mod flow;
+pub mod latent_direct;
 pub mod mat;
 pub mod net;
 pub mod nn;

@@ -8,6 +8,7 @@ mod cli;
 mod contraction;
 mod lasa;
 mod lasa_stacked;
+mod latent_in_direct;
 mod latent_jvp;
 mod nearby;
 mod obstacles;
