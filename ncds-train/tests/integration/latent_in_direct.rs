@@ -11,16 +11,20 @@ use ndarray::Array2;
 
 #[test]
 fn every_latent_model_is_a_direct_model_of_the_same_flow() {
-    // (D, d, k, skew, direct width, seed); the first row is LASA-8D's
-    // default structure (H = 64, Q = 8, 8 affine couplings × 32, ε = 1, k = 2).
+    // (D, d, k, skew, spline couplings, direct width, seed); the first row
+    // is LASA-8D's default structure (H = 64, Q = 8, 8 affine couplings ×
+    // 32, ε = 1, k = 2), the second has the 7-DoF latent default's splines.
     let cases = [
-        (8usize, 2usize, 2.0f32, false, 64usize, 0u64),
-        (7, 2, 2.0, true, 24, 1),
-        (5, 3, 0.9, true, 12, 2),
-        (6, 1, 4.0, false, 16, 3),
+        (8usize, 2usize, 2.0f32, false, false, 64usize, 0u64),
+        (7, 2, 2.0, true, true, 24, 1),
+        (5, 3, 0.9, true, false, 12, 2),
+        (6, 1, 4.0, false, false, 16, 3),
     ];
-    for (dim, d, decay, skew, hidden, seed) in cases {
+    for (dim, d, decay, skew, splines, hidden, seed) in cases {
         let mut spec = common::latent_spec(dim, d, decay);
+        if splines {
+            spec = common::with_splines(spec, 8, 3.0);
+        }
         spec.skew = skew;
         if dim == 8 {
             spec.hidden = 64;
