@@ -4,7 +4,8 @@ direct default kind on the high-dimensional sets of docs/data.md
 (`scripts/latent_report.py` makes them). For each set, each model and
 each demo k: train on every demo but k (`ncds-train train --csv`, the
 model's flags, `--seed`), then `ncds-train eval` on demo k alone, and
-record its per-point DTWD (100 points per trajectory) and whether its
+record its per-point DTWD (over the demo's own samples: 1 000 for the
+LASA sets, 250 for the Panda ones) and whether its
 rollout reaches the target. Two trainings run at a time. Writes
 OUT/cv.json and prints Markdown: per set and model the mean held-out
 DTWD over the folds, its standard error, the worst fold, on how many

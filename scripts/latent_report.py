@@ -3,7 +3,8 @@
 sets of docs/data.md, in one run: LASA-4D (Angle, Sine), LASA-8D (Angle,
 Line, Sine, JShape), Panda joint space (V and LASA Sshape, 7-DoF) and the
 44-D lift of Sshape. For each set and model: training time, DTWD (sum and
-per point, 100 points per trajectory) of rollouts from the demo starts,
+per point, over each demo's own samples: 1 000 for the LASA sets and the
+lift, 250 for the Panda ones) of rollouts from the demo starts,
 per-point DTWD from the start of a held-back demo (trained without it),
 the worst distance to the target after 3 durations over the demo, random
 and corner starts and the share that reach it, the 48 out-of-distribution
