@@ -64,8 +64,9 @@ pub fn as_direct(latent: &Trained, hidden: usize) -> Result<Trained> {
     );
     let [w1, b1, w2, b2, w3, b3] = ds.blocks_mut(&mut p[net.field_range.clone()]);
     let lhid = ls.hidden;
-    // Hidden units beyond the latent network's stay at zero (tanh(0) = 0)
-    // and feed nothing; the inputs `n` feed nothing.
+    // Hidden units beyond the latent network's have no outgoing weights,
+    // so they feed nothing whatever the activation gives them; neither do
+    // the inputs `n`.
     for i in 0..d {
         w1[i * hidden..i * hidden + lhid].copy_from_slice(&lw1[i * lhid..(i + 1) * lhid]);
     }
@@ -86,7 +87,10 @@ pub fn as_direct(latent: &Trained, hidden: usize) -> Result<Trained> {
     let (Some(lf), Some(df)) = (&latent.net.flow, &net.flow) else {
         bail!("a latent model without a flow");
     };
-    let (lf, df) = (lf.layers[0].range.start, df.layers[0].range.start);
+    let (Some(lf), Some(df)) = (lf.layers.first(), df.layers.first()) else {
+        bail!("a flow without layers");
+    };
+    let (lf, df) = (lf.range.start, df.range.start);
     ensure!(
         latent.params.len() - lf == net.len - df,
         "the two flows differ in size"
