@@ -58,10 +58,7 @@ pub fn as_direct(latent: &Trained, hidden: usize) -> Result<Trained> {
     });
     let mut p = vec![0.0; net.len];
     let (ls, ds) = (latent.net.field.net, net.field.net);
-    let [lw1, lb1, lw2, lb2, lw3, lb3] = blocks(
-        &latent.params[latent.net.field_range.clone()],
-        ls.block_sizes(),
-    );
+    let [lw1, lb1, lw2, lb2, lw3, lb3] = ls.blocks(&latent.params[latent.net.field_range.clone()]);
     let [w1, b1, w2, b2, w3, b3] = ds.blocks_mut(&mut p[net.field_range.clone()]);
     let lhid = ls.hidden;
     // Hidden units beyond the latent network's have no outgoing weights,
@@ -119,20 +116,10 @@ fn output_map(d: usize, big: usize, skew: bool) -> Vec<usize> {
     map
 }
 
-fn blocks(p: &[f64], sizes: [usize; 6]) -> [&[f64]; 6] {
-    let mut rest = p;
-    sizes.map(|n| {
-        let (block, tail) = rest.split_at(n);
-        rest = tail;
-        block
-    })
-}
-
 /// A blob's model as the trainer holds it (the weights widened to `f64`),
 /// for [`as_direct`]: `what` names the blob in the error.
 pub fn trained_from_blob(bytes: &[u8], what: &str) -> Result<Trained> {
     let b = ncds_embedded::blob::Blob::parse(bytes)
-        .map_err(|e| anyhow::anyhow!("{e}"))
         .with_context(|| format!("{what}: not a valid model blob"))?;
     ensure!(
         b.header.kind != ModelKind::Seds,

@@ -77,6 +77,16 @@ impl MlpShape {
         [i * h, h, h * h, h, h * o, o]
     }
 
+    /// The six parameter blocks of `p` (in storage order).
+    pub fn blocks<'a>(&self, p: &'a [f64]) -> [&'a [f64]; 6] {
+        let mut rest = p;
+        self.block_sizes().map(|n| {
+            let (block, tail) = rest.split_at(n);
+            rest = tail;
+            block
+        })
+    }
+
     /// The six parameter blocks of `p`, mutably (in storage order).
     pub fn blocks_mut<'a>(&self, p: &'a mut [f64]) -> [&'a mut [f64]; 6] {
         let mut rest = p;
@@ -89,12 +99,7 @@ impl MlpShape {
 
     fn split<'a>(&self, p: &'a [f64]) -> Weights<'a> {
         let (i, h, o) = (self.inputs, self.hidden, self.outputs);
-        let mut rest = p;
-        let [w1, b1, w2, b2, w3, b3] = self.block_sizes().map(|n| {
-            let (block, tail) = rest.split_at(n);
-            rest = tail;
-            block
-        });
+        let [w1, b1, w2, b2, w3, b3] = self.blocks(p);
         Weights {
             w1: ArrayView2::from_shape((i, h), w1).expect("w1 shape"),
             b1: ArrayView1::from(b1),

@@ -35,7 +35,8 @@ fn every_latent_model_is_a_direct_model_of_the_same_flow() {
         let latent = common::random_model(&spec, seed);
         let direct = as_direct(&latent, hidden).expect("k ≥ ε and a wide enough network");
         // What a blob holds is what the trainer held, rounded to f32.
-        let back = trained_from_blob(&latent.to_blob(), "latent").unwrap();
+        let latent_blob = latent.to_blob();
+        let back = trained_from_blob(&latent_blob, "latent").unwrap();
         assert_eq!(back.params.len(), latent.params.len());
         assert!(back.params.iter().zip(&latent.params).all(|(a, b)| a == b));
         assert!(direct.net.header.latent.is_none());
@@ -55,7 +56,7 @@ fn every_latent_model_is_a_direct_model_of_the_same_flow() {
         assert!(err <= 1e-12 * top, "D {dim} d {d}: f64 {err} of {top}");
 
         // f32, the deployed blobs.
-        let ml = load_bytes(&latent.to_blob(), "latent").unwrap();
+        let ml = load_bytes(&latent_blob, "latent").unwrap();
         let md = load_bytes(&direct.to_blob(), "direct").unwrap();
         assert!(md.header().latent.is_none());
         for x in &pts {
