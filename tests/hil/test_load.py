@@ -41,6 +41,13 @@ FLOOD_IDS = (0x050, 0x7FF)  # below and above the block 0x120..0x127
 X = [-20.0, 15.0]
 CAPTURE_IDLE_MS = 2000
 CAPTURE_RCVBUF = 32 * 1024 * 1024
+CAPTURE_WAIT_S = 120
+#: The firmware's input timeout: longer than anything the test waits for
+#: after the last state (1 s, candump's drain up to `CAPTURE_WAIT_S`, the
+#: status), so no hold answer follows the last state. A hold answer repeats
+#: the last seq, which the order check cannot match to a state. On a
+#: loaded host candump's drain in the emulated VM can outlast a minute.
+INPUT_TIMEOUT_MS = 600_000
 
 TX_SETUP, SETTIMER, STARTTIMER, TX_COUNTEVT, CAN_FD_FRAME = 1, 0x0001, 0x0002, 0x0004, 0x0800
 TX_EXPIRED = 9
@@ -99,8 +106,7 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
     states = [(BASE + 1, bytes(client.state_msg.frames(seq, [X[0] + 0.01 * seq, X[1]])[0].data)) for seq in range(256)]
     flood = [(FLOOD_IDS[i % 2], i.to_bytes(8, "little")) for i in range(256)]
     log = out_dir / "load-capture.log"
-    # A timeout longer than the run: no hold answer after the last state.
-    with firmware(load_model, client, fd=True, timeout_ms=60_000) as fw:
+    with firmware(load_model, client, fd=True, timeout_ms=INPUT_TIMEOUT_MS) as fw:
         with open(log, "w") as f:
             dump = subprocess.Popen(
                 ["candump", "-L", "-d", "-T", str(CAPTURE_IDLE_MS), "-r", str(CAPTURE_RCVBUF), f"vcan0,{BASE + 1:03X}:7FF,{BASE + 2:03X}:7FF"],
@@ -121,7 +127,7 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
         flooder.close()
         # candump exits by itself once its backlog is written and the bus idle.
         try:
-            dump.wait(timeout=120)
+            dump.wait(timeout=CAPTURE_WAIT_S)
         except subprocess.TimeoutExpired:
             dump.terminate()
             dump.wait()
@@ -172,6 +178,10 @@ def test_1khz_states_under_flood_lose_no_answer(load_model, bus, firmware, out_d
     assert capture_drops == 0, f"candump's socket dropped {capture_drops} frames: the capture, not the firmware"
     assert len(sent) == total, f"the BCM sent {len(sent)} states"
     assert sent_in_order, "the captured states are not seq 0..255 cycling in timestamp order"
+    assert st.counters["stale_input"] == 0, (
+        f"the firmware's {INPUT_TIMEOUT_MS} ms input timeout fired {st.counters['stale_input']} times: "
+        "the run outlasted it, and a hold answer repeats the last seq"
+    )
     c = dict(st.counters)
     c.pop("deadline_misses")
     dropped = c.pop("overload_dropped")
