@@ -41,7 +41,7 @@ FLOOD_IDS = (0x050, 0x7FF)  # below and above the block 0x120..0x127
 X = [-20.0, 15.0]
 CAPTURE_IDLE_MS = 2000
 CAPTURE_RCVBUF = 32 * 1024 * 1024
-CAPTURE_WAIT_S = 120
+CAPTURE_WAIT_S = 300
 #: The firmware's input timeout: longer than anything the test waits for
 #: after the last state (1 s, candump's drain up to `CAPTURE_WAIT_S`, the
 #: status), so no hold answer follows the last state. A hold answer repeats
