@@ -43,10 +43,10 @@ CAPTURE_IDLE_MS = 2000
 CAPTURE_RCVBUF = 32 * 1024 * 1024
 CAPTURE_WAIT_S = 300
 #: The firmware's input timeout: longer than anything the test waits for
-#: after the last state (1 s, candump's drain up to `CAPTURE_WAIT_S`, the
+#: after the last state (1 s, candump's exit, up to `CAPTURE_WAIT_S`, the
 #: status), so no hold answer follows the last state. A hold answer repeats
 #: the last seq, which the order check cannot match to a state. On a
-#: loaded host candump's drain in the emulated VM can outlast a minute.
+#: loaded host candump in the emulated VM can take over a minute to exit.
 INPUT_TIMEOUT_MS = 600_000
 
 TX_SETUP, SETTIMER, STARTTIMER, TX_COUNTEVT, CAN_FD_FRAME = 1, 0x0001, 0x0002, 0x0004, 0x0800
