@@ -220,9 +220,11 @@ pub fn csv_points(data: &[u8]) {
     let _ = ncds_train::data::parse_points_csv(data, "fuzz.csv", Some("start"));
 }
 
-/// A demonstrations CSV, preprocessed as training does if it is valid.
+/// A demonstrations CSV, checked for demos that end apart and preprocessed
+/// as training does if it is valid.
 pub fn csv_demos(data: &[u8]) {
     if let Ok(ds) = ncds_train::data::parse_demos_csv(data, "fuzz.csv") {
+        let _ = ncds_train::data::end_spread_warning(&ds);
         let _ = ncds_train::data::preprocess(&ds, 2);
     }
 }

@@ -466,6 +466,46 @@ pub fn parse_demos_csv(bytes: &[u8], name: &str) -> Result<Dataset> {
     Ok(ds)
 }
 
+/// The demo whose last sample lies farthest from the common target
+/// ([`Dataset::target`], the mean of the demos' last samples): its index
+/// in `ds.demos` and that distance. [`preprocess`] translates every demo by
+/// its own such offset, so that each ends on the target.
+pub fn farthest_end(ds: &Dataset) -> Option<(usize, f64)> {
+    let target = ds.target();
+    ds.demos
+        .iter()
+        .enumerate()
+        .filter_map(|(i, d)| Some((i, dist(d.x.last()?, &target))))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+/// A warning for demonstrations that do not end at one point: `Some` when
+/// a demo of `ds` (as loaded, before [`preprocess`]) ends farther from the
+/// common target than [`crate::ood::REACH_SHARE`] of the data's scale, the
+/// tolerance within which a rollout counts as having reached the target.
+/// The text names the demo by its place in the source and says how far
+/// [`preprocess`] moves it.
+pub fn end_spread_warning(ds: &Dataset) -> Option<String> {
+    let (i, off) = farthest_end(ds)?;
+    let scale = crate::ood::data_scale(ds);
+    if off <= crate::ood::REACH_SHARE * scale {
+        return None;
+    }
+    let u = if ds.unit.is_empty() {
+        String::new()
+    } else {
+        format!(" {}", ds.unit)
+    };
+    Some(format!(
+        "warning: {}: the demos do not end at one point: training and evaluation translate each to end on the mean of their last samples, and demo {} of {} (in the source's order) moves by {off:.4}{u}, {:.1} % of the data's scale (a rollout reaches the target within {:.0} %)",
+        ds.source,
+        i + 1,
+        ds.demos.len(),
+        100.0 * off / scale,
+        100.0 * crate::ood::REACH_SHARE,
+    ))
+}
+
 /// Preprocessing as in the paper: every demo is translated to end exactly at
 /// the common target, leading samples at rest are dropped (so that only the
 /// target has zero velocity), and every `downsample`-th sample is kept (the
@@ -513,4 +553,78 @@ pub fn dist(a: &[f64], b: &[f64]) -> f64 {
         .map(|(x, y)| (x - y) * (x - y))
         .sum::<f64>()
         .sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three straight demos from `(10, 3k)` to `(0, 0)` plus `ends[k]`.
+    fn demos(ends: [[f64; 2]; 3]) -> Dataset {
+        let demos = ends
+            .iter()
+            .enumerate()
+            .map(|(k, e)| {
+                let start = [10.0, 3.0 * k as f64];
+                Demo {
+                    t: (0..=10).map(|i| 0.1 * i as f64).collect(),
+                    x: (0..=10)
+                        .map(|i| {
+                            let s = i as f64 / 10.0;
+                            (0..2).map(|c| (1.0 - s) * start[c] + e[c]).collect()
+                        })
+                        .collect(),
+                }
+            })
+            .collect();
+        Dataset {
+            source: "csv:ends.csv".into(),
+            unit: String::new(),
+            demos,
+            pose: None,
+        }
+    }
+
+    #[test]
+    fn preprocessing_translates_every_demo_to_end_on_the_mean_of_the_ends() {
+        let ds = demos([[0.0, 0.0], [3.0, 0.0], [0.0, 3.0]]);
+        let p = preprocess(&ds, 1);
+        for (raw, moved) in ds.demos.iter().zip(&p.demos) {
+            assert_eq!(moved.x.last().unwrap(), &vec![1.0, 1.0]);
+            let shift: Vec<f64> = (0..2).map(|c| moved.x[0][c] - raw.x[0][c]).collect();
+            for (a, b) in raw.x.iter().zip(&moved.x) {
+                for c in 0..2 {
+                    assert!(
+                        (b[c] - a[c] - shift[c]).abs() < 1e-12,
+                        "a rigid translation"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn demos_that_end_apart_are_named_with_how_far_they_move() {
+        // Ends at (0, 0), (3, 0), (0, 0): the mean is (1, 0); demo 2 ends 2
+        // from it, the others 1.
+        let ds = demos([[0.0, 0.0], [3.0, 0.0], [0.0, 0.0]]);
+        let (i, off) = farthest_end(&ds).unwrap();
+        assert_eq!(i, 1);
+        assert!((off - 2.0).abs() < 1e-12, "{off}");
+        let w = end_spread_warning(&ds).expect("ends 2 apart on a scale of 12");
+        for part in [
+            "csv:ends.csv",
+            "do not end at one point",
+            "demo 2 of 3 ",
+            "by 2.0000,",
+        ] {
+            assert!(w.contains(part), "{part}: {w}");
+        }
+        // Within the reach tolerance (1 % of the scale), or ending together:
+        // nothing to say.
+        let close = demos([[0.0, 0.0], [0.05, 0.0], [0.0, 0.0]]);
+        assert!(farthest_end(&close).unwrap().1 > 0.0);
+        assert_eq!(end_spread_warning(&close), None);
+        assert_eq!(end_spread_warning(&demos([[0.0; 2]; 3])), None);
+    }
 }

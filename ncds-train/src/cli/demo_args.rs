@@ -59,13 +59,14 @@ pub struct DemoSet {
 
 impl DemoSet {
     /// The set at full resolution, preprocessed as training does (demos
-    /// translated to end on their common target), checked to have the
-    /// model's dimension `d`.
+    /// translated to end on their common target, with a warning on stderr
+    /// when that moves one by more than the reach tolerance), checked to
+    /// have the model's dimension `d`.
     pub fn load(&self, d: usize) -> Result<Dataset> {
         match (&self.lasa, &self.csv) {
             (Some(names), _) => lasa_for_model(names, self.lasa_dir.as_deref(), d),
             (None, Some(path)) => with_dim(
-                data::preprocess(&data::load_csv(path)?, 1),
+                preprocessed(&data::load_csv(path)?),
                 &path.display().to_string(),
                 d,
             ),
@@ -86,6 +87,16 @@ fn with_dim(ds: Dataset, what: &str, d: usize) -> Result<Dataset> {
 /// `eval`, `plot` and `quadrature` compare against), checked to have the
 /// model's dimension `d`.
 pub fn lasa_for_model(names: &str, lasa_dir: Option<&Path>, d: usize) -> Result<Dataset> {
-    let ds = data::preprocess(&data::load_lasa(&data::lasa_dir(lasa_dir)?, names)?, 1);
+    let ds = preprocessed(&data::load_lasa(&data::lasa_dir(lasa_dir)?, names)?);
     with_dim(ds, &format!("--lasa {names}"), d)
+}
+
+/// `raw` preprocessed at full resolution, after a warning on stderr if
+/// that moves a demo by more than the reach tolerance
+/// ([`data::end_spread_warning`]).
+fn preprocessed(raw: &Dataset) -> Dataset {
+    if let Some(w) = data::end_spread_warning(raw) {
+        eprintln!("{w}");
+    }
+    data::preprocess(raw, 1)
 }

@@ -115,7 +115,14 @@ pub fn run(a: SuiteArgs) -> Result<()> {
         None => Vec::new(),
     };
     if let Some(files) = a.csv.as_deref() {
-        motions.extend(suite::csv_motions(files)?);
+        let csv = suite::csv_motions(files)?;
+        for motion in &csv {
+            let ds = suite::load_motion(Path::new(""), motion)?;
+            if let Some(w) = data::end_spread_warning(&ds) {
+                eprintln!("{w}");
+            }
+        }
+        motions.extend(csv);
     }
     let kinds = a.kinds.clone();
     if a.seeds == 0 {

@@ -450,7 +450,11 @@ impl TrainArgs {
 /// Trains, checks that the deployed model loads, and writes the blob.
 pub fn run(a: TrainArgs) -> Result<()> {
     a.check()?;
-    let ds = data::preprocess(&a.data.raw()?, a.data.downsample);
+    let raw = a.data.raw()?;
+    if let Some(w) = data::end_spread_warning(&raw) {
+        eprintln!("{w}");
+    }
+    let ds = data::preprocess(&raw, a.data.downsample);
     if matches!(a.kind, KindArg::Seds) {
         return run_seds(&a, &ds);
     }

@@ -439,6 +439,75 @@ fn eval_plot_and_quadrature_take_the_users_own_csv_demonstrations() {
     assert!(e.contains("own3.csv") && e.contains("D = 3"), "{e}");
 }
 
+/// [`demo_csv`]'s spirals, each shifted to end at (5, 5).
+fn demo_csv_one_end() -> String {
+    let mut s = String::from("demo,t,x1,x2\n");
+    for d in 0..3 {
+        let r0 = d as f64 * 3.0;
+        let a0 = 3.6 + d as f64;
+        for i in 0..=60 {
+            let t = i as f64 * 0.05;
+            let r = 40.0 * (1.0 - t / 3.0) + r0;
+            let a = 1.2 * t + d as f64;
+            let (x, y) = (r * a.cos() - r0 * a0.cos(), r * a.sin() - r0 * a0.sin());
+            s += &format!("d{d},{t},{},{}\n", 5.0 + x, 5.0 + y);
+        }
+    }
+    s
+}
+
+#[test]
+fn demos_that_do_not_end_at_one_point_are_named_by_train_eval_and_suite() {
+    // demo_csv's spirals end at radius 0, 3 and 6 from (5, 5): the third
+    // ends 3.56 from the mean of the ends, about 8 % of the data's scale.
+    let (apart, together) = (tmp("apart.csv"), tmp("together.csv"));
+    write(&apart, &demo_csv());
+    write(&together, &demo_csv_one_end());
+    let stderr = |c: &mut Command| {
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let tiny = [
+        "--epochs",
+        "3",
+        "--hidden",
+        "16",
+        "--flow-layers",
+        "2",
+        "--flow-hidden",
+        "8",
+    ];
+    let blob = tmp("apart.ncds");
+    let warned = stderr(train_csv(&apart, &blob).args(tiny));
+    assert!(
+        warned.contains("apart.csv: the demos do not end at one point")
+            && warned.contains("translate each to end on the mean of their last samples")
+            && warned.contains("demo 3 of 3 (in the source's order) moves by 3.5606,"),
+        "{warned}"
+    );
+    let e = stderr(bin().arg("eval").arg(&blob).arg("--csv").arg(&apart));
+    assert!(e.contains("demo 3 of 3"), "{e}");
+    let suite = stderr(
+        bin()
+            .args(["suite", "--kinds", "seds", "--epochs", "5", "--csv"])
+            .arg(&apart)
+            .arg("-o")
+            .arg(tmp("apart-suite")),
+    );
+    assert!(
+        suite.contains("apart.csv: the demos do not end at one point"),
+        "{suite}"
+    );
+    let quiet = [
+        stderr(train_csv(&together, &tmp("together.ncds")).args(tiny)),
+        stderr(bin().arg("eval").arg(&blob).arg("--csv").arg(&together)),
+    ];
+    for q in quiet {
+        assert!(!q.contains("do not end at one point"), "{q}");
+    }
+}
+
 #[test]
 fn seds_trains_deterministically_deploys_and_keeps_its_rate_bound() {
     let csv = tmp("seds.csv");
