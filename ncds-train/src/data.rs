@@ -466,6 +466,21 @@ pub fn parse_demos_csv(bytes: &[u8], name: &str) -> Result<Dataset> {
     Ok(ds)
 }
 
+/// `Ok` if a model can be trained on `ds`'s dimension: 2 to
+/// [`ncds_embedded::field::MAX_DIM`] coordinates (the flow's couplings
+/// split the state in two; the blob format's maximum); else an error
+/// naming the source and both limits.
+pub fn check_model_dim(ds: &Dataset) -> Result<()> {
+    let (d, max) = (ds.dim(), ncds_embedded::field::MAX_DIM);
+    if !(2..=max).contains(&d) {
+        bail!(
+            "{}: D = {d}: a model takes 2 to {max} coordinates (`x1..xD`)",
+            ds.source.strip_prefix("csv:").unwrap_or(&ds.source)
+        );
+    }
+    Ok(())
+}
+
 /// The demo whose last sample lies farthest from the common target
 /// ([`Dataset::target`], the mean of the demos' last samples): its index
 /// in `ds.demos` and that distance. [`preprocess`] translates every demo by

@@ -124,6 +124,10 @@ pub struct ModelSpec {
 
 impl ModelSpec {
     /// The header for this spec; normalization and bounds are filled in by the caller.
+    ///
+    /// # Panics
+    /// If `dim` exceeds [`ncds_embedded::field::MAX_DIM`]: the commands
+    /// refuse such data first ([`crate::data::check_model_dim`]).
     pub fn header(&self) -> Header {
         let d = self.dim;
         Header {

@@ -187,13 +187,7 @@ pub fn csv_motions(files: &str) -> Result<Vec<String>> {
     let mut out: Vec<String> = Vec::new();
     for f in files.split(',').map(str::trim).filter(|f| !f.is_empty()) {
         let ds = data::load_csv(Path::new(f)).with_context(|| format!("--csv {f}"))?;
-        if ds.dim() > ncds_embedded::field::MAX_DIM {
-            bail!(
-                "--csv {f}: D = {} exceeds the format's maximum {}",
-                ds.dim(),
-                ncds_embedded::field::MAX_DIM
-            );
-        }
+        data::check_model_dim(&ds).context("--csv")?;
         let abs = std::fs::canonicalize(f).with_context(|| format!("--csv {f}"))?;
         let motion = format!("{CSV_PREFIX}{}", abs.display());
         let label = motion_label(&motion);
@@ -281,6 +275,15 @@ pub fn motions(names: &str) -> Result<Vec<String>> {
                     })
             })
             .collect::<Result<_>>()?;
+        let max = ncds_embedded::field::MAX_DIM;
+        if 2 * parts.len() > max {
+            bail!(
+                "--lasa: `{entry}` stacks {} shapes, {} coordinates; a model takes at most {max} ({} shapes)",
+                parts.len(),
+                2 * parts.len(),
+                max / 2
+            );
+        }
         out.push(parts.join("+"));
     }
     if out.is_empty() || out.iter().any(String::is_empty) {
@@ -492,6 +495,7 @@ pub fn run_job(
     model: &Path,
 ) -> Result<JobResult> {
     let raw = load_motion(lasa_dir, &job.motion)?;
+    data::check_model_dim(&raw)?;
     let train_ds = data::preprocess(&raw, train::DEFAULT_DOWNSAMPLE);
     let t0 = Instant::now();
     let blob = match job.kind {

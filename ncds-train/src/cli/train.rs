@@ -451,6 +451,7 @@ impl TrainArgs {
 pub fn run(a: TrainArgs) -> Result<()> {
     a.check()?;
     let raw = a.data.raw()?;
+    data::check_model_dim(&raw)?;
     if let Some(w) = data::end_spread_warning(&raw) {
         eprintln!("{w}");
     }

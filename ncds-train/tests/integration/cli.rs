@@ -162,6 +162,49 @@ fn bad_input_names_file_line_and_column() {
 }
 
 #[test]
+fn data_of_a_dimension_no_model_takes_is_refused_before_training() {
+    // 1 coordinate, and 65: one past the format's maximum.
+    for dim in [1usize, 65] {
+        let csv = tmp(&format!("dim{dim}.csv"));
+        let cols: Vec<String> = (1..=dim).map(|k| format!("x{k}")).collect();
+        let mut s = format!("demo,t,{}\n", cols.join(","));
+        for i in 0..5 {
+            let row: Vec<String> = (0..dim).map(|k| format!("{}", (4 - i) * (k + 1))).collect();
+            s += &format!("a,{},{}\n", 0.1 * i as f64, row.join(","));
+        }
+        write(&csv, &s);
+        let want = format!("dim{dim}.csv: D = {dim}: a model takes 2 to 64 coordinates");
+        for kind in ["metric", "seds"] {
+            let e = run_err(train_csv(&csv, &tmp("refused.ncds")).args(["--kind", kind]));
+            assert!(e.contains(&want) && !e.contains("panicked"), "{kind}: {e}");
+        }
+        let e = run_err(
+            bin()
+                .args(["suite", "--kinds", "seds", "--plan", "--csv"])
+                .arg(&csv)
+                .arg("-o")
+                .arg(tmp(&format!("dim{dim}-suite"))),
+        );
+        assert!(e.contains(&want), "{e}");
+    }
+    let stack = |n: usize| vec!["Angle"; n].join("+");
+    let e = run_err(
+        bin()
+            .args(["suite", "--lasa", &stack(33), "--plan", "-o"])
+            .arg(tmp("s33")),
+    );
+    assert!(
+        e.contains("stacks 33 shapes, 66 coordinates; a model takes at most 64"),
+        "{e}"
+    );
+    run_ok(
+        bin()
+            .args(["suite", "--lasa", &stack(32), "--plan", "-o"])
+            .arg(tmp("s32")),
+    );
+}
+
+#[test]
 fn missing_lasa_data_says_how_to_install_it() {
     let err = run_err(bin().args([
         "train",
