@@ -324,6 +324,60 @@ pub fn parse_csv_columns(
     name: &str,
     id_column: Option<&str>,
 ) -> Result<(Vec<String>, Vec<Vec<f64>>, bool)> {
+    parse_csv_table(bytes, name, id_column).map(|t| (t.labels, t.rows, t.pose))
+}
+
+/// The line numbers of a CSV reader's records, from the byte offsets at
+/// which they end (blank lines and CRLF terminators counted as the file
+/// has them; a record over several lines gets its last).
+pub(crate) struct LineCounter<'b> {
+    bytes: &'b [u8],
+    /// Bytes counted so far, and the newlines among them.
+    done: usize,
+    newlines: u64,
+}
+
+impl<'b> LineCounter<'b> {
+    /// A counter over the whole file `bytes`.
+    pub(crate) fn new(bytes: &'b [u8]) -> Self {
+        LineCounter {
+            bytes,
+            done: 0,
+            newlines: 0,
+        }
+    }
+
+    /// The 1-based line of the record that ends at byte `end` (just past
+    /// its terminator, as `csv::Reader::position` gives it after the
+    /// read); `end`s must not decrease.
+    pub(crate) fn ending_at(&mut self, end: u64) -> u64 {
+        let last = (end as usize).saturating_sub(1).min(self.bytes.len());
+        if last > self.done {
+            self.newlines += self.bytes[self.done..last]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count() as u64;
+            self.done = last;
+        }
+        self.newlines + 1
+    }
+}
+
+/// A parsed CSV table ([`parse_csv_table`]).
+struct CsvTable {
+    /// The id column's labels (empty without one).
+    labels: Vec<String>,
+    /// The numeric rows.
+    rows: Vec<Vec<f64>>,
+    /// The file's line on which each row starts (1-based; the header is
+    /// line 1, and blank lines count).
+    lines: Vec<u64>,
+    /// Whether the state columns are the pose columns.
+    pose: bool,
+}
+
+/// [`parse_csv_columns`], with the line of every row.
+fn parse_csv_table(bytes: &[u8], name: &str, id_column: Option<&str>) -> Result<CsvTable> {
     let with_demo_t = id_column.is_some();
     let (mut rdr, headers) = csv_reader(bytes, name)?;
     let first_x = if with_demo_t { 2 } else { 0 };
@@ -371,9 +425,17 @@ pub fn parse_csv_columns(
     }
     let mut labels = Vec::new();
     let mut rows = Vec::new();
-    for (i, rec) in rdr.records().enumerate() {
-        let line = i + 2;
-        let rec = rec.with_context(|| format!("{name}: line {line}: malformed CSV"))?;
+    let mut lines = Vec::new();
+    let mut at_line = LineCounter::new(bytes);
+    let mut rec = csv::StringRecord::new();
+    loop {
+        let more = rdr.read_record(&mut rec);
+        let line = at_line.ending_at(rdr.position().byte());
+        match more {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => bail!("{name}: line {line}: malformed CSV: {e}"),
+        }
         if rec.len() != headers.len() {
             bail!(
                 "{name}: line {line}: {} columns, header has {}",
@@ -408,11 +470,17 @@ pub fn parse_csv_columns(
                 .with_context(|| format!("{name}: line {line}, columns `qw,qx,qy,qz`"))?;
         }
         rows.push(row);
+        lines.push(line);
     }
     if rows.is_empty() {
         bail!("{name}: no data rows");
     }
-    Ok((labels, rows, pose))
+    Ok(CsvTable {
+        labels,
+        rows,
+        lines,
+        pose,
+    })
 }
 
 /// Loads a user's demonstrations from `demo,t,x1..xD` CSV.
@@ -424,10 +492,14 @@ pub fn load_csv(path: &Path) -> Result<Dataset> {
 /// [`load_csv`] on the bytes of a file called `name` (for errors and the
 /// dataset's source).
 pub fn parse_demos_csv(bytes: &[u8], name: &str) -> Result<Dataset> {
-    let (labels, rows, pose) = parse_csv_columns(bytes, name, Some("demo"))?;
+    let CsvTable {
+        labels,
+        rows,
+        lines,
+        pose,
+    } = parse_csv_table(bytes, name, Some("demo"))?;
     let mut demos: Vec<(String, Demo)> = Vec::new();
-    for (i, (label, row)) in labels.into_iter().zip(rows).enumerate() {
-        let line = i + 2;
+    for ((label, row), line) in labels.into_iter().zip(rows).zip(lines) {
         let (t, x) = (row[0], row[1..].to_vec());
         match demos.last_mut() {
             Some((l, d)) if *l == label => {
@@ -598,6 +670,35 @@ mod tests {
             demos,
             pose: None,
         }
+    }
+
+    #[test]
+    fn csv_errors_name_the_files_own_line() {
+        // (file, line of the bad value): blank lines, CRLF, no final
+        // newline, a quoted field over two lines (its last line).
+        let cases: [(&str, u64); 5] = [
+            ("x1,x2\n1,2\n3,x\n", 3),
+            ("x1,x2\n\n\n1,2\n\n3,x\n", 6),
+            ("x1,x2\r\n1,2\r\n\r\n3,x\r\n", 4),
+            ("x1,x2\n1,2\n\n3,x", 4),
+            ("x1,x2\n\"1\",2\n\"3\n\",x\n", 4),
+        ];
+        for (csv, line) in cases {
+            let e = format!(
+                "{:#}",
+                parse_points_csv(csv.as_bytes(), "f.csv", None).unwrap_err()
+            );
+            assert!(
+                e.contains(&format!("f.csv: line {line}, column 2")),
+                "{csv:?}: {e}"
+            );
+        }
+        // A line of spaces is not blank: a row of one field.
+        let e = parse_points_csv(b"x1,x2\n1,2\n  \n3,4\n", "f.csv", None).unwrap_err();
+        assert!(
+            e.to_string().starts_with("f.csv: line 3: malformed CSV"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -82,9 +82,16 @@ pub fn parse_obstacles(bytes: &[u8], name: &str, dim: usize) -> Result<ObstacleS
         );
     }
     let mut set = ObstacleSet::new();
-    for (i, rec) in rdr.records().enumerate() {
-        let line = i + 2;
-        let rec = rec.with_context(|| format!("{name}: line {line}: cannot read the row"))?;
+    let mut at_line = crate::data::LineCounter::new(bytes);
+    let mut rec = csv::StringRecord::new();
+    loop {
+        let more = rdr.read_record(&mut rec);
+        let line = at_line.ending_at(rdr.position().byte());
+        match more {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => bail!("{name}: line {line}: cannot read the row: {e}"),
+        }
         let num = |col: &str| -> Result<f32> {
             let text = rec.get(at[col]).unwrap_or("");
             let v: f32 = text.parse().with_context(|| {
@@ -182,6 +189,9 @@ mod tests {
         );
         assert!(err("x1,x2,r1,r2,margin\n0,0,1,1,0\n0,abc,1,1,0\n", 2)
             .contains("line 3, column `x2`: `abc`"));
+        // The file's own line, blank lines counted.
+        assert!(err("x1,x2,r1,r2,margin\n\n0,0,1,1,0\n\n0,abc,1,1,0\n", 2)
+            .contains("line 5, column `x2`: `abc`"));
         assert!(err("x1,x2,r1,r2,margin\n0,0,1,0,0\n", 2)
             .contains("line 2, column `r2`: a semi-axis must be positive"));
         assert!(err("x1,x2,r1,r2,margin\n0,0,1,1,-1\n", 2).contains("line 2, column `margin`"));

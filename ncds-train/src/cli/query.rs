@@ -61,6 +61,7 @@ pub fn run(a: QueryArgs) -> Result<()> {
     }
     let d = m.dim();
     let points = read_states(&a.points, d)?;
+    warn_outside_bounds(&a.points, &m, &points);
     let mut header: Vec<String> = columns("v", d).collect();
     if a.jacobian {
         for i in 1..=d {
@@ -104,4 +105,25 @@ pub fn run(a: QueryArgs) -> Result<()> {
         r
     });
     write_csv(&a.output, &header, rows)
+}
+
+/// A warning on stderr when points of `path` lie outside `m`'s state
+/// bounds, which the firmware refuses (`out-of-bounds input`) and where
+/// `query` still evaluates the field.
+fn warn_outside_bounds(path: &std::path::Path, m: &deployed::Deployed, points: &[Vec<f64>]) {
+    let outside: Vec<usize> = (0..points.len())
+        .filter(|&i| {
+            let xf: Vec<f32> = points[i].iter().map(|&v| v as f32).collect();
+            !m.accepts(&xf)
+        })
+        .collect();
+    if let Some(&first) = outside.first() {
+        eprintln!(
+            "warning: {}: {} of {} points (the first is data row {}) lie outside the model's state bounds (`ncds-train inspect`): the firmware answers no such state (out-of-bounds input); query answers the field there, NaN where f32 overflows",
+            path.display(),
+            outside.len(),
+            points.len(),
+            first + 1
+        );
+    }
 }

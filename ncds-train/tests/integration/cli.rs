@@ -127,6 +127,14 @@ fn bad_input_names_file_line_and_column() {
         ("ragged.csv", "x1,x2\n1,2\n3\n", "line 3"),
         ("empty.csv", "x1,x2\n", "no data rows"),
         ("nan.csv", "x1,x2\n1,NaN\n", "line 2, column 2"),
+        // Blank lines count: the line is the file's, CRLF or not.
+        ("blank.csv", "x1,x2\n1,2\n\n\n3,abc\n", "line 5, column 2"),
+        (
+            "crlf.csv",
+            "x1,x2\r\n1,2\r\n\r\n3,abc\r\n",
+            "line 4, column 2",
+        ),
+        ("blankragged.csv", "x1,x2\n\n1,2\n3\n", "line 4"),
     ];
     for (name, body, want) in cases {
         let p = tmp(name);
@@ -142,6 +150,33 @@ fn bad_input_names_file_line_and_column() {
         let want = want.replace("expected D = 2", "the model has D = 2");
         assert!(err.contains(name) && err.contains(&want), "{name}: {err}");
     }
+    // Points outside the model's state bounds are answered, with a warning
+    // that the firmware would refuse them.
+    let bounds = ncds_train::deployed::load(&model)
+        .unwrap()
+        .header()
+        .bounds_hi[0];
+    let query_stderr = |body: &str| {
+        let p = tmp("bounds.csv");
+        write(&p, body);
+        let o = bin()
+            .arg("query")
+            .arg(&model)
+            .arg(&p)
+            .arg("-o")
+            .arg(tmp("out.csv"))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let far = 10.0 * bounds;
+    let w = query_stderr(&format!("x1,x2\n0,0\n\n{far},0\n0,{far}\n"));
+    assert!(
+        w.contains("bounds.csv: 2 of 3 points (the first is data row 2) lie outside the model's state bounds"),
+        "{w}"
+    );
+    assert!(!query_stderr("x1,x2\n0,0\n").contains("warning"));
     // A corrupt model names the file and the defect.
     let bad = tmp("bad.ncds");
     let mut b = t.to_blob();
@@ -159,6 +194,9 @@ fn bad_input_names_file_line_and_column() {
     let err = run_err(&mut train_csv(&p, &tmp("x.ncds")));
     assert!(err.contains("line 3, column 2"), "{err}");
     assert!(!tmp("x.ncds").exists(), "a failed run left an output file");
+    write(&p, "demo,t,x1,x2\na,0,1,2\n\nb,0,1,2\n\na,1,1,2\n");
+    let err = run_err(&mut train_csv(&p, &tmp("x.ncds")));
+    assert!(err.contains("line 6, column 1 (`demo`)"), "{err}");
 }
 
 #[test]
