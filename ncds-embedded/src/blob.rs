@@ -307,7 +307,9 @@ impl Header {
                 max: MAX_NODES,
             });
         }
-        if !self.eps.is_finite() || self.eps < 0.0 {
+        // ε > 0 makes Ĵ = −(JᵀJ + εI) negative definite, which every
+        // kind's guarantee rests on; an unconstrained field does not read it.
+        if !self.eps.is_finite() || self.eps < 0.0 || (self.eps == 0.0 && !self.unconstrained) {
             return bad("eps");
         }
         if !self.scale.is_finite() || self.scale <= 0.0 {

@@ -151,6 +151,14 @@ fn every_defect_has_its_own_error() {
     };
     let field = |name: &'static str| move |e: &BlobError| matches!(e, BlobError::InvalidField { field } if *field == name);
     assert!(field("eps")(&boot(&with(|h| h.eps = -1.0)).unwrap_err()));
+    // ε = 0 leaves −JᵀJ only semidefinite: no guarantee holds, so refused,
+    // but for an unconstrained field, which does not read it.
+    assert!(field("eps")(&boot(&with(|h| h.eps = 0.0)).unwrap_err()));
+    assert!(boot(&with(|h| {
+        h.eps = 0.0;
+        h.unconstrained = true;
+    }))
+    .is_ok());
     assert!(field("scale")(&boot(&with(|h| h.scale = 0.0)).unwrap_err()));
     let equal_bounds = with(|h| h.bounds_lo[0] = h.bounds_hi[0]);
     assert!(field("bounds_hi")(&boot(&equal_bounds).unwrap_err()));

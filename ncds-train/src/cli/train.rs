@@ -250,6 +250,9 @@ impl TrainArgs {
         if !(self.fit_tolerance.is_finite() && self.fit_tolerance >= 0.0) {
             bail!("--fit-tolerance must be a non-negative share of the data's scale");
         }
+        if self.eps.is_some_and(|e| !(e.is_finite() && e > 0.0)) {
+            bail!("--eps must be positive: the floor ε of Ĵ = −(JᵀJ + εI) is the rate every kind's guarantee rests on");
+        }
         if !(self.fit_eps_factor > 0.0 && self.fit_eps_factor <= 1.0) {
             bail!("--fit-eps-factor must be in (0, 1]");
         }

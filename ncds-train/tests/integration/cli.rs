@@ -326,6 +326,10 @@ fn rollout_windows_and_ranked_restarts_train_deterministically_and_bad_horizons_
         &[
             (&["--horizon", "0"], "--horizon"),
             (&["--horizon", "3", "--loss", "velocity"], "--horizon"),
+            // ε = 0 would leave no guarantee; a negative one is no rate.
+            (&["--eps", "0"], "--eps must be positive"),
+            (&["--eps=-0.5"], "--eps must be positive"),
+            (&["--eps", "0", "--kind", "seds"], "--eps must be positive"),
         ],
     );
 }
