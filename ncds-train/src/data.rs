@@ -347,10 +347,27 @@ impl<'b> LineCounter<'b> {
         }
     }
 
+    /// Reads the next record of `rdr` (a reader over this counter's bytes)
+    /// into `rec`: its line, `None` past the last, or an error naming the
+    /// file `name` and the line.
+    pub(crate) fn read(
+        &mut self,
+        rdr: &mut csv::Reader<&[u8]>,
+        rec: &mut csv::StringRecord,
+        name: &str,
+    ) -> Result<Option<u64>> {
+        let more = rdr.read_record(rec);
+        let line = self.ending_at(rdr.position().byte());
+        match more {
+            Ok(more) => Ok(more.then_some(line)),
+            Err(e) => bail!("{name}: line {line}: malformed CSV: {e}"),
+        }
+    }
+
     /// The 1-based line of the record that ends at byte `end` (just past
     /// its terminator, as `csv::Reader::position` gives it after the
     /// read); `end`s must not decrease.
-    pub(crate) fn ending_at(&mut self, end: u64) -> u64 {
+    fn ending_at(&mut self, end: u64) -> u64 {
         let last = (end as usize).saturating_sub(1).min(self.bytes.len());
         if last > self.done {
             self.newlines += self.bytes[self.done..last]
@@ -428,14 +445,7 @@ fn parse_csv_table(bytes: &[u8], name: &str, id_column: Option<&str>) -> Result<
     let mut lines = Vec::new();
     let mut at_line = LineCounter::new(bytes);
     let mut rec = csv::StringRecord::new();
-    loop {
-        let more = rdr.read_record(&mut rec);
-        let line = at_line.ending_at(rdr.position().byte());
-        match more {
-            Ok(true) => {}
-            Ok(false) => break,
-            Err(e) => bail!("{name}: line {line}: malformed CSV: {e}"),
-        }
+    while let Some(line) = at_line.read(&mut rdr, &mut rec, name)? {
         if rec.len() != headers.len() {
             bail!(
                 "{name}: line {line}: {} columns, header has {}",

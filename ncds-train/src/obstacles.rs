@@ -84,14 +84,7 @@ pub fn parse_obstacles(bytes: &[u8], name: &str, dim: usize) -> Result<ObstacleS
     let mut set = ObstacleSet::new();
     let mut at_line = crate::data::LineCounter::new(bytes);
     let mut rec = csv::StringRecord::new();
-    loop {
-        let more = rdr.read_record(&mut rec);
-        let line = at_line.ending_at(rdr.position().byte());
-        match more {
-            Ok(true) => {}
-            Ok(false) => break,
-            Err(e) => bail!("{name}: line {line}: cannot read the row: {e}"),
-        }
+    while let Some(line) = at_line.read(&mut rdr, &mut rec, name)? {
         let num = |col: &str| -> Result<f32> {
             let text = rec.get(at[col]).unwrap_or("");
             let v: f32 = text.parse().with_context(|| {
