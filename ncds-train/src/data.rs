@@ -358,9 +358,17 @@ impl<'b> LineCounter<'b> {
     ) -> Result<Option<u64>> {
         let more = rdr.read_record(rec);
         let line = self.ending_at(rdr.position().byte());
-        match more {
+        // csv's own messages carry its record position, whose line skips
+        // blank lines: the file's line is given instead.
+        match more.map_err(|e| e.into_kind()) {
             Ok(more) => Ok(more.then_some(line)),
-            Err(e) => bail!("{name}: line {line}: malformed CSV: {e}"),
+            Err(csv::ErrorKind::UnequalLengths {
+                expected_len, len, ..
+            }) => bail!("{name}: line {line}: {len} columns, header has {expected_len}"),
+            Err(csv::ErrorKind::Utf8 { err, .. }) => {
+                bail!("{name}: line {line}: not UTF-8 text ({err})")
+            }
+            Err(e) => bail!("{name}: line {line}: malformed CSV: {:?}", e),
         }
     }
 
@@ -386,8 +394,8 @@ struct CsvTable {
     labels: Vec<String>,
     /// The numeric rows.
     rows: Vec<Vec<f64>>,
-    /// The file's line on which each row starts (1-based; the header is
-    /// line 1, and blank lines count).
+    /// The file's line of each row (1-based; the header is line 1, blank
+    /// lines count; a row over several lines has its last).
     lines: Vec<u64>,
     /// Whether the state columns are the pose columns.
     pose: bool,
@@ -703,12 +711,23 @@ mod tests {
                 "{csv:?}: {e}"
             );
         }
-        // A line of spaces is not blank: a row of one field.
-        let e = parse_points_csv(b"x1,x2\n1,2\n  \n3,4\n", "f.csv", None).unwrap_err();
-        assert!(
-            e.to_string().starts_with("f.csv: line 3: malformed CSV"),
-            "{e}"
+        // A line of spaces is not blank: a row of one field. A short row
+        // after blank lines, and bytes that are not UTF-8, are named at
+        // their own line too.
+        let e = |csv: &[u8]| {
+            parse_points_csv(csv, "f.csv", None)
+                .unwrap_err()
+                .to_string()
+        };
+        assert_eq!(
+            e(b"x1,x2\n1,2\n  \n3,4\n"),
+            "f.csv: line 3: 1 columns, header has 2"
         );
+        assert_eq!(
+            e(b"x1,x2\n\n1,2\n\n\n3\n"),
+            "f.csv: line 6: 1 columns, header has 2"
+        );
+        assert!(e(b"x1,x2\n1,2\n\n3,\xff\n").starts_with("f.csv: line 4: not UTF-8 text"));
     }
 
     #[test]
