@@ -180,21 +180,22 @@ pub fn motion_label(motion: &str) -> String {
 }
 
 /// The motions of users' demonstration files (a comma list of
-/// `demo,t,x1..xD` CSV paths), as `csv:ABSOLUTE_PATH`: each file is read
-/// and checked now, before anything trains, and two files may not share a
-/// stem (it names their jobs).
-pub fn csv_motions(files: &str) -> Result<Vec<String>> {
-    let mut out: Vec<String> = Vec::new();
+/// `demo,t,x1..xD` CSV paths), as `csv:ABSOLUTE_PATH`, each with the
+/// demonstrations read from it: each file is read and checked now, before
+/// anything trains, and two files may not share a stem (it names their
+/// jobs).
+pub fn csv_motions(files: &str) -> Result<Vec<(String, data::Dataset)>> {
+    let mut out: Vec<(String, data::Dataset)> = Vec::new();
     for f in files.split(',').map(str::trim).filter(|f| !f.is_empty()) {
         let ds = data::load_csv(Path::new(f)).with_context(|| format!("--csv {f}"))?;
         data::check_model_dim(&ds).context("--csv")?;
         let abs = std::fs::canonicalize(f).with_context(|| format!("--csv {f}"))?;
         let motion = format!("{CSV_PREFIX}{}", abs.display());
         let label = motion_label(&motion);
-        if out.iter().any(|m| motion_label(m) == label) {
+        if out.iter().any(|(m, _)| motion_label(m) == label) {
             bail!("--csv: two files are named `{label}`; rename one (the stem names its jobs)");
         }
-        out.push(motion);
+        out.push((motion, ds));
     }
     if out.is_empty() {
         bail!("--csv: no file given");

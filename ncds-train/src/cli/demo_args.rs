@@ -66,7 +66,7 @@ impl DemoSet {
         match (&self.lasa, &self.csv) {
             (Some(names), _) => lasa_for_model(names, self.lasa_dir.as_deref(), d),
             (None, Some(path)) => with_dim(
-                preprocessed(&data::load_csv(path)?),
+                preprocessed(&data::load_csv(path)?, 1),
                 &path.display().to_string(),
                 d,
             ),
@@ -87,16 +87,16 @@ fn with_dim(ds: Dataset, what: &str, d: usize) -> Result<Dataset> {
 /// `eval`, `plot` and `quadrature` compare against), checked to have the
 /// model's dimension `d`.
 pub fn lasa_for_model(names: &str, lasa_dir: Option<&Path>, d: usize) -> Result<Dataset> {
-    let ds = preprocessed(&data::load_lasa(&data::lasa_dir(lasa_dir)?, names)?);
+    let ds = preprocessed(&data::load_lasa(&data::lasa_dir(lasa_dir)?, names)?, 1);
     with_dim(ds, &format!("--lasa {names}"), d)
 }
 
-/// `raw` preprocessed at full resolution, after a warning on stderr if
-/// that moves a demo by more than the reach tolerance
-/// ([`data::end_spread_warning`]).
-fn preprocessed(raw: &Dataset) -> Dataset {
+/// `raw` preprocessed, keeping every `downsample`-th sample (1: all),
+/// after a warning on stderr if that moves a demo by more than the reach
+/// tolerance ([`data::end_spread_warning`]).
+pub fn preprocessed(raw: &Dataset, downsample: usize) -> Dataset {
     if let Some(w) = data::end_spread_warning(raw) {
         eprintln!("{w}");
     }
-    data::preprocess(raw, 1)
+    data::preprocess(raw, downsample)
 }

@@ -115,14 +115,12 @@ pub fn run(a: SuiteArgs) -> Result<()> {
         None => Vec::new(),
     };
     if let Some(files) = a.csv.as_deref() {
-        let csv = suite::csv_motions(files)?;
-        for motion in &csv {
-            let ds = suite::load_motion(Path::new(""), motion)?;
+        for (motion, ds) in suite::csv_motions(files)? {
             if let Some(w) = data::end_spread_warning(&ds) {
                 eprintln!("{w}");
             }
+            motions.push(motion);
         }
-        motions.extend(csv);
     }
     let kinds = a.kinds.clone();
     if a.seeds == 0 {

@@ -455,10 +455,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     a.check()?;
     let raw = a.data.raw()?;
     data::check_model_dim(&raw)?;
-    if let Some(w) = data::end_spread_warning(&raw) {
-        eprintln!("{w}");
-    }
-    let ds = data::preprocess(&raw, a.data.downsample);
+    let ds = super::demo_args::preprocessed(&raw, a.data.downsample);
     if matches!(a.kind, KindArg::Seds) {
         return run_seds(&a, &ds);
     }
