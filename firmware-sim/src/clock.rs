@@ -14,11 +14,17 @@ pub trait Clock {
 pub struct ManualClock {
     /// The current time.
     pub now: u64,
+    /// Nanoseconds each reading adds after it is taken (0: time stands
+    /// still between waits). A loop that polls the clock while it waits
+    /// for a busy driver then sees time pass.
+    pub per_read_ns: u64,
 }
 
 impl Clock for ManualClock {
     fn now_ns(&mut self) -> u64 {
-        self.now
+        let now = self.now;
+        self.now += self.per_read_ns;
+        now
     }
     fn wait_until(&mut self, deadline_ns: u64) {
         self.now = self.now.max(deadline_ns);

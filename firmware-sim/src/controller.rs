@@ -112,10 +112,6 @@ pub struct ComputeStats {
     pub max_ns: u64,
     /// Counts per 1 µs bin.
     pub histogram: [u32; HISTOGRAM_BINS],
-    /// Frames the driver refused to send (queue full until the deadline).
-    pub tx_dropped: u64,
-    /// Receive errors reported by the driver (e.g. CAN error frames).
-    pub rx_errors: u64,
 }
 
 impl ComputeStats {
@@ -125,8 +121,6 @@ impl ComputeStats {
             total_ns: 0,
             max_ns: 0,
             histogram: [0; HISTOGRAM_BINS],
-            tx_dropped: 0,
-            rx_errors: 0,
         }
     }
 
@@ -339,20 +333,20 @@ impl<P: Policy> Controller<P> {
     pub fn count_deadline_miss(&mut self) {
         bump(&mut self.report.counters.deadline_misses, 1);
     }
-    /// Counts a frame the driver would not take.
+    /// Counts a frame the driver would not take (STATUS `tx_dropped`).
     pub fn count_tx_dropped(&mut self) {
-        self.stats.tx_dropped += 1;
+        bump(&mut self.report.counters.tx_dropped, 1);
     }
-    /// Counts a driver receive error.
+    /// Counts a driver receive error (STATUS `rx_errors`).
     pub fn count_rx_error(&mut self) {
-        self.stats.rx_errors += 1;
+        bump(&mut self.report.counters.rx_errors, 1);
     }
 
     fn push_out(&mut self, id: u16, data: &[u8]) {
         // The outbox is sized for the largest burst one event makes and is
         // drained after every event, so this never drops in practice.
         if self.outbox.push_back(OutFrame::new(id, data)).is_err() {
-            self.stats.tx_dropped += 1;
+            self.count_tx_dropped();
         }
     }
 

@@ -55,8 +55,8 @@ impl Frame for LoopFrame {
     }
 }
 
-/// The loopback's error (never produced by `receive`/`transmit` except
-/// `Overrun` when the controller's send queue is full).
+/// The loopback's error: what [`TxMode::Fail`] and [`Loopback::rx_errors`]
+/// inject, and what `transmit` returns once [`Loopback::sent`] is full.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LoopError;
 
@@ -69,13 +69,36 @@ impl embedded_can::Error for LoopError {
 /// Frames the bus buffers in each direction.
 pub const LOOP_DEPTH: usize = 512;
 
-/// Two queues: host → controller (`to_controller`) and back (`sent`).
+/// What the loopback's `transmit` does with the frames it is given.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TxMode {
+    /// Takes them into [`Loopback::sent`].
+    #[default]
+    Accept,
+    /// Refuses them for now (`WouldBlock`), as a driver does whose
+    /// mailboxes stay full on a bus where no node acknowledges.
+    Busy,
+    /// Refuses them with an error, as SocketCAN does on an interface that
+    /// is down.
+    Fail,
+}
+
+/// Two queues: host → controller (`to_controller`) and back (`sent`),
+/// with the faults a driver reports injected on demand.
 #[derive(Default)]
 pub struct Loopback {
     /// Frames waiting for the controller.
     pub to_controller: Deque<LoopFrame, LOOP_DEPTH>,
     /// Frames the controller sent.
     pub sent: Deque<LoopFrame, LOOP_DEPTH>,
+    /// What `transmit` does.
+    pub tx: TxMode,
+    /// Errors `receive` reports before it hands out the next frame (one per
+    /// call), as a driver reports CAN error frames.
+    pub rx_errors: usize,
+    /// `transmit` calls refused, busy or failed (the loop offers a busy
+    /// frame again until its period ends, so that counts each offer).
+    pub tx_refused: usize,
 }
 
 impl embedded_can::nb::Can for Loopback {
@@ -83,13 +106,23 @@ impl embedded_can::nb::Can for Loopback {
     type Error = LoopError;
 
     fn transmit(&mut self, frame: &LoopFrame) -> nb::Result<Option<LoopFrame>, LoopError> {
-        self.sent
-            .push_back(*frame)
-            .map(|_| None)
-            .map_err(|_| nb::Error::Other(LoopError))
+        let refused = match self.tx {
+            TxMode::Accept => match self.sent.push_back(*frame) {
+                Ok(()) => return Ok(None),
+                Err(_) => nb::Error::Other(LoopError),
+            },
+            TxMode::Busy => nb::Error::WouldBlock,
+            TxMode::Fail => nb::Error::Other(LoopError),
+        };
+        self.tx_refused += 1;
+        Err(refused)
     }
 
     fn receive(&mut self) -> nb::Result<LoopFrame, LoopError> {
+        if self.rx_errors > 0 {
+            self.rx_errors -= 1;
+            return Err(nb::Error::Other(LoopError));
+        }
         self.to_controller.pop_front().ok_or(nb::Error::WouldBlock)
     }
 }

@@ -85,19 +85,23 @@ pub fn run(iface: &str, image: &Path, a: &BusSettings) -> Result<i32> {
             .with_context(|| format!("{iface}: cannot open CAN FD socket"))?;
         sock.set_nonblocking(true)?;
         sock.set_filters(&block_filters(a.base_id))?;
+        sock.set_error_filter_accept_all()?;
         serve(&mut sock, image, cfg, &stop)
     } else {
         let mut sock =
             CanSocket::open(iface).with_context(|| format!("{iface}: cannot open CAN socket"))?;
         sock.set_nonblocking(true)?;
         sock.set_filters(&block_filters(a.base_id))?;
+        sock.set_error_filter_accept_all()?;
         serve(&mut sock, image, cfg, &stop)
     }
 }
 
 /// Acceptance filters for the controller's id block (standard ids only, data
 /// and remote frames), as an MCU's CAN peripheral would be configured: other
-/// nodes' traffic never reaches the loop.
+/// nodes' traffic never reaches the loop. The socket also takes every class
+/// of CAN error frame (bus-off, error-passive, missing acknowledgement, …),
+/// which the loop counts as `rx_errors`.
 fn block_filters(base: u16) -> Vec<CanFilter> {
     const EFF_FLAG: u32 = 0x8000_0000;
     (0..ID_BLOCK)
@@ -235,10 +239,7 @@ fn summary(r: &StatusReport, s: &ComputeStats) {
         quantile(s, 0.99),
         s.max_ns as f64 / 1000.0
     );
-    eprintln!(
-        "firmware-sim: counters {} tx_dropped={} rx_errors={}",
-        r.counters, s.tx_dropped, s.rx_errors
-    );
+    eprintln!("firmware-sim: counters {}", r.counters);
 }
 
 /// Interface name written into replay output lines.

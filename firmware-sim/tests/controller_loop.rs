@@ -528,18 +528,6 @@ fn a_refused_image_reports_fault_and_answers_nothing() {
 
 #[test]
 fn overrunning_periods_are_deadline_misses() {
-    /// A clock where every reading costs 0.4 ms: a state's compute takes
-    /// more than a 1 ms period once reads pile up.
-    struct SlowClock(u64);
-    impl firmware_sim::Clock for SlowClock {
-        fn now_ns(&mut self) -> u64 {
-            self.0 += 400_000;
-            self.0
-        }
-        fn wait_until(&mut self, d: u64) {
-            self.0 = self.0.max(d);
-        }
-    }
     let cfg = Config::new(BASE, Bus::Classic);
     let mut ctl = Controller::new(cfg, Ok(Linear::new(2)), None);
     let mut bus = Loopback::default();
@@ -554,7 +542,13 @@ fn overrunning_periods_are_deadline_misses() {
         }
     }
     let mut n = 0;
-    run(&mut bus, &mut SlowClock(0), &mut ctl, || {
+    // Every reading costs 0.4 ms: a state's compute takes more than a 1 ms
+    // period once reads pile up.
+    let mut clock = ManualClock {
+        now: 0,
+        per_read_ns: 400_000,
+    };
+    run(&mut bus, &mut clock, &mut ctl, || {
         n += 1;
         n > 3
     });
@@ -643,5 +637,132 @@ fn the_loop_receives_at_most_its_frame_budget_per_period() {
     assert_eq!(
         rig.report.counters.overload_dropped,
         (n - 2 * ANSWERS_PER_PERIOD) as u16
+    );
+}
+
+#[test]
+fn a_bus_that_refuses_every_send_is_survived_counted_and_left_when_it_returns() {
+    use firmware_sim::loopback::TxMode;
+    let mut rig = Rig::new(2, Bus::Classic);
+    let x = [1.0f32, 2.0];
+    let f = rig.state_frames(0, &x);
+    rig.push(f);
+    rig.step(1);
+    assert_eq!(rig.answers().len(), 1);
+    // The interface goes down (SocketCAN: every send fails with ENETDOWN)
+    // for 250 periods, while a state arrives and the input times out: its
+    // answer, the hold answer and every STATUS burst are refused.
+    rig.bus.tx = TxMode::Fail;
+    let f = rig.state_frames(1, &x);
+    rig.push(f);
+    rig.step(250);
+    assert!(rig.bus.sent.is_empty());
+    let refused = rig.bus.tx_refused;
+    // An answer, a hold answer, the burst of the change to holding and
+    // two heartbeats of 6 pages at the least.
+    assert!(refused >= 2 + 3 * 6, "{refused} sends refused");
+    let c = rig.ctl.report().counters;
+    assert_eq!(
+        c.tx_dropped as usize, refused,
+        "one count per refused frame"
+    );
+    assert_eq!(rig.ctl.report().state, ControllerState::Holding);
+    // Back up: the next state is answered, and STATUS tells the host what
+    // it missed; nothing refused is sent late.
+    rig.bus.tx = TxMode::Accept;
+    let f = rig.state_frames(2, &x);
+    rig.push(f);
+    rig.step(1);
+    let answers = rig.answers();
+    assert_eq!(answers.len(), 1);
+    assert_eq!(answers[0].0, 2);
+    assert_eq!(bits(&answers[0].1), bits(&expected_velocity(&x)));
+    assert_eq!(rig.report.state, ControllerState::Running);
+    assert_eq!(
+        rig.report.counters,
+        Counters {
+            tx_dropped: refused as u16,
+            stale_input: 1,
+            sequence_gaps: 0,
+            ..Counters::default()
+        }
+    );
+}
+
+#[test]
+fn a_bus_that_takes_nothing_holds_each_period_until_its_end_and_no_longer() {
+    use firmware_sim::loopback::TxMode;
+    let mut rig = Rig::new(2, Bus::Classic);
+    // Each clock reading takes 1 µs, so the loop that offers a frame to a
+    // busy driver again and again sees its period end.
+    rig.clock.per_read_ns = 1_000;
+    let x = [-3.0f32, 0.5];
+    let f = rig.state_frames(0, &x);
+    rig.push(f);
+    rig.step(1);
+    assert_eq!(rig.answers().len(), 1);
+    // No node acknowledges: the driver's mailboxes stay full.
+    rig.bus.tx = TxMode::Busy;
+    for seq in 1..=40u8 {
+        let f = rig.state_frames(seq, &x);
+        rig.push(f);
+        let start = rig.clock.now;
+        rig.step(1);
+        // The period's answer is offered until the period ends (1 ms), the
+        // overrun period is realigned to a full idle one (1 ms), and the
+        // step's stop offers its last STATUS for 10 ms: then the loop goes
+        // on, stalled by no frame and replaying no period.
+        let elapsed = rig.clock.now - start;
+        assert!(
+            (11 * MS..12 * MS + MS / 10).contains(&elapsed),
+            "period {seq} took {elapsed} ns"
+        );
+    }
+    assert!(rig.bus.sent.is_empty());
+    let c = rig.ctl.report().counters;
+    assert!(c.tx_dropped >= 40, "every period's answer dropped: {c:?}");
+    assert!(
+        c.deadline_misses >= 40,
+        "each wait overran its period: {c:?}"
+    );
+    assert_eq!(c.stale_input, 0, "the states kept arriving");
+    // The bus comes back: the next state is answered bit-exactly.
+    rig.bus.tx = TxMode::Accept;
+    let f = rig.state_frames(41, &x);
+    rig.push(f);
+    rig.step(1);
+    let answers = rig.answers();
+    assert_eq!(answers.len(), 1);
+    assert_eq!(answers[0].0, 41);
+    assert_eq!(bits(&answers[0].1), bits(&expected_velocity(&x)));
+}
+
+#[test]
+fn receive_errors_are_counted_and_do_not_stop_the_loop() {
+    use firmware_sim::runner::FRAMES_PER_PERIOD;
+    let mut rig = Rig::new(2, Bus::Classic);
+    let x = [4.0f32, -4.0];
+    // More errors than one period's receive budget, then a state: the
+    // errors take the first period's budget, the state is answered in the
+    // second.
+    let errors = FRAMES_PER_PERIOD + 44;
+    rig.bus.rx_errors = errors;
+    let f = rig.state_frames(7, &x);
+    rig.push(f);
+    rig.step(1);
+    assert!(rig.answers().is_empty());
+    rig.step(1);
+    let answers = rig.answers();
+    assert_eq!(answers.len(), 1);
+    assert_eq!(bits(&answers[0].1), bits(&expected_velocity(&x)));
+    rig.step(110); // a heartbeat
+    rig.answers();
+    assert_eq!(
+        rig.report.counters,
+        Counters {
+            rx_errors: errors as u16,
+            stale_input: 1,
+            ..Counters::default()
+        }
     );
 }

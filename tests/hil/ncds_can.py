@@ -29,6 +29,8 @@ COUNTERS = (
     "deadline_misses",
     "overload_dropped",
     "obstacle_refused",
+    "tx_dropped",
+    "rx_errors",
 )
 
 

@@ -1,18 +1,20 @@
 """Faults a bus and a host inflict: lost, corrupted and reordered frames,
-bad states, a silent host, commands and a bad flash image. The controller
-never dies and every status counter equals what was injected."""
+CAN error frames, an interface that goes down and comes back, bad states,
+a silent host, commands and a bad flash image. The controller never dies
+and every status counter equals what was injected."""
 
 from __future__ import annotations
 
 import random
 import shutil
+import subprocess
 import time
 
 import can
 import pytest
 
 from conftest import BASE
-from ncds_can import Client
+from ncds_can import Client, open_bus
 
 X = [-20.0, 15.0]  # a state well inside the bounds of any LASA model
 
@@ -95,6 +97,68 @@ def test_corrupted_frames_are_counted_and_ignored(model, dbc, bus, firmware):
         st = client.status()
     assert st.state == "running"
     assert counters(st) == zero_counters(bad_frames=len(corrupt))
+
+
+def test_can_error_frames_are_counted_and_the_loop_goes_on(model, dbc, bus, firmware):
+    client = Client(bus, str(dbc))
+    # Error frames as a CAN driver reports them (linux/can/error.h classes):
+    # missing acknowledgement, bus-off, controller error-passive; on vcan
+    # the host injects them, and the controller's socket takes every class.
+    kinds = [(0x020, bytes(8)), (0x040, bytes(8)), (0x004, bytes([0, 0x30]) + bytes(6))]
+    errors = [kinds[k % 3] for k in range(25)]
+    with firmware(model, client):
+        client.send_state(0, X)
+        v = client.velocity(0)
+        for cls, data in errors:
+            client.send(can.Message(arbitration_id=cls, data=data, is_error_frame=True, is_extended_id=False))
+        client.send_state(1, X)
+        assert client.velocity(1) == v
+        st = client.status()
+    assert st.state == "running"
+    assert counters(st) == zero_counters(rx_errors=len(errors))
+
+
+def ip_link(state: str):
+    subprocess.run(["ip", "link", "set", "vcan0", state], check=True)
+
+
+def test_an_interface_that_goes_down_and_comes_back(model, dbc, bus, firmware):
+    client = Client(bus, str(dbc))
+    timeout_ms = 200
+    with firmware(model, client, timeout_ms=timeout_ms):
+        client.send_state(0, X)
+        v = client.velocity(0)
+        # A cable pulled or a bus-off restart: every send fails (ENETDOWN)
+        # while the input times out and heartbeats fall due. 2 s is ten
+        # timeouts and twenty heartbeats: the firmware's loop wakes in it.
+        ip_link("down")
+        try:
+            time.sleep(2.0)
+        finally:
+            ip_link("up")
+        # The client's socket took ENETDOWN too: a fresh one, as a host
+        # driver reopens after a bus-off.
+        fresh = open_bus(BASE)
+        try:
+            again = Client(fresh, str(dbc))
+            held = again.wait_state("holding", timeout=10)
+            assert held.detail == 2  # HOLD_STALE: the input timed out
+            again.send_state(1, X)
+            assert again.velocity(1) == v, "the next state after the outage is answered as before"
+            st = again.wait_state("running")
+        finally:
+            fresh.shutdown()
+    c = counters(st)
+    dropped, rx = c.pop("tx_dropped"), c.pop("rx_errors")
+    print(f"outage of 2 s: {dropped} frames not sent, {rx} receive errors")
+    # The hold answer and the heartbeats of the outage, not sent; the
+    # socket's ENETDOWN goes to the first call after the change, a send or
+    # a receive.
+    assert dropped >= 1, "no send was refused in a 2 s outage"
+    assert rx <= 1, rx
+    expected = zero_counters(stale_input=1)
+    del expected["tx_dropped"], expected["rx_errors"]
+    assert c == expected
 
 
 def test_parts_out_of_order_and_interleaved_bad_frames(model, dbc, bus, firmware):

@@ -279,7 +279,7 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
             " m3",
             &["deadline_misses", "compute_us_last", "compute_us_max"],
         ),
-        (" m4", &["overload_dropped"]),
+        (" m4", &["overload_dropped", "tx_dropped", "rx_errors"]),
         (" m5", &["obstacle_ids", "obstacle_refused"]),
     ];
     Signal::unsigned("obstacle_count", " m5", 8, 8).write(w, h)?;

@@ -86,6 +86,15 @@ pub struct Counters {
     /// Obstacle messages refused (table full, invalid description, unknown
     /// id, abandoned incomplete, no model): see [`ObstacleResult`].
     pub obstacle_refused: u16,
+    /// Frames the controller queued and the driver did not send: refused
+    /// with an error (on SocketCAN the interface down, the queue full),
+    /// or still refused at the end of the loop period (a bus that takes
+    /// nothing: no other node acknowledging, bus-off).
+    pub tx_dropped: u16,
+    /// Errors the driver reported instead of a received frame: CAN error
+    /// frames (bus-off, error-passive, a missing acknowledgement, …) and,
+    /// on SocketCAN, socket errors such as the interface going down.
+    pub rx_errors: u16,
 }
 
 /// What the controller did with the last obstacle message (STATUS page 5).
@@ -152,7 +161,7 @@ impl core::fmt::Display for Counters {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(
             f,
-            "bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={} deadline_misses={} overload_dropped={} obstacle_refused={}",
+            "bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={} deadline_misses={} overload_dropped={} obstacle_refused={} tx_dropped={} rx_errors={}",
             self.bad_frames,
             self.incomplete_vectors,
             self.sequence_gaps,
@@ -161,7 +170,9 @@ impl core::fmt::Display for Counters {
             self.out_of_bounds_input,
             self.deadline_misses,
             self.overload_dropped,
-            self.obstacle_refused
+            self.obstacle_refused,
+            self.tx_dropped,
+            self.rx_errors
         )
     }
 }
@@ -205,6 +216,8 @@ impl StatusReport {
                 deadline_misses: 0,
                 overload_dropped: 0,
                 obstacle_refused: 0,
+                tx_dropped: 0,
+                rx_errors: 0,
             },
             compute_us_last: 0,
             compute_us_max: 0,
@@ -235,7 +248,7 @@ impl StatusReport {
             1 => words(c.bad_frames, c.incomplete_vectors, c.sequence_gaps),
             2 => words(c.stale_input, c.non_finite_input, c.out_of_bounds_input),
             3 => words(c.deadline_misses, self.compute_us_last, self.compute_us_max),
-            4 => words(c.overload_dropped, 0, 0),
+            4 => words(c.overload_dropped, c.tx_dropped, c.rx_errors),
             _ => {
                 let o = &self.obstacles;
                 let mut out = [
@@ -284,7 +297,7 @@ impl StatusReport {
             3 => {
                 (c.deadline_misses, self.compute_us_last, self.compute_us_max) = (w(2), w(4), w(6))
             }
-            4 => c.overload_dropped = w(2),
+            4 => (c.overload_dropped, c.tx_dropped, c.rx_errors) = (w(2), w(4), w(6)),
             5 => {
                 self.obstacles.ids = w(2);
                 c.obstacle_refused = w(4);
@@ -323,6 +336,8 @@ mod tests {
                 deadline_misses: 7,
                 overload_dropped: 10,
                 obstacle_refused: 11,
+                tx_dropped: 13,
+                rx_errors: 14,
             },
             compute_us_last: 8,
             compute_us_max: 9,
