@@ -141,15 +141,8 @@ fn main() -> ! {
     let code = match image {
         Ok(policy) => {
             println!(
-                "firmware: flash image at {MODEL_ADDR:#010x}: valid, model id {:#010x}, kind {}, dim {}{}, scratch {} of {SCRATCH_LEN} f32 for {} lanes",
-                policy.model_id(),
-                policy.model().header().kind.name(),
-                policy.model().dim(),
-                if policy.model().header().pose.is_some() {
-                    firmware_sim::policy::POSE_BOOT_NOTE
-                } else {
-                    ""
-                },
+                "firmware: flash image at {MODEL_ADDR:#010x}: valid, {}, scratch {} of {SCRATCH_LEN} f32 for {} lanes",
+                firmware_sim::policy::BootSummary(policy.model()),
                 policy.scratch_used(),
                 policy.lanes(),
             );

@@ -8,8 +8,26 @@ use ncds_embedded::{BlobError, Model};
 /// Components of a pose state over CAN: `x, y, z, qw, qx, qy, qz`.
 pub use ncds_embedded::pose::POSE_LEN as POSE_STATE_LEN;
 
-/// What the boot line says after a pose model's dimension.
-pub const POSE_BOOT_NOTE: &str = " (pose: x, y, z, qw, qx, qy, qz in, twist out)";
+/// What a boot line says of a valid model: `model id 0x…, kind K, dim D`
+/// (and what a pose model takes and answers).
+pub struct BootSummary<'a, 'm>(pub &'a Model<'m>);
+
+impl core::fmt::Display for BootSummary<'_, '_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let h = self.0.header();
+        write!(
+            f,
+            "model id {:#010x}, kind {}, dim {}",
+            h.payload_crc,
+            h.kind.name(),
+            self.0.dim()
+        )?;
+        if h.pose.is_some() {
+            f.write_str(" (pose: x, y, z, qw, qx, qy, qz in, twist out)")?;
+        }
+        Ok(())
+    }
+}
 
 /// What the bounds check says of a state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use firmware_sim::controller::{ComputeStats, Request, HISTOGRAM_BINS};
+use firmware_sim::policy::BootSummary;
 use firmware_sim::replay::Replay;
 use firmware_sim::trace::TraceFrame;
 use firmware_sim::{
@@ -139,15 +140,8 @@ fn boot<B: Booted>(image: &Path, next: &mut B) -> B::Out {
     match loaded {
         Ok(policy) => {
             eprintln!(
-                "firmware-sim: flash image {shown}: valid, model id {:#010x}, kind {}, dim {}{}",
-                policy.model_id(),
-                policy.model().header().kind.name(),
-                policy.model().dim(),
-                if policy.model().header().pose.is_some() {
-                    firmware_sim::policy::POSE_BOOT_NOTE
-                } else {
-                    ""
-                }
+                "firmware-sim: flash image {shown}: valid, {}",
+                BootSummary(policy.model())
             );
             next.start(Ok(policy))
         }

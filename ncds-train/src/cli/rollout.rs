@@ -70,21 +70,31 @@ pub fn run(a: RolloutArgs) -> Result<()> {
         _ => bail!("give exactly one of --starts CSV or --lasa NAME"),
     };
     let steps = a.steps.unwrap_or(default_steps);
+    let trajectories = starts
+        .iter()
+        .map(|s| avoid::rollout(&m, &obstacles, s, a.dt, steps).states);
+    write_trajectories(&a.output, columns("x", d), trajectories, a.dt)
+}
+
+/// Writes `start,t,COLUMNS` with one row per state of each trajectory
+/// (`start` its index, `t` the step times `dt`).
+fn write_trajectories<S: AsRef<[f64]>>(
+    output: &std::path::Path,
+    state_columns: impl IntoIterator<Item = String>,
+    trajectories: impl Iterator<Item = Vec<S>>,
+    dt: f64,
+) -> Result<()> {
     let mut header = vec!["start".to_string(), "t".to_string()];
-    header.extend(columns("x", d));
+    header.extend(state_columns);
     let mut rows = Vec::new();
-    for (i, s) in starts.iter().enumerate() {
-        for (k, x) in avoid::rollout(&m, &obstacles, s, a.dt, steps)
-            .states
-            .iter()
-            .enumerate()
-        {
-            let mut r = vec![i.to_string(), number(k as f64 * a.dt)];
-            r.extend(x.iter().map(|&v| number(v)));
+    for (i, states) in trajectories.enumerate() {
+        for (k, x) in states.iter().enumerate() {
+            let mut r = vec![i.to_string(), number(k as f64 * dt)];
+            r.extend(x.as_ref().iter().map(|&v| number(v)));
             rows.push(r);
         }
     }
-    write_csv(&a.output, &header, rows.into_iter())
+    write_csv(output, &header, rows.into_iter())
 }
 
 /// A pose model's rollouts ([`crate::pose_data::rollout_pose`]).
@@ -94,18 +104,14 @@ fn run_pose(a: &RolloutArgs, m: &deployed::Deployed, obstacles: &ObstacleSet) ->
     };
     let starts = read_poses(path)?;
     let steps = a.steps.unwrap_or(500);
-    let mut header = vec!["start".to_string(), "t".to_string()];
-    header.extend(POSE_COLUMNS.iter().map(|c| c.to_string()));
-    let mut rows = Vec::new();
-    for (i, s) in starts.iter().enumerate() {
-        for (k, x) in rollout_pose_avoiding(m, obstacles, s, a.dt, steps)?
-            .iter()
-            .enumerate()
-        {
-            let mut r = vec![i.to_string(), number(k as f64 * a.dt)];
-            r.extend(x.iter().map(|&v| number(v)));
-            rows.push(r);
-        }
-    }
-    write_csv(&a.output, &header, rows.into_iter())
+    let trajectories = starts
+        .iter()
+        .map(|s| rollout_pose_avoiding(m, obstacles, s, a.dt, steps))
+        .collect::<Result<Vec<_>>>()?;
+    write_trajectories(
+        &a.output,
+        POSE_COLUMNS.iter().map(|c| c.to_string()),
+        trajectories.into_iter(),
+        a.dt,
+    )
 }
