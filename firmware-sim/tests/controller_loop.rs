@@ -119,6 +119,18 @@ impl Rig {
         })
     }
 
+    /// Sends state `seq` at `x`, runs one period and checks that exactly
+    /// that state was answered, bit for bit.
+    fn answered_in_one_period(&mut self, seq: u8, x: &[f32]) {
+        let f = self.state_frames(seq, x);
+        self.push(f);
+        self.step(1);
+        let answers = self.answers();
+        assert_eq!(answers.len(), 1, "state {seq}: {answers:?}");
+        assert_eq!(answers[0].0, seq);
+        assert_eq!(bits(&answers[0].1), bits(&expected_velocity(x)));
+    }
+
     /// Velocity answers sent since the last call, `(seq, vector)`; status
     /// pages are folded into `self.report`.
     fn answers(&mut self) -> Vec<(u8, Vec<f32>)> {
@@ -645,10 +657,7 @@ fn a_bus_that_refuses_every_send_is_survived_counted_and_left_when_it_returns() 
     use firmware_sim::loopback::TxMode;
     let mut rig = Rig::new(2, Bus::Classic);
     let x = [1.0f32, 2.0];
-    let f = rig.state_frames(0, &x);
-    rig.push(f);
-    rig.step(1);
-    assert_eq!(rig.answers().len(), 1);
+    rig.answered_in_one_period(0, &x);
     // The interface goes down (SocketCAN: every send fails with ENETDOWN)
     // for 250 periods, while a state arrives and the input times out: its
     // answer, the hold answer and every STATUS burst are refused.
@@ -670,13 +679,7 @@ fn a_bus_that_refuses_every_send_is_survived_counted_and_left_when_it_returns() 
     // Back up: the next state is answered, and STATUS tells the host what
     // it missed; nothing refused is sent late.
     rig.bus.tx = TxMode::Accept;
-    let f = rig.state_frames(2, &x);
-    rig.push(f);
-    rig.step(1);
-    let answers = rig.answers();
-    assert_eq!(answers.len(), 1);
-    assert_eq!(answers[0].0, 2);
-    assert_eq!(bits(&answers[0].1), bits(&expected_velocity(&x)));
+    rig.answered_in_one_period(2, &x);
     assert_eq!(rig.report.state, ControllerState::Running);
     assert_eq!(
         rig.report.counters,
@@ -697,10 +700,7 @@ fn a_bus_that_takes_nothing_holds_each_period_until_its_end_and_no_longer() {
     // busy driver again and again sees its period end.
     rig.clock.per_read_ns = 1_000;
     let x = [-3.0f32, 0.5];
-    let f = rig.state_frames(0, &x);
-    rig.push(f);
-    rig.step(1);
-    assert_eq!(rig.answers().len(), 1);
+    rig.answered_in_one_period(0, &x);
     // No node acknowledges: the driver's mailboxes stay full.
     rig.bus.tx = TxMode::Busy;
     for seq in 1..=40u8 {
@@ -728,13 +728,7 @@ fn a_bus_that_takes_nothing_holds_each_period_until_its_end_and_no_longer() {
     assert_eq!(c.stale_input, 0, "the states kept arriving");
     // The bus comes back: the next state is answered bit-exactly.
     rig.bus.tx = TxMode::Accept;
-    let f = rig.state_frames(41, &x);
-    rig.push(f);
-    rig.step(1);
-    let answers = rig.answers();
-    assert_eq!(answers.len(), 1);
-    assert_eq!(answers[0].0, 41);
-    assert_eq!(bits(&answers[0].1), bits(&expected_velocity(&x)));
+    rig.answered_in_one_period(41, &x);
 }
 
 #[test]
