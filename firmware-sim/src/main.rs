@@ -7,6 +7,7 @@
 
 mod cli;
 mod sim;
+mod socket;
 
 fn main() {
     std::process::exit(cli::main());

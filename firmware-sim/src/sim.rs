@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::socket::Driver;
 use anyhow::{bail, Context, Result};
 use firmware_sim::controller::{ComputeStats, Request, HISTOGRAM_BINS};
 use firmware_sim::policy::BootSummary;
@@ -82,19 +83,19 @@ pub fn run(iface: &str, image: &Path, a: &BusSettings) -> Result<i32> {
         if a.fd { "CAN FD" } else { "classic CAN" }
     );
     if a.fd {
-        let mut sock = CanFdSocket::open(iface)
+        let sock = CanFdSocket::open(iface)
             .with_context(|| format!("{iface}: cannot open CAN FD socket"))?;
         sock.set_nonblocking(true)?;
         sock.set_filters(&block_filters(a.base_id))?;
         sock.set_error_filter_accept_all()?;
-        serve(&mut sock, image, cfg, &stop)
+        serve(&mut Driver(sock), image, cfg, &stop)
     } else {
-        let mut sock =
+        let sock =
             CanSocket::open(iface).with_context(|| format!("{iface}: cannot open CAN socket"))?;
         sock.set_nonblocking(true)?;
         sock.set_filters(&block_filters(a.base_id))?;
         sock.set_error_filter_accept_all()?;
-        serve(&mut sock, image, cfg, &stop)
+        serve(&mut Driver(sock), image, cfg, &stop)
     }
 }
 

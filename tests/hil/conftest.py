@@ -137,12 +137,13 @@ class Firmware:
 
 @pytest.fixture
 def firmware(out_dir, request):
-    """Factory: `with firmware(image, client, fd=False, timeout_ms=2000) as fw:` starts
+    """Factory: `with firmware(image, client, fd=False, timeout_ms=2000, rate_hz=None) as fw:` starts
     the controller on vcan0 and checks on exit that it is still alive and
     shuts down cleanly on SIGTERM."""
 
     @contextmanager
-    def start(image: Path, client: Client, fd: bool = False, timeout_ms: int = 2000, expect_exit=None):
+    def start(image: Path, client: Client, fd: bool = False, timeout_ms: int = 2000, expect_exit=None,
+              rate_hz: int | None = None):
         log = out_dir / f"firmware-{request.node.name}.log"
         args = [
             "firmware-sim", "--can", "vcan0", "--image", str(image),
@@ -150,6 +151,8 @@ def firmware(out_dir, request):
         ]
         if fd:
             args.append("--fd")
+        if rate_hz is not None:
+            args += ["--rate-hz", str(rate_hz)]
         with open(log, "w") as err:
             proc = subprocess.Popen(args, stderr=err)
         fw = Firmware(proc, log)

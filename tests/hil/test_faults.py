@@ -5,7 +5,9 @@ and every status counter equals what was injected."""
 
 from __future__ import annotations
 
+import errno
 import random
+import re
 import shutil
 import subprocess
 import time
@@ -159,6 +161,58 @@ def test_an_interface_that_goes_down_and_comes_back(model, dbc, bus, firmware):
     expected = zero_counters(stale_input=1)
     del expected["tx_dropped"], expected["rx_errors"]
     assert c == expected
+
+
+class WaitingBus:
+    """A python-can bus whose `send` waits out a full transmit queue
+    (ENOBUFS), as a host's driver must on a slow bus."""
+
+    def __init__(self, bus):
+        self.bus = bus
+
+    def send(self, msg):
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                return self.bus.send(msg)
+            except can.CanOperationError as e:
+                if e.error_code != errno.ENOBUFS or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.001)
+
+    def __getattr__(self, name):
+        return getattr(self.bus, name)
+
+
+def qdisc_drops() -> int:
+    """Frames vcan0's root qdisc refused (each one an ENOBUFS to its sender)."""
+    out = subprocess.run(["tc", "-s", "qdisc", "show", "dev", "vcan0"], capture_output=True, text=True, check=True)
+    return int(re.search(r"dropped (\d+)", out.stdout).group(1))
+
+
+def test_a_slow_bus_with_a_short_queue_delays_frames_and_loses_none(model, dbc, bus, firmware):
+    client = Client(WaitingBus(bus), str(dbc))
+    # vcan0 as a bus that carries a frame every 2 ms behind a queue of two
+    # frames (SocketCAN's default is 10): each STATUS burst of 6 pages
+    # overfills it, and SocketCAN refuses the sends past it with ENOBUFS
+    # until it drains. At 10 Hz the loop has a 100 ms period to wait in.
+    subprocess.run(["tc", "qdisc", "replace", "dev", "vcan0", "root", "tbf",
+                    "rate", "64kbit", "burst", "80", "limit", "32"], check=True)
+    try:
+        with firmware(model, client, rate_hz=10):
+            answers = []
+            for seq in range(20):
+                client.send_state(seq, X)
+                answers.append(client.velocity(seq))
+            st = client.status()
+        drops = qdisc_drops()
+    finally:
+        subprocess.run(["tc", "qdisc", "del", "dev", "vcan0", "root"], check=True)
+    print(f"{drops} sends refused by the full queue (firmware and host)")
+    assert drops > 0, "the queue never overfilled: nothing was tested"
+    assert all(a == answers[0] for a in answers)
+    # Every frame the queue refused was sent once it drained: none dropped.
+    assert counters(st) == zero_counters()
 
 
 def test_parts_out_of_order_and_interleaved_bad_frames(model, dbc, bus, firmware):
