@@ -17,9 +17,9 @@ use firmware_sim::{
 };
 use ncds_embedded::blob::AlignedBytes;
 use ncds_embedded::can::status::FaultCode;
-use ncds_embedded::can::{Bus, StatusReport, ID_BLOCK};
+use ncds_embedded::can::{Bus, StatusReport};
 use ncds_embedded::Model;
-use socketcan::{CanFdSocket, CanFilter, CanSocket, Socket, SocketOptions};
+use socketcan::{CanFdSocket, CanSocket};
 
 /// `std::time::Instant` and `thread::sleep`.
 struct StdClock(Instant);
@@ -83,32 +83,14 @@ pub fn run(iface: &str, image: &Path, a: &BusSettings) -> Result<i32> {
         if a.fd { "CAN FD" } else { "classic CAN" }
     );
     if a.fd {
-        let sock = CanFdSocket::open(iface)
+        let mut sock = Driver::<CanFdSocket>::open(iface, a.base_id)
             .with_context(|| format!("{iface}: cannot open CAN FD socket"))?;
-        sock.set_nonblocking(true)?;
-        sock.set_filters(&block_filters(a.base_id))?;
-        sock.set_error_filter_accept_all()?;
-        serve(&mut Driver(sock), image, cfg, &stop)
+        serve(&mut sock, image, cfg, &stop)
     } else {
-        let sock =
-            CanSocket::open(iface).with_context(|| format!("{iface}: cannot open CAN socket"))?;
-        sock.set_nonblocking(true)?;
-        sock.set_filters(&block_filters(a.base_id))?;
-        sock.set_error_filter_accept_all()?;
-        serve(&mut Driver(sock), image, cfg, &stop)
+        let mut sock = Driver::<CanSocket>::open(iface, a.base_id)
+            .with_context(|| format!("{iface}: cannot open CAN socket"))?;
+        serve(&mut sock, image, cfg, &stop)
     }
-}
-
-/// Acceptance filters for the controller's id block (standard ids only, data
-/// and remote frames), as an MCU's CAN peripheral would be configured: other
-/// nodes' traffic never reaches the loop. The socket also takes every class
-/// of CAN error frame (bus-off, error-passive, missing acknowledgement, …),
-/// which the loop counts as `rx_errors`.
-fn block_filters(base: u16) -> Vec<CanFilter> {
-    const EFF_FLAG: u32 = 0x8000_0000;
-    (0..ID_BLOCK)
-        .map(|k| CanFilter::new((base + k) as u32, 0x7FF | EFF_FLAG))
-        .collect()
 }
 
 /// The policy the host binary runs: the blob's model on a scratch buffer

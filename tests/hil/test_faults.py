@@ -1,5 +1,6 @@
 """Faults a bus and a host inflict: lost, corrupted and reordered frames,
-CAN error frames, an interface that goes down and comes back, bad states,
+CAN error frames, an interface that goes down and comes back, an adapter
+unplugged and plugged back in, a slow bus with a short queue, bad states,
 a silent host, commands and a bad flash image. The controller never dies
 and every status counter equals what was injected."""
 
@@ -16,7 +17,7 @@ import can
 import pytest
 
 from conftest import BASE
-from ncds_can import Client, open_bus
+from ncds_can import Client, Status, open_bus
 
 X = [-20.0, 15.0]  # a state well inside the bounds of any LASA model
 
@@ -124,10 +125,38 @@ def ip_link(state: str):
     subprocess.run(["ip", "link", "set", "vcan0", state], check=True)
 
 
+def holds_then_answers_as_before(dbc, v) -> Status:
+    """After a gap in the bus, on a fresh socket (the old one took the
+    gap's errors; a host's driver reopens too): the controller's heartbeats
+    report `holding` (its input timed out), the next state is answered as
+    `v` was, and it runs again. Returns that STATUS."""
+    fresh = open_bus(BASE)
+    try:
+        again = Client(fresh, str(dbc))
+        held = again.wait_state("holding", timeout=10)
+        assert held.detail == 2  # HOLD_STALE
+        again.send_state(1, X)
+        assert again.velocity(1) == v, "the next state after the gap is answered as before"
+        return again.wait_state("running")
+    finally:
+        fresh.shutdown()
+
+
+def gap_counts(st) -> tuple[int, int]:
+    """`tx_dropped` and `rx_errors` after a gap: at least one send was
+    refused, and no other counter moved but the one stale hold."""
+    c = counters(st)
+    dropped, rx = c.pop("tx_dropped"), c.pop("rx_errors")
+    expected = zero_counters(stale_input=1)
+    del expected["tx_dropped"], expected["rx_errors"]
+    assert c == expected
+    assert dropped >= 1, "no send was refused in the gap"
+    return dropped, rx
+
+
 def test_an_interface_that_goes_down_and_comes_back(model, dbc, bus, firmware):
     client = Client(bus, str(dbc))
-    timeout_ms = 200
-    with firmware(model, client, timeout_ms=timeout_ms):
+    with firmware(model, client, timeout_ms=200):
         client.send_state(0, X)
         v = client.velocity(0)
         # A cable pulled or a bus-off restart: every send fails (ENETDOWN)
@@ -138,29 +167,38 @@ def test_an_interface_that_goes_down_and_comes_back(model, dbc, bus, firmware):
             time.sleep(2.0)
         finally:
             ip_link("up")
-        # The client's socket took ENETDOWN too: a fresh one, as a host
-        # driver reopens after a bus-off.
-        fresh = open_bus(BASE)
-        try:
-            again = Client(fresh, str(dbc))
-            held = again.wait_state("holding", timeout=10)
-            assert held.detail == 2  # HOLD_STALE: the input timed out
-            again.send_state(1, X)
-            assert again.velocity(1) == v, "the next state after the outage is answered as before"
-            st = again.wait_state("running")
-        finally:
-            fresh.shutdown()
-    c = counters(st)
-    dropped, rx = c.pop("tx_dropped"), c.pop("rx_errors")
+        st = holds_then_answers_as_before(dbc, v)
+    dropped, rx = gap_counts(st)
     print(f"outage of 2 s: {dropped} frames not sent, {rx} receive errors")
-    # The hold answer and the heartbeats of the outage, not sent; the
-    # socket's ENETDOWN goes to the first call after the change, a send or
-    # a receive.
-    assert dropped >= 1, "no send was refused in a 2 s outage"
+    # The socket's one ENETDOWN goes to the first call after the change,
+    # a send or a receive.
     assert rx <= 1, rx
-    expected = zero_counters(stale_input=1)
-    del expected["tx_dropped"], expected["rx_errors"]
-    assert c == expected
+
+
+def test_an_adapter_unplugged_and_plugged_back_in(model, dbc, bus, firmware):
+    client = Client(bus, str(dbc))
+    with firmware(model, client, timeout_ms=200) as fw:
+        client.send_state(0, X)
+        v = client.velocity(0)
+        # A USB adapter unplugged: the interface is deleted, which unbinds
+        # every socket on it for good (ENODEV, then ENXIO on each send);
+        # plugged back in, an interface of the same name appears. The
+        # firmware opens its socket again: its heartbeats come back.
+        subprocess.run(["ip", "link", "del", "vcan0"], check=True)
+        try:
+            time.sleep(1.0)
+        finally:
+            subprocess.run(["ip", "link", "add", "dev", "vcan0", "type", "vcan"], check=True)
+            subprocess.run(["ip", "link", "set", "vcan0", "mtu", "72"], check=True)
+            ip_link("up")
+        st = holds_then_answers_as_before(dbc, v)
+        log = fw.stderr()
+    assert "vcan0 is gone" in log and "vcan0 is back: socket opened again" in log, log
+    # The receive errors (the deletion's ENETDOWN and ENODEV, and whatever
+    # the reopened socket met while the new interface came up, in the
+    # kernel's order of events) are reported, not asserted.
+    dropped, rx = gap_counts(st)
+    print(f"unplugged for 1 s: {dropped} frames not sent, {rx} receive errors")
 
 
 class WaitingBus:
