@@ -8,16 +8,19 @@
 //! | [`blob`] | a flash image: `Blob::parse`, `Model::from_blob`, then one `f(x)` |
 //! | [`can_frames`] | a frame sequence into the controller: ids, commands, STATE reassembly, timeouts |
 //! | [`can_frames_pose`] | the same into a pose model's controller: 7-component poses, bad quaternions answered with zeros |
+//! | [`can_bus`] | a frame sequence into the fixed-rate loop over a driver that refuses sends (busy or failing) and reports receive errors |
 //! | [`can_codec`] | one frame through every frame decoder (`classify`, `Command`, `Layout`, STATUS pages) |
 //! | [`trace`] | a candump log, replayed lock-step on the example model |
 //! | [`csv_points`] | an `x1..xD` / `start,t,x1..xD` CSV |
 //! | [`csv_demos`] | a `demo,t,x1..xD` demonstrations CSV |
 
+use embedded_can::{Frame, StandardId};
 use firmware_sim::clock::ManualClock;
 use firmware_sim::controller::{Config, Controller, RxFrame};
+use firmware_sim::loopback::{LoopFrame, Loopback, TxMode};
 use firmware_sim::replay::Replay;
 use firmware_sim::trace::TraceFrame;
-use firmware_sim::ModelPolicy;
+use firmware_sim::{run, Exit, ModelPolicy};
 use ncds_embedded::blob::AlignedBytes;
 use ncds_embedded::can::obstacle::{decode_remove, set_fields, ObstacleAssembler, ObstacleLayouts};
 use ncds_embedded::can::{classify, Bus, Command, Layout, Message, StatusReport};
@@ -37,6 +40,7 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("blob", blob),
     ("can_frames", can_frames),
     ("can_frames_pose", can_frames_pose),
+    ("can_bus", can_bus),
     ("can_codec", can_codec),
     ("trace", trace),
     ("csv_points", csv_points),
@@ -154,6 +158,61 @@ fn drive_controller(policy: ModelPolicy<'static, Vec<f32>>, data: &[u8]) {
     }
     while ctl.answer_next(&mut clock) {
         while ctl.pop_out().is_some() {}
+    }
+}
+
+/// Records for the fixed-rate loop (`firmware_sim::run`) on the loopback
+/// bus, each `[mode, id, len, data…]`: a frame of up to 8 bytes to id
+/// `0x100 + id % 8` (the controller's block), then `1 + (mode >> 4 & 3) +
+/// 25 · (mode >> 6)` loop periods (up to 79: long enough for the input to
+/// time out) with the driver as `mode` bits 0–1 say (accepting, busy,
+/// failing every send) and `mode` bits 2–3 receive errors reported first.
+/// Each clock reading takes 50 µs, so a busy driver's wait ends with its
+/// period. A reload command boots a new controller with the old counters,
+/// a stop ends the input.
+pub fn can_bus(data: &[u8]) {
+    let cfg = Config {
+        timeout_ns: 5_000_000,
+        ..Config::new(0x100, Bus::Classic)
+    };
+    let mut ctl = Controller::new(cfg, Ok(example_policy()), None);
+    let mut clock = ManualClock {
+        now: 0,
+        per_read_ns: 50_000,
+    };
+    let mut bus = Loopback::default();
+    let mut rest = data;
+    while rest.len() >= 3 {
+        let (mode, id, len) = (rest[0], rest[1], rest[2]);
+        let len = (len as usize).min(8).min(rest.len() - 3);
+        let payload = &rest[3..3 + len];
+        rest = &rest[3 + len..];
+        bus.tx = match mode & 3 {
+            1 => TxMode::Busy,
+            2 => TxMode::Fail,
+            _ => TxMode::Accept,
+        };
+        bus.rx_errors += usize::from(mode >> 2 & 3);
+        let frame =
+            StandardId::new(0x100 + u16::from(id % 8)).and_then(|i| LoopFrame::new(i, payload));
+        if let Some(f) = frame {
+            let _ = bus.to_controller.push_back(f);
+        }
+        let periods = 1 + usize::from(mode >> 4 & 3) + 25 * usize::from(mode >> 6);
+        let mut n = 0;
+        let exit = run(&mut bus, &mut clock, &mut ctl, || {
+            n += 1;
+            n > periods
+        });
+        bus.sent.clear();
+        match exit {
+            Exit::Shutdown => {}
+            Exit::Reload => {
+                let previous = *ctl.report();
+                ctl = Controller::new(cfg, Ok(example_policy()), Some(&previous));
+            }
+            Exit::Stop => return,
+        }
     }
 }
 

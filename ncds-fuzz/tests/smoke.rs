@@ -134,6 +134,11 @@ fn can_frames_pose() {
 }
 
 #[test]
+fn can_bus() {
+    smoke("can_bus");
+}
+
+#[test]
 fn can_codec() {
     smoke("can_codec");
 }
