@@ -171,6 +171,12 @@ fn drive_controller(policy: ModelPolicy<'static, Vec<f32>>, data: &[u8]) {
 /// period. A reload command boots a new controller with the old counters,
 /// a stop ends the input.
 pub fn can_bus(data: &[u8]) {
+    drive_loop(data);
+}
+
+/// [`can_bus`]'s run: the controller's last report and the VELOCITY
+/// frames the driver took.
+pub fn drive_loop(data: &[u8]) -> (StatusReport, usize) {
     let cfg = Config {
         timeout_ns: 5_000_000,
         ..Config::new(0x100, Bus::Classic)
@@ -181,6 +187,7 @@ pub fn can_bus(data: &[u8]) {
         per_read_ns: 50_000,
     };
     let mut bus = Loopback::default();
+    let mut velocities = 0;
     let mut rest = data;
     while rest.len() >= 3 {
         let (mode, id, len) = (rest[0], rest[1], rest[2]);
@@ -204,6 +211,8 @@ pub fn can_bus(data: &[u8]) {
             n += 1;
             n > periods
         });
+        let velocity = Message::Velocity.id(0x100);
+        velocities += bus.sent.iter().filter(|f| is_id(f, velocity)).count();
         bus.sent.clear();
         match exit {
             Exit::Shutdown => {}
@@ -211,9 +220,14 @@ pub fn can_bus(data: &[u8]) {
                 let previous = *ctl.report();
                 ctl = Controller::new(cfg, Ok(example_policy()), Some(&previous));
             }
-            Exit::Stop => return,
+            Exit::Stop => break,
         }
     }
+    (*ctl.report(), velocities)
+}
+
+fn is_id(f: &LoopFrame, id: u16) -> bool {
+    f.id() == embedded_can::Id::Standard(StandardId::new(id).expect("a block id"))
 }
 
 /// One frame through each decoder of the protocol, for both buses and

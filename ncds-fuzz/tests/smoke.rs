@@ -138,6 +138,41 @@ fn can_bus() {
     smoke("can_bus");
 }
 
+/// The `can_bus` seeds reach what they are named for, so the mutations
+/// start from a loop that answers, holds, drops and counts.
+#[test]
+fn can_bus_seeds_drive_the_loop_through_their_faults() {
+    let seed = |name: &str| {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("corpus/can_bus")
+            .join(name);
+        ncds_fuzz::drive_loop(&std::fs::read(path).unwrap())
+    };
+    let (r, v) = seed("states");
+    assert_eq!(
+        (v, r.counters.tx_dropped, r.counters.rx_errors),
+        (6 * 2, 0, 0)
+    );
+    let (r, v) = seed("outage");
+    assert!(
+        r.counters.tx_dropped > 0 && r.counters.stale_input >= 1,
+        "{r:?}"
+    );
+    assert_eq!(v, 2 * 2, "the states before and after the outage answered");
+    let (r, v) = seed("busy");
+    assert!(
+        r.counters.tx_dropped >= 3 && r.counters.deadline_misses >= 3,
+        "{r:?}"
+    );
+    // States 0 and 4, and the hold answer of the input timeout that the
+    // busy periods' waits let expire before state 4.
+    assert_eq!(v, 3 * 2);
+    let (r, _) = seed("errors");
+    assert_eq!(r.counters.rx_errors, 3 + 2 + 3);
+    let (r, _) = seed("commands");
+    assert!(r.heartbeat > 0 && r.model_id != 0, "{r:?}");
+}
+
 #[test]
 fn can_codec() {
     smoke("can_codec");
