@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-/// Mutated inputs per target: 8 s for all seven targets on the reference
+/// Mutated inputs per target: 10 s for all eight targets on the reference
 /// host's two cores (`cargo test --release -p ncds-fuzz`).
 const MUTATIONS: usize = 100_000;
 
