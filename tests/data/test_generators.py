@@ -2,11 +2,13 @@
 demos (scripts/make_panda_demos.py) end on one joint target, solve their
 IK, stay continuous and inside the joint limits; the 44-D lift
 (scripts/make_lift_demos.py) is injective, ends on the target and adds
-the noise it says; the noisy spirals (scripts/make_noisy_demos.py) add
-theirs and end on the target. `ncds-train train --csv` takes them all."""
+the noise it says; the noisy spirals (scripts/make_noisy_demos.py) and
+the noisy pose demos (scripts/make_pose_demos.py --noise-mm/--noise-deg)
+add theirs and end where the noise-free ones do. `ncds-train train --csv` takes them all."""
 
 import csv
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -137,3 +139,41 @@ def test_noisy_demos_add_their_noise_end_on_the_target_and_smooth_back(tmp_path)
             "--quiet", "-o", tmp_path / "n.ncds")
     # No load warning: the demos end on one point and last 3 s.
     assert "do not end at one point" not in r.stderr and "lasts" not in r.stderr, r.stderr
+
+
+def _angle_deg(a, b):
+    """Geodesic angle between the rotations of unit quaternions a and b."""
+    dot = min(1.0, abs(sum(p * q for p, q in zip(a, b))))
+    return math.degrees(2 * math.acos(dot))
+
+
+def test_noisy_pose_demos_add_their_noise_and_keep_their_ends(tmp_path):
+    gen = REPO / "scripts/make_pose_demos.py"
+    clean, zero, noisy = tmp_path / "clean.csv", tmp_path / "zero.csv", tmp_path / "noisy.csv"
+    run(sys.executable, gen, "--seed", "2", "-o", clean)
+    run(sys.executable, gen, "--seed", "2", "--noise-mm", "0", "--noise-deg", "0", "-o", zero)
+    run(sys.executable, gen, "--seed", "2", "--noise-mm", "0.5", "--noise-deg", "1", "-o", noisy)
+    # The noise has its own generator: the noise-free set is the same.
+    assert zero.read_bytes() == clean.read_bytes()
+    _, c = demos(clean)
+    _, n = demos(noisy)
+    assert c.keys() == n.keys()
+    mm, deg = [], []
+    for name, d in c.items():
+        assert len(d) == len(n[name]) and n[name][-1] == d[-1]
+        for a, b in zip(d[:-1], n[name][:-1]):
+            assert a[0] == b[0]
+            mm += [p - q for p, q in zip(a[1:4], b[1:4])]
+            deg.append(_angle_deg(a[4:8], b[4:8]))
+
+    def rms(v):
+        return (sum(x * x for x in v) / len(v)) ** 0.5
+
+    # 0.5 mm per coordinate; 1° per axis, so an rms angle of √3 degrees.
+    assert abs(rms(mm) - 0.5) < 0.01, rms(mm)
+    assert abs(rms(deg) - 3 ** 0.5) < 0.03, rms(deg)
+    run(BIN, "train", "--csv", noisy, "--smooth", "0.02", "--epochs", "2", "--fit-retries", "0",
+            "--quiet", "-o", tmp_path / "p.ncds")
+    assert "pose            state" in run(BIN, "inspect", tmp_path / "p.ncds").stdout
+    bad = run(sys.executable, gen, "--noise-deg", "-1", "-o", tmp_path / "bad.csv", check=False)
+    assert bad.returncode != 0 and "non-negative" in bad.stderr
