@@ -9,6 +9,14 @@
 //! a motion that is linear over the window, the demo's first and last
 //! samples included, passes unchanged: smoothing does not pull a demo's
 //! ends inwards, and so keeps its start and its end on the target.
+//!
+//! Pose demos are smoothed in their model states `(p, u)`, which the
+//! reader has made of them: `u = λ σ⁻¹(Log(q*⁻¹ q))` is a smooth chart of
+//! the orientations around the target `q*` (`ncds_embedded::pose`), any
+//! `u` is the state of a rotation, and those states are what training
+//! fits. So an orientation is not averaged as four quaternion components
+//! (whose sign is arbitrary and whose mean leaves the unit sphere) but as
+//! a point of the chart.
 
 use crate::data::{Dataset, Demo};
 

@@ -27,7 +27,7 @@ pub struct TrainingData {
     pub loss: Loss,
     /// Smooth each demo in time before training: a local linear fit with
     /// Gaussian weights of this standard deviation (seconds; 0: off), for
-    /// noisy, densely sampled demos. Not for pose demos.
+    /// noisy, densely sampled demos (pose demos in their model states).
     #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
     pub smooth: f64,
 }
@@ -48,9 +48,6 @@ impl TrainingData {
         };
         if self.smooth == 0.0 {
             return Ok(ds);
-        }
-        if ds.pose.is_some() {
-            bail!("--smooth averages coordinates, not orientations: smooth pose demonstrations before training");
         }
         // Coordinates are within f32's range (the reader refuses others), so
         // the smoothing's weighted sums stay finite in f64.

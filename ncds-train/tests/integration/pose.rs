@@ -8,7 +8,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use ncds_embedded::blob::{ModelKind, PoseSpec};
 use ncds_embedded::so3;
 use ncds_train::deployed::load_bytes;
-use ncds_train::pose_data::{rollout_pose, TWIST_COLUMNS};
+use ncds_train::pose_data::{pose_of, rollout_pose, TWIST_COLUMNS};
 use std::path::PathBuf;
 
 fn tmp(name: &str) -> PathBuf {
@@ -267,12 +267,130 @@ fn bad_quaternions_and_mismatched_inputs_are_errors_naming_the_line() {
             .arg(tmp("o.csv")),
     );
     assert!(e.contains("twists"), "{e}");
-    // Smoothing averages coordinates: not a quaternion's.
-    let e = run_err(train_csv(&good_csv, &m).args(["--smooth", "0.05"]));
-    assert!(e.contains("--smooth") && e.contains("orientations"), "{e}");
 }
 
-/// A random 6-D pose model (weights rounded to f32).
+/// [`pose_csv`]'s motion sampled at 1 kHz for 3 s, with Gaussian noise of
+/// `mm` per position coordinate and of `deg` per component of a body-frame
+/// rotation vector on every sample but each demo's last.
+fn dense_pose_csv(mm: f64, deg: f64) -> String {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut gauss = move || {
+        let (u, v): (f64, f64) = (rng.gen_range(1e-12..1.0), rng.gen());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    let mut s = String::from("demo,t,x,y,z,qw,qx,qy,qz\n");
+    for d in 0..2 {
+        for i in 0..=3000 {
+            let t = i as f64 * 1e-3;
+            let fade = 1.0 - t / 3.0;
+            let a = 1.2 * t + d as f64;
+            let mut p = Vector3::new(40.0 * fade * a.cos(), 40.0 * fade * a.sin(), 10.0 * fade);
+            let r = Vector3::new(a.cos(), a.sin(), 0.5) * (1.5 * fade);
+            let mut q = target() * so3::exp(&r);
+            if i < 3000 {
+                p += Vector3::new(gauss(), gauss(), gauss()) * mm;
+                let delta = Vector3::new(gauss(), gauss(), gauss()) * deg.to_radians();
+                q *= so3::exp(&delta);
+            }
+            // Demo 1 stores every quaternion with the other sign.
+            let q = if d == 1 {
+                -q.into_inner()
+            } else {
+                q.into_inner()
+            };
+            s += &format!(
+                "d{d},{t},{},{},{},{},{},{},{}\n",
+                p.x, p.y, p.z, q.w, q.i, q.j, q.k
+            );
+        }
+    }
+    s
+}
+
+/// Mean position error (mm) and geodesic angle (degrees) between the poses
+/// of two pose sets of the same samples, each through its own spec.
+fn pose_errors(a: &ncds_train::data::Dataset, b: &ncds_train::data::Dataset) -> (f64, f64) {
+    let (sa, sb) = (a.pose.unwrap(), b.pose.unwrap());
+    let (mut mm, mut deg, mut n) = (0.0, 0.0, 0.0);
+    for (da, db) in a.demos.iter().zip(&b.demos) {
+        for (xa, xb) in da.x.iter().zip(&db.x) {
+            let (pa, pb) = (pose_of(&sa, xa), pose_of(&sb, xb));
+            mm += (0..3).map(|k| (pa[k] - pb[k]).powi(2)).sum::<f64>().sqrt();
+            let (qa, qb) = (
+                UnitQuaternion::from_quaternion(Quaternion::new(pa[3], pa[4], pa[5], pa[6])),
+                UnitQuaternion::from_quaternion(Quaternion::new(pb[3], pb[4], pb[5], pb[6])),
+            );
+            deg += qa.angle_to(&qb).to_degrees();
+            n += 1.0;
+        }
+    }
+    (mm / n, deg / n)
+}
+
+#[test]
+fn pose_demos_are_smoothed_in_their_states_to_rotations_near_the_noise_free_ones() {
+    use ncds_train::data::parse_demos_csv;
+    let clean = parse_demos_csv(dense_pose_csv(0.0, 0.0).as_bytes(), "clean.csv").unwrap();
+    let noisy = parse_demos_csv(dense_pose_csv(0.3, 2.0).as_bytes(), "noisy.csv").unwrap();
+    let smoothed = ncds_train::smooth::smooth(&noisy, 0.01);
+    let (mm_noisy, deg_noisy) = pose_errors(&noisy, &clean);
+    let (mm_smooth, deg_smooth) = pose_errors(&smoothed, &clean);
+    // The noise as recorded: 0.3 mm per coordinate, 2° per axis.
+    assert!((0.4..0.6).contains(&mm_noisy), "{mm_noisy}");
+    assert!((2.5..3.5).contains(&deg_noisy), "{deg_noisy}");
+    assert!(
+        mm_smooth < mm_noisy / 3.0,
+        "{mm_smooth} mm against {mm_noisy}"
+    );
+    assert!(
+        deg_smooth < deg_noisy / 3.0,
+        "{deg_smooth} deg against {deg_noisy}"
+    );
+    // Without noise the motion passes (its turning orientation is not
+    // linear in the chart, so not exactly), ends included: smoothing does
+    // not pull a demo's start or end inwards.
+    let (mm_clean, deg_clean) = pose_errors(&ncds_train::smooth::smooth(&clean, 0.01), &clean);
+    assert!(
+        mm_clean < 0.01 && deg_clean < 0.01,
+        "{mm_clean} mm, {deg_clean} deg"
+    );
+    let ends = |d: &ncds_train::data::Dataset| ncds_train::data::Dataset {
+        demos: d
+            .demos
+            .iter()
+            .map(|d| ncds_train::data::Demo {
+                t: vec![d.t[0], d.t[d.t.len() - 1]],
+                x: vec![d.x[0].clone(), d.x[d.x.len() - 1].clone()],
+            })
+            .collect(),
+        ..d.clone()
+    };
+    let (mm_ends, deg_ends) = pose_errors(
+        &ends(&ncds_train::smooth::smooth(&clean, 0.01)),
+        &ends(&clean),
+    );
+    assert!(
+        mm_ends < 0.01 && deg_ends < 0.01,
+        "{mm_ends} mm, {deg_ends} deg"
+    );
+    // The CLI smooths pose sets: the model differs from the unsmoothed one.
+    let csv = tmp("noisy-pose.csv");
+    std::fs::write(&csv, dense_pose_csv(0.3, 2.0)).unwrap();
+    let (plain, smooth) = (tmp("plain.ncds"), tmp("smooth.ncds"));
+    let flags = ["--epochs", "1", "--fit-retries", "0", "--quiet"];
+    run_ok(train_csv(&csv, &plain).args(flags));
+    run_ok(
+        train_csv(&csv, &smooth)
+            .args(flags)
+            .args(["--smooth", "0.01"]),
+    );
+    assert_ne!(
+        std::fs::read(&plain).unwrap(),
+        std::fs::read(&smooth).unwrap()
+    );
+}
+
 /// A random 6-D pose model of `spec` (weights rounded to f32).
 fn random_pose_model_of(spec: &ncds_train::spec::ModelSpec, seed: u64) -> Vec<u8> {
     let mut t = random_model(spec, seed);
