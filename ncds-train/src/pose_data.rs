@@ -88,8 +88,11 @@ pub fn pose_dataset(raw: Dataset) -> Result<Dataset> {
             }
         }
     }
-    let rot_scale = if u_max > 1e-9 && pos_scale > 1e-9 {
-        pos_scale / u_max
+    // λ follows the positions' unit down to what f32 holds (the blob stores
+    // it); with no rotation or no translation to match, λ = 1.
+    let ratio = pos_scale / u_max;
+    let rot_scale = if u_max > 1e-9 && (ratio as f32).is_normal() {
+        ratio
     } else {
         1.0
     };

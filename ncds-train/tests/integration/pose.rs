@@ -269,6 +269,47 @@ fn bad_quaternions_and_mismatched_inputs_are_errors_naming_the_line() {
     assert!(e.contains("twists"), "{e}");
 }
 
+/// [`pose_csv`] with its positions in units of `1/k` (`k` = 1e-3: metres
+/// of a set in mm).
+fn pose_csv_in_units(k: f64) -> String {
+    let mut lines = pose_csv().lines().map(String::from).collect::<Vec<_>>();
+    for l in lines.iter_mut().skip(1) {
+        let mut f: Vec<String> = l.split(',').map(String::from).collect();
+        for v in &mut f[2..5] {
+            *v = format!("{:e}", k * v.parse::<f64>().unwrap());
+        }
+        *l = f.join(",");
+    }
+    lines.join("\n") + "\n"
+}
+
+#[test]
+fn the_unit_of_the_positions_scales_the_states_and_nothing_else() {
+    use ncds_train::data::parse_demos_csv;
+    let one = parse_demos_csv(pose_csv_in_units(1.0).as_bytes(), "mm.csv").unwrap();
+    for k in [1e-3, 1e-12, 1e12] {
+        let ds = parse_demos_csv(pose_csv_in_units(k).as_bytes(), "k.csv").unwrap();
+        let (s1, sk) = (one.pose.unwrap(), ds.pose.unwrap());
+        assert_eq!(sk.target, s1.target, "k = {k}");
+        let ratio = sk.rot_scale as f64 / (k * s1.rot_scale as f64);
+        assert!(
+            (ratio - 1.0).abs() < 1e-6,
+            "k = {k}: rot_scale {}",
+            sk.rot_scale
+        );
+        for (a, b) in one.demos.iter().zip(&ds.demos) {
+            for (xa, xb) in a.x.iter().zip(&b.x) {
+                for (va, vb) in xa.iter().zip(xb) {
+                    assert!(
+                        (vb - k * va).abs() <= 1e-5 * k * (1.0 + va.abs()),
+                        "k = {k}: {xa:?} {xb:?}"
+                    );
+                }
+            }
+        }
+    }
+}
+
 /// [`pose_csv`]'s motion sampled at 1 kHz for 3 s, with Gaussian noise of
 /// `mm` per position coordinate and of `deg` per component of a body-frame
 /// rotation vector on every sample but each demo's last.
