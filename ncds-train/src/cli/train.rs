@@ -566,8 +566,8 @@ fn report_fit(h: &ncds_embedded::blob::Header, hint: &str) {
         eprintln!("fit check: {}", fit_summary(&fit, h));
         if fit.dtwd_mean > fit.tolerance {
             eprintln!(
-                "warning: after {} trainings the rollouts from the demo starts stay {} per point from the demos, above the fit check's bound of {} (the lower of --fit-tolerance and, where on, --fit-reference times a kernel regression's rollouts): the model converges but follows the demonstrations less closely than the bound asks (see `ncds-train plot`; {hint})",
-                fit.trainings,
+                "warning: after {} the rollouts from the demo starts stay {} per point from the demos, above the fit check's bound of {} (the lower of --fit-tolerance and, where on, --fit-reference times a kernel regression's rollouts): the model converges but follows the demonstrations less closely than the bound asks (see `ncds-train plot`; {hint})",
+                trainings(fit.trainings),
                 l.len(fit.dtwd_mean, 3),
                 l.len(fit.tolerance, 3)
             );
@@ -580,13 +580,17 @@ fn report_fit(h: &ncds_embedded::blob::Header, hint: &str) {
 pub fn fit_summary(fit: &ncds_embedded::blob::FitCheck, h: &ncds_embedded::blob::Header) -> String {
     let l = header_lengths(h);
     format!(
-        "rollouts from the training demos' starts, DTWD per point mean {}, worst {} (bound {}); {} training{}",
+        "rollouts from the training demos' starts, DTWD per point mean {}, worst {} (bound {}); {}",
         l.len(fit.dtwd_mean, 3),
         l.len(fit.dtwd_max, 3),
         l.len(fit.tolerance, 3),
-        fit.trainings,
-        if fit.trainings == 1 { "" } else { "s" }
+        trainings(fit.trainings)
     )
+}
+
+/// "1 training", "3 trainings".
+fn trainings(n: u8) -> String {
+    format!("{n} training{}", if n == 1 { "" } else { "s" })
 }
 
 /// Lengths in the unit and at the scale of the data a model was trained on.

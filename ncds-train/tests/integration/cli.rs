@@ -1501,6 +1501,26 @@ fn the_default_kind_trains_120_epochs_on_2d_data_and_480_above() {
 }
 
 #[test]
+fn a_fit_check_that_stays_above_its_bound_is_reported_with_its_trainings() {
+    let csv = tmp("unfit.csv");
+    write(&csv, &demo_csv());
+    // Three epochs of a tiny model do not fit: one training, no retry.
+    let o = train_tiny_command(&csv, &tmp("unfit.ncds"), &["--fit-retries", "0"])
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    assert!(
+        log.contains("(bound ") && log.contains("); 1 training\n"),
+        "{log}"
+    );
+    assert!(
+        log.contains("warning: after 1 training the rollouts"),
+        "{log}"
+    );
+}
+
+#[test]
 fn the_fit_reference_flag_bounds_the_fit_check_and_is_checked() {
     let csv = tmp("reference.csv");
     write(&csv, &demo_csv());
