@@ -314,6 +314,11 @@ pub struct Manifest {
     /// kind's default; `Some(0)`: off), `train --fit-reference`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fit_reference: Option<f64>,
+    /// Seconds over which every job smooths its demos before training
+    /// (`None`: not smoothed), `train --smooth`; jobs are evaluated on the
+    /// demos as recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub smooth: Option<f64>,
     /// The jobs, in summary order.
     pub jobs: Vec<PlannedJob>,
 }
@@ -337,6 +342,7 @@ impl Manifest {
         Self {
             epochs,
             fit_reference: None,
+            smooth: None,
             jobs: jobs
                 .iter()
                 .map(|j| PlannedJob {
@@ -381,7 +387,7 @@ impl Manifest {
             let old = Self::read(dir)?;
             if &old != self {
                 bail!(
-                    "{} holds another suite's plan (other motions, kinds, seeds, epochs or fit reference); use another -o folder",
+                    "{} holds another suite's plan (other motions, kinds, seeds, epochs, fit reference or smoothing); use another -o folder",
                     path.display()
                 );
             }
@@ -484,20 +490,17 @@ pub fn jobs(motions: &[String], kinds: &[Method], seeds: u64) -> Vec<Job> {
     out
 }
 
-/// Trains and evaluates one job at the kind's defaults (`epochs`
-/// overrides the epoch count, `fit_reference` the reference test of the
-/// network kinds), writing its blob to `model`. The paper's `ncds` trains
-/// as the paper does, without the fit check's retries.
-pub fn run_job(
-    job: &Job,
-    lasa_dir: &Path,
-    epochs: Option<usize>,
-    fit_reference: Option<f64>,
-    model: &Path,
-) -> Result<JobResult> {
+/// Trains and evaluates one job at the kind's defaults and the plan's
+/// settings (its epoch count, the network kinds' reference test, the
+/// smoothing of the training demos), writing its blob to `model`. The
+/// paper's `ncds` trains as the paper does, without the fit check's
+/// retries. The job is evaluated on the demos as recorded.
+pub fn run_job(job: &Job, lasa_dir: &Path, plan: &Manifest, model: &Path) -> Result<JobResult> {
+    let (epochs, fit_reference) = (plan.epochs, plan.fit_reference);
     let raw = load_motion(lasa_dir, &job.motion)?;
     data::check_trainable(&raw)?;
-    let train_ds = data::preprocess(&raw, train::DEFAULT_DOWNSAMPLE);
+    let smoothed = plan.smooth.map(|sigma| crate::smooth::smooth(&raw, sigma));
+    let train_ds = data::preprocess(smoothed.as_ref().unwrap_or(&raw), train::DEFAULT_DOWNSAMPLE);
     let t0 = Instant::now();
     let blob = match job.kind {
         Method::Seds => seds::train(
@@ -896,18 +899,20 @@ mod tests {
     }
 
     #[test]
-    fn a_plan_records_the_reference_test_and_reads_plans_without_it() {
+    fn a_plan_records_the_reference_test_and_smoothing_and_reads_plans_without_them() {
         let j = jobs(&motions("Worm").unwrap(), &[Method::Metric], 1);
         let plain = Manifest::new(&j, None);
         let text = serde_json::to_string(&plain).unwrap();
         assert!(!text.contains("fit_reference"), "{text}");
+        assert!(!text.contains("smooth"), "{text}");
         let set = Manifest {
             fit_reference: Some(0.0),
+            smooth: Some(0.02),
             ..plain.clone()
         };
         let text = serde_json::to_string(&set).unwrap();
         let back: Manifest = serde_json::from_str(&text).unwrap();
-        assert_eq!(back.fit_reference, Some(0.0));
+        assert_eq!((back.fit_reference, back.smooth), (Some(0.0), Some(0.02)));
         assert_ne!(back, plain, "another setting, another plan");
         let old = r#"{"epochs":null,"jobs":[{"name":"Worm-metric-s0","motion":"Worm","kind":"metric","seed":0}]}"#;
         let read: Manifest = serde_json::from_str(old).unwrap();

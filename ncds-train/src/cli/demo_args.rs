@@ -36,9 +36,7 @@ impl TrainingData {
     /// The demonstrations as read, smoothed if `--smooth` asks, before
     /// preprocessing.
     pub fn raw(&self) -> Result<Dataset> {
-        if !(self.smooth.is_finite() && self.smooth >= 0.0) {
-            bail!("--smooth must be a non-negative number of seconds (0 = off)");
-        }
+        check_smooth(self.smooth)?;
         let ds = match (&self.lasa, &self.csv) {
             (Some(names), None) => {
                 data::load_lasa(&data::lasa_dir(self.lasa_dir.as_deref())?, names)?
@@ -53,6 +51,15 @@ impl TrainingData {
         // the smoothing's weighted sums stay finite in f64.
         Ok(crate::smooth::smooth(&ds, self.smooth))
     }
+}
+
+/// Refuses a `--smooth` that is negative or not finite (`train` and
+/// `suite` take the same flag).
+pub fn check_smooth(sigma_s: f64) -> Result<()> {
+    if !(sigma_s.is_finite() && sigma_s >= 0.0) {
+        bail!("--smooth must be a non-negative number of seconds (0 = off)");
+    }
+    Ok(())
 }
 
 /// `--lasa NAME[,NAME…] [--lasa-dir DIR] | --csv FILE`: the

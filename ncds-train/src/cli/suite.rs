@@ -54,6 +54,11 @@ pub struct SuiteArgs {
     /// --fit-reference` (0 = off) [default: each kind's].
     #[arg(long, value_name = "R")]
     fit_reference: Option<f64>,
+    /// Smooth every motion's demos in time before training, as `train
+    /// --smooth` (seconds; 0: off); jobs are evaluated on the demos as
+    /// recorded.
+    #[arg(long, value_name = "SECONDS", default_value_t = 0.0)]
+    smooth: f64,
     /// Write the plan (manifest.json, jobs.txt) and stop, to run the jobs
     /// with --job or --job-index elsewhere.
     #[arg(long, conflicts_with_all = ["job", "job_index", "merge"])]
@@ -127,9 +132,11 @@ pub fn run(a: SuiteArgs) -> Result<()> {
         bail!("--seeds must be at least 1");
     }
     super::train::check_fit_reference(a.fit_reference)?;
+    super::demo_args::check_smooth(a.smooth)?;
     let jobs: Vec<Job> = suite::jobs(&motions, &kinds, a.seeds);
     let m = Manifest {
         fit_reference: a.fit_reference,
+        smooth: (a.smooth > 0.0).then_some(a.smooth),
         ..Manifest::new(&jobs, a.epochs)
     };
     let dir = lasa_dir_for(&m, a.lasa_dir.as_deref())?;
@@ -222,7 +229,7 @@ fn run_planned(
     std::fs::create_dir_all(&model_dir)?;
     std::fs::create_dir_all(out.join("jobs"))?;
     let model = model_dir.join(format!("{}.ncds", job.name()));
-    let r = suite::run_job(&job, lasa_dir, m.epochs, m.fit_reference, &model)?;
+    let r = suite::run_job(&job, lasa_dir, m, &model)?;
     suite::write_job(&json, &r)?;
     Ok(Some(r))
 }

@@ -683,6 +683,83 @@ fn demos_that_do_not_end_at_one_point_are_named_by_train_eval_and_suite() {
     }
 }
 
+/// [`demo_csv`]'s spirals sampled every 2 ms, with noise of `sigma` on
+/// every coordinate of every sample but each demo's last.
+fn noisy_demo_csv(sigma: f64) -> String {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut s = String::from("demo,t,x1,x2\n");
+    for d in 0..3 {
+        for i in 0..=1500 {
+            let t = i as f64 * 0.002;
+            let r = 40.0 * (1.0 - t / 3.0) + d as f64 * 3.0;
+            let a = 1.2 * t + d as f64;
+            let mut x = [5.0 + r * a.cos(), 5.0 + r * a.sin()];
+            if i < 1500 {
+                for v in &mut x {
+                    *v += sigma * (rng.gen::<f64>() - 0.5) * 12f64.sqrt();
+                }
+            }
+            s += &format!("d{d},{t},{},{}\n", x[0], x[1]);
+        }
+    }
+    s
+}
+
+#[test]
+fn suite_smooths_the_training_demos_and_its_plan_says_so() {
+    let csv = tmp("suite-noisy.csv");
+    write(&csv, &noisy_demo_csv(0.5));
+    let run = |dir: &str, extra: &[&str]| -> PathBuf {
+        let out = tmp(dir);
+        run_ok(
+            bin()
+                .args(["suite", "--kinds", "seds", "--seeds", "1", "--epochs", "20"])
+                .arg("--csv")
+                .arg(&csv)
+                .args(extra)
+                .arg("-o")
+                .arg(&out),
+        );
+        out
+    };
+    let (plain, smooth) = (
+        run("suite-plain", &[]),
+        run("suite-smooth", &["--smooth", "0.02"]),
+    );
+    let manifest = |d: &Path| std::fs::read_to_string(d.join("manifest.json")).unwrap();
+    assert!(!manifest(&plain).contains("smooth"), "{}", manifest(&plain));
+    assert!(
+        manifest(&smooth).contains("\"smooth\": 0.02"),
+        "{}",
+        manifest(&smooth)
+    );
+    let model = |d: &Path| std::fs::read(d.join("models/suite-noisy-seds-s0.ncds")).unwrap();
+    assert_ne!(model(&plain), model(&smooth));
+    // The same folder with another smoothing is another plan.
+    let e = run_err(
+        bin()
+            .args(["suite", "--kinds", "seds", "--seeds", "1", "--epochs", "20"])
+            .arg("--csv")
+            .arg(&csv)
+            .args(["--smooth", "0.05", "--plan", "-o"])
+            .arg(&smooth),
+    );
+    assert!(
+        e.contains("another suite's plan") && e.contains("smoothing"),
+        "{e}"
+    );
+    for bad in ["-1", "nan", "inf"] {
+        let e = run_err(
+            bin()
+                .args(["suite", "--lasa", "Worm", "--plan", "-o"])
+                .arg(tmp("suite-bad-smooth"))
+                .arg(format!("--smooth={bad}")),
+        );
+        assert!(e.contains("--smooth must be"), "{bad}: {e}");
+    }
+}
+
 #[test]
 fn seds_trains_deterministically_deploys_and_keeps_its_rate_bound() {
     let csv = tmp("seds.csv");
