@@ -21,15 +21,21 @@ fn demo_csv() -> String {
     demo_csv_in_units(1.0)
 }
 
+/// Demo `d` of [`demo_csv`]'s three spirals at `t` seconds (0 to 3: the
+/// target (5, 5)).
+fn spiral(d: usize, t: f64) -> [f64; 2] {
+    let r = 40.0 * (1.0 - t / 3.0) + d as f64 * 3.0;
+    let a = 1.2 * t + d as f64;
+    [5.0 + r * a.cos(), 5.0 + r * a.sin()]
+}
+
 /// [`demo_csv`] with every coordinate multiplied by `k` (other units).
 fn demo_csv_in_units(k: f64) -> String {
     let mut s = String::from("demo,t,x1,x2\n");
     for d in 0..3 {
         for i in 0..=60 {
             let t = i as f64 * 0.05;
-            let r = 40.0 * (1.0 - t / 3.0) + d as f64 * 3.0;
-            let a = 1.2 * t + d as f64;
-            let (x1, x2) = (5.0 + r * a.cos(), 5.0 + r * a.sin());
+            let [x1, x2] = spiral(d, t);
             s += &format!("d{d},{t},{:e},{:e}\n", k * x1, k * x2);
         }
     }
@@ -692,9 +698,7 @@ fn noisy_demo_csv(sigma: f64) -> String {
     for d in 0..3 {
         for i in 0..=1500 {
             let t = i as f64 * 0.002;
-            let r = 40.0 * (1.0 - t / 3.0) + d as f64 * 3.0;
-            let a = 1.2 * t + d as f64;
-            let mut x = [5.0 + r * a.cos(), 5.0 + r * a.sin()];
+            let mut x = spiral(d, t);
             if i < 1500 {
                 for v in &mut x {
                     *v += sigma * (rng.gen::<f64>() - 0.5) * 12f64.sqrt();
