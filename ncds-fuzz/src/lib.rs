@@ -293,12 +293,14 @@ pub fn csv_points(data: &[u8]) {
     let _ = ncds_train::data::parse_points_csv(data, "fuzz.csv", Some("start"));
 }
 
-/// A demonstrations CSV, given the warnings a read set gets, smoothed and
-/// preprocessed as training does if it is valid.
+/// A demonstrations CSV, given the warnings a read set gets and the noise
+/// warning, smoothed and preprocessed as training does if it is valid.
 pub fn csv_demos(data: &[u8]) {
     if let Ok(ds) = ncds_train::data::parse_demos_csv(data, "fuzz.csv") {
         let _ = ncds_train::data::load_warnings(&ds);
-        let _ = ncds_train::smooth::smooth(&ds, 0.05);
+        let _ = ncds_train::data::noise_warning(&ds, 1, false);
+        let smoothed = ncds_train::smooth::smooth(&ds, 0.05);
+        let _ = ncds_train::data::noise_warning(&smoothed, 4, true);
         let _ = ncds_train::data::preprocess(&ds, 2);
     }
 }

@@ -119,9 +119,14 @@ pub fn run(a: SuiteArgs) -> Result<()> {
         Some(names) => suite::motions(names)?,
         None => Vec::new(),
     };
+    super::demo_args::check_smooth(a.smooth)?;
     if let Some(files) = a.csv.as_deref() {
         for (motion, ds) in suite::csv_motions(files)? {
-            for w in data::load_warnings(&ds) {
+            let smoothed = (a.smooth > 0.0).then(|| crate::smooth::smooth(&ds, a.smooth));
+            let trained = smoothed.as_ref().unwrap_or(&ds);
+            let noise =
+                data::noise_warning(trained, crate::train::DEFAULT_DOWNSAMPLE, a.smooth > 0.0);
+            for w in data::load_warnings(&ds).into_iter().chain(noise) {
                 eprintln!("{w}");
             }
             motions.push(motion);
@@ -132,7 +137,6 @@ pub fn run(a: SuiteArgs) -> Result<()> {
         bail!("--seeds must be at least 1");
     }
     super::train::check_fit_reference(a.fit_reference)?;
-    super::demo_args::check_smooth(a.smooth)?;
     let jobs: Vec<Job> = suite::jobs(&motions, &kinds, a.seeds);
     let m = Manifest {
         fit_reference: a.fit_reference,

@@ -456,6 +456,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
     a.check()?;
     let raw = a.data.raw()?;
     data::check_trainable(&raw)?;
+    if let Some(w) = data::noise_warning(&raw, a.data.downsample, a.data.smooth > 0.0) {
+        eprintln!("{w}");
+    }
     let ds = super::demo_args::preprocessed(&raw, a.data.downsample);
     if matches!(a.kind, KindArg::Seds) {
         return run_seds(&a, &ds);

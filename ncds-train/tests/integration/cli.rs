@@ -644,11 +644,7 @@ fn demos_that_do_not_end_at_one_point_are_named_by_train_eval_and_suite() {
     let (apart, together) = (tmp("apart.csv"), tmp("together.csv"));
     write(&apart, &demo_csv());
     write(&together, &demo_csv_one_end());
-    let stderr = |c: &mut Command| {
-        let o = c.output().unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        String::from_utf8_lossy(&o.stderr).into_owned()
-    };
+    let stderr = run_ok_stderr;
     let tiny = [
         "--epochs",
         "3",
@@ -714,9 +710,9 @@ fn noisy_demo_csv(sigma: f64) -> String {
 fn suite_smooths_the_training_demos_and_its_plan_says_so() {
     let csv = tmp("suite-noisy.csv");
     write(&csv, &noisy_demo_csv(0.5));
-    let run = |dir: &str, extra: &[&str]| -> PathBuf {
+    let run = |dir: &str, extra: &[&str]| -> (PathBuf, String) {
         let out = tmp(dir);
-        run_ok(
+        let log = run_ok_stderr(
             bin()
                 .args(["suite", "--kinds", "seds", "--seeds", "1", "--epochs", "20"])
                 .arg("--csv")
@@ -725,12 +721,20 @@ fn suite_smooths_the_training_demos_and_its_plan_says_so() {
                 .arg("-o")
                 .arg(&out),
         );
-        out
+        (out, log)
     };
-    let (plain, smooth) = (
+    let ((plain, noisy_log), (smooth, smooth_log)) = (
         run("suite-plain", &[]),
         run("suite-smooth", &["--smooth", "0.02"]),
     );
+    // The noise is named when the suite is planned, and not once smoothed.
+    for part in [
+        "suite-noisy.csv: demo 1 of 3 has sample noise",
+        "--smooth 0.020 ",
+    ] {
+        assert!(noisy_log.contains(part), "{part}: {noisy_log}");
+    }
+    assert!(!smooth_log.contains("sample noise"), "{smooth_log}");
     let manifest = |d: &Path| std::fs::read_to_string(d.join("manifest.json")).unwrap();
     assert!(!manifest(&plain).contains("smooth"), "{}", manifest(&plain));
     assert!(

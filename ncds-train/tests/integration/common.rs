@@ -124,6 +124,13 @@ pub fn run_ok(c: &mut std::process::Command) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
+/// Runs `c`, which must succeed: its stderr (warnings, progress).
+pub fn run_ok_stderr(c: &mut std::process::Command) -> String {
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
 /// Runs `c`, which must fail: its stderr.
 pub fn run_err(c: &mut std::process::Command) -> String {
     let o = c.output().unwrap();

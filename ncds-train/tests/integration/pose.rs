@@ -420,12 +420,16 @@ fn pose_demos_are_smoothed_in_their_states_to_rotations_near_the_noise_free_ones
     std::fs::write(&csv, dense_pose_csv(0.3, 2.0)).unwrap();
     let (plain, smooth) = (tmp("plain.ncds"), tmp("smooth.ncds"));
     let flags = ["--epochs", "1", "--fit-retries", "0", "--quiet"];
-    run_ok(train_csv(&csv, &plain).args(flags));
-    run_ok(
+    let warned = run_ok_stderr(train_csv(&csv, &plain).args(flags));
+    for part in ["demo 1 of 2 has sample noise", "--smooth 0.010 "] {
+        assert!(warned.contains(part), "{part}: {warned}");
+    }
+    let quiet = run_ok_stderr(
         train_csv(&csv, &smooth)
             .args(flags)
             .args(["--smooth", "0.01"]),
     );
+    assert!(!quiet.contains("sample noise"), "{quiet}");
     assert_ne!(
         std::fs::read(&plain).unwrap(),
         std::fs::read(&smooth).unwrap()
