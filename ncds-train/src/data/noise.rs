@@ -206,4 +206,30 @@ mod tests {
         assert_eq!(velocity_noise_share(&sparse.demos[0], 1), None);
         assert_eq!(noise_warning(&sparse, 1, false), None);
     }
+
+    #[test]
+    fn still_and_extreme_demos_give_no_share_or_a_finite_one() {
+        let still = Demo {
+            t: (0..300).map(|i| i as f64).collect(),
+            x: vec![vec![1.0, 2.0]; 300],
+        };
+        assert_eq!(velocity_noise_share(&still, 4), None);
+        // Samples alternating across f32's range, microseconds or years apart.
+        for step in [1e-300, 1e6] {
+            let wild = Demo {
+                t: (0..300).map(|i| i as f64 * step).collect(),
+                x: (0..300)
+                    .map(|i| vec![if i % 2 == 0 { 3e38 } else { -3e38 }, 0.0])
+                    .collect(),
+            };
+            let share = velocity_noise_share(&wild, 4).unwrap();
+            assert!(
+                share.is_finite() && share > MAX_VELOCITY_NOISE_SHARE,
+                "{share}"
+            );
+            assert!(noise_warning(&set(wild), 4, false)
+                .unwrap()
+                .contains("--smooth "));
+        }
+    }
 }
