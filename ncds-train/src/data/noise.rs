@@ -26,17 +26,24 @@ const SPEED_SEGMENTS: usize = 50;
 /// `x[i+1] − 2x[i] + x[i−1]` have variance `6σ²` and covariance `−4σ²`
 /// between neighbours; a smooth motion's (its acceleration × step²) are
 /// nearly equal at neighbours and cancel in the difference, so
-/// `σ² ≈ (var − cov) / 10`.
+/// `σ² ≈ (var − cov) / 10`. The differences are taken over each sample's
+/// own time step (`h̄ ((x[i+1] − x[i])/Δ[i] − (x[i] − x[i−1])/Δ[i−1])`,
+/// `h̄` the mean step), so uneven sampling is not taken for noise.
 pub fn noise_sigma(d: &Demo) -> Vec<f64> {
     let dim = d.x.first().map_or(0, Vec::len);
-    let second: Vec<Vec<f64>> =
-        d.x.windows(3)
-            .map(|w| {
-                (0..dim)
-                    .map(|k| w[2][k] - 2.0 * w[1][k] + w[0][k])
-                    .collect()
-            })
-            .collect();
+    let h = d.mean_step();
+    let second: Vec<Vec<f64>> = (1..d.x.len().saturating_sub(1))
+        .map(|i| {
+            // The steps' ratios to the mean step first: no overflow at
+            // any step or coordinate the reader takes.
+            let before = h / (d.t[i] - d.t[i - 1]);
+            let after = h / (d.t[i + 1] - d.t[i]);
+            let (a, b, c) = (&d.x[i - 1], &d.x[i], &d.x[i + 1]);
+            (0..dim)
+                .map(|k| (c[k] - b[k]) * after - (b[k] - a[k]) * before)
+                .collect()
+        })
+        .collect();
     if second.len() < 2 {
         return vec![0.0; dim];
     }
@@ -205,6 +212,41 @@ mod tests {
         let sparse = set(spiral(MIN_NOISE_SAMPLES - 2, 0.03, 0.2));
         assert_eq!(velocity_noise_share(&sparse.demos[0], 1), None);
         assert_eq!(noise_warning(&sparse, 1, false), None);
+    }
+
+    #[test]
+    fn uneven_sampling_is_not_noise() {
+        // The spiral at samples 0.5 to 1.5 ms apart (a logger's jitter),
+        // each at its true time, with noise σ.
+        let jittered = |sigma: f64| {
+            let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+            let mut t = vec![0.0f64];
+            for _ in 0..3000 {
+                t.push(t.last().unwrap() + 1e-3 * r.gen_range(0.5..1.5));
+            }
+            let end = *t.last().unwrap();
+            let noise = spiral(3000, 1e-3, sigma).x;
+            let clean = spiral(3000, 1e-3, 0.0).x;
+            let x = t
+                .iter()
+                .zip(noise.iter().zip(&clean))
+                .map(|(&t, (n, c))| {
+                    let u = t / end;
+                    let (rad, a) = (40.0 * (1.0 - u), 4.0 * u);
+                    let p = [5.0 + rad * a.cos(), 5.0 + rad * a.sin()];
+                    (0..2).map(|k| p[k] + n[k] - c[k]).collect()
+                })
+                .collect();
+            Demo { t, x }
+        };
+        // No noise, every sample kept: nothing to speak of.
+        let share = velocity_noise_share(&jittered(0.0), 1).unwrap();
+        assert!(share < 0.01, "{share}");
+        // Noise on the same samples is still found (over steps this
+        // uneven its differences weigh it up to a fifth more).
+        for e in noise_sigma(&jittered(0.2)) {
+            assert!((e / 0.2 - 1.0).abs() < 0.2, "{e}");
+        }
     }
 
     #[test]
