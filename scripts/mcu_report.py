@@ -30,8 +30,9 @@ CPI = 1.5  # assumed cycles per instruction on a 168 MHz M4F (FPU code, flash wa
 # the direct default kind, the latent option (d = 2) at the default sizes
 # with affine couplings and with its default there (splines of 8 bins),
 # and the latent
-# `--preset m4f-1khz` (H = 32, Q = 4, 8 couplings × 16, spelled out here:
-# spline couplings of 4 bins in 2-D, affine above; in 2-D the defaults),
+# `--preset m4f-1khz` (H = 32, Q = 4, 8 couplings × 16, 6 for latent
+# models above 2-D, spelled out here: spline couplings of 4 bins in 2-D,
+# affine above; in 2-D the defaults),
 # on Sshape and, with the latent option, on the Panda set, each beside the
 # other coupling. 2-D and latent rows name their coupling.
 AFFINE = ["--coupling", "affine"]
@@ -50,9 +51,10 @@ CONFIGS = (
     + [("csv:panda-v", 64, 8, ["--latent", "2"], "-latent2-spline8")]
     + [("Sshape", 32, 4, ["--flow-hidden", "16", "--coupling", "spline", "--spline-bins", "4"], "-m4f-1khz")]
     + [("Sshape", 32, 4, ["--flow-hidden", "16", *AFFINE], "-m4f-1khz-affine")]
-    + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16", *AFFINE], "-latent2-m4f-1khz")]
-    + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-hidden", "16", "--coupling", "spline", "--spline-bins", "4"],
-        "-latent2-m4f-1khz-spline4")]
+    + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-layers", "6", "--flow-hidden", "16", *AFFINE],
+        "-latent2-m4f-1khz")]
+    + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-layers", "6", "--flow-hidden", "16", "--coupling", "spline",
+                               "--spline-bins", "4"], "-latent2-m4f-1khz-spline4")]
     # A pose model (R³ × SO(3), scripts/make_pose_demos.py, seed 0) at the
     # 6-D defaults and with the preset's structure (6 couplings for poses).
     + [("csv:pose", 64, 8, [], "-default")]

@@ -68,7 +68,7 @@ pub const M4F_1KHZ: (usize, usize, usize, usize) = (32, 4, 8, 16);
 /// splines of [`M4F_1KHZ_SPLINE_BINS`] bins in 2-D (one spline per layer:
 /// 97 k instructions per control step on Sshape, the ten shapes' mean
 /// DTWD below the host default's), affine couplings above (a 7-DoF latent
-/// model with splines takes 281 k, past the budget; docs/mcu.md).
+/// model with splines takes 220 k, past the budget; docs/mcu.md).
 pub fn m4f_1khz_coupling(dim: usize) -> Coupling {
     if dim == 2 {
         Coupling::Spline {
@@ -88,6 +88,13 @@ pub const M4F_1KHZ_SPLINE_BINS: u8 = 4;
 /// do, and 8 couplings take 126 k instructions per control step; 6 take
 /// 108 k (docs/mcu.md).
 pub const M4F_1KHZ_POSE_FLOW_LAYERS: usize = 6;
+
+/// Coupling layers of `--preset m4f-1khz` for latent models above 2-D:
+/// with 8, a 7-DoF latent model takes 108 k instructions per control step
+/// and an 8-D one 110 k, at the ≈ 110 k a 1 kHz loop allows; 6 take 89 k
+/// and 91 k, at DTWD within 10 % of the host's latent default on both
+/// 7-DoF sets (docs/mcu.md).
+pub const M4F_1KHZ_LATENT_FLOW_LAYERS: usize = 6;
 
 /// Everything that fixes a model's structure.
 #[derive(Clone, Debug)]
@@ -167,9 +174,13 @@ impl ModelSpec {
 
 impl ModelSpec {
     /// This spec with the structure of `train --preset m4f-1khz`
-    /// ([`M4F_1KHZ`], [`m4f_1khz_coupling`]).
+    /// ([`M4F_1KHZ`], [`m4f_1khz_coupling`]; a latent model above 2-D
+    /// [`M4F_1KHZ_LATENT_FLOW_LAYERS`] couplings).
     pub fn m4f_1khz(self) -> Self {
-        let (hidden, quadrature, flow_layers, flow_hidden) = M4F_1KHZ;
+        let (hidden, quadrature, mut flow_layers, flow_hidden) = M4F_1KHZ;
+        if self.latent.is_some() && self.dim > 2 {
+            flow_layers = M4F_1KHZ_LATENT_FLOW_LAYERS;
+        }
         Self {
             hidden,
             quadrature,

@@ -1280,14 +1280,23 @@ fn assert_structure(name: &str, demos: &str, flags: &[&str], lines: &[&str]) {
 #[test]
 fn the_m4f_preset_sets_the_structure_and_refuses_the_flags_it_replaces() {
     // Splines in 2-D; above 2-D the preset keeps affine couplings, latent
-    // models (whose default up to 7-D is splines) included.
+    // models (whose default up to 7-D is splines) included, and gives
+    // latent models there 6 couplings (a 7-DoF one's control step would
+    // otherwise fill the 1 kHz budget).
     let flow_2d =
         "flow            8 spline couplings, hidden 16, 4 rational-quadratic bins on [-3, 3]";
     let flow_3d = "flow            8 affine couplings, hidden 16,";
+    let flow_3d_latent = "flow            6 affine couplings, hidden 16,";
     for (name, demos, flags, flow) in [
         ("preset", demo_csv(), &[][..], flow_2d),
+        ("preset2-latent", demo_csv(), &["--latent", "1"], flow_2d),
         ("preset3", demo_csv_3d(), &[], flow_3d),
-        ("preset3-latent", demo_csv_3d(), &["--latent", "2"], flow_3d),
+        (
+            "preset3-latent",
+            demo_csv_3d(),
+            &["--latent", "2"],
+            flow_3d_latent,
+        ),
     ] {
         let flags = [&["--preset", "m4f-1khz"][..], flags].concat();
         assert_structure(
