@@ -64,6 +64,11 @@ pub fn noise_sigma(d: &Demo) -> Vec<f64> {
 /// sample). `None` for a demo of fewer than [`MIN_NOISE_SAMPLES`] samples
 /// or one that does not move.
 pub fn velocity_noise_share(d: &Demo, downsample: usize) -> Option<f64> {
+    noise_and_share(d, downsample).map(|(_, share)| share)
+}
+
+/// [`noise_sigma`] of `d` and its [`velocity_noise_share`].
+fn noise_and_share(d: &Demo, downsample: usize) -> Option<(Vec<f64>, f64)> {
     let n = d.x.len();
     if n < MIN_NOISE_SAMPLES {
         return None;
@@ -75,8 +80,10 @@ pub fn velocity_noise_share(d: &Demo, downsample: usize) -> Option<f64> {
     if step <= 0.0 {
         return None;
     }
-    let sigma = noise_sigma(d).iter().map(|s| s * s).sum::<f64>().sqrt();
-    Some(std::f64::consts::SQRT_2 * sigma / (downsample.max(1) as f64 * step))
+    let sigma = noise_sigma(d);
+    let norm = sigma.iter().map(|s| s * s).sum::<f64>().sqrt();
+    let share = std::f64::consts::SQRT_2 * norm / (downsample.max(1) as f64 * step);
+    Some((sigma, share))
 }
 
 /// A warning for the noisiest demo of `ds` when its velocities as trained
@@ -87,17 +94,16 @@ pub fn velocity_noise_share(d: &Demo, downsample: usize) -> Option<f64> {
 /// noise and a `--smooth` of about ten sampling steps; `smoothed` says the
 /// set was smoothed already (a wider window is then the remedy).
 pub fn noise_warning(ds: &Dataset, downsample: usize, smoothed: bool) -> Option<String> {
-    let (i, share) = ds
+    let (i, (sigma, share)) = ds
         .demos
         .iter()
         .enumerate()
-        .filter_map(|(i, d)| Some((i, velocity_noise_share(d, downsample)?)))
-        .max_by(|a, b| a.1.total_cmp(&b.1))?;
+        .filter_map(|(i, d)| Some((i, noise_and_share(d, downsample)?)))
+        .max_by(|(_, (_, a)), (_, (_, b))| a.total_cmp(b))?;
     if share <= MAX_VELOCITY_NOISE_SHARE {
         return None;
     }
     let d = &ds.demos[i];
-    let sigma = noise_sigma(d);
     let rms = (sigma.iter().map(|s| s * s).sum::<f64>() / sigma.len() as f64).sqrt();
     let l = crate::units::Lengths::of(ds);
     let remedy = if smoothed {
@@ -177,7 +183,7 @@ mod tests {
 
     #[test]
     fn noise_that_dominates_the_trained_velocities_is_warned_of_with_a_smoothing() {
-        // 0.2 per coordinate at 1 kHz, about 420 % of the speed at every
+        // 0.2 per coordinate at 1 kHz, about 320 % of the speed at every
         // 4th sample: warned, naming the demo and a --smooth of 10 steps.
         let noisy = set(spiral(3000, 1e-3, 0.2));
         let share = velocity_noise_share(&noisy.demos[0], 4).unwrap();
