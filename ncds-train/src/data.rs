@@ -653,6 +653,14 @@ pub fn dist(a: &[f64], b: &[f64]) -> f64 {
 pub(crate) mod tests {
     use super::*;
 
+    /// A standard normal draw of `r` (Box–Muller from two uniforms), for
+    /// tests' noisy demos.
+    pub(crate) fn gauss(r: &mut rand_chacha::ChaCha8Rng) -> f64 {
+        use rand::Rng;
+        let (u, v): (f64, f64) = (r.gen_range(1e-12..1.0), r.gen());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
+
     /// Three straight demos from `(10, 3k)` to `(0, 0)` plus `ends[k]`.
     pub(crate) fn demos(ends: [[f64; 2]; 3]) -> Dataset {
         let demos = ends

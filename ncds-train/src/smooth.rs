@@ -80,7 +80,7 @@ fn smooth_demo(d: &Demo, sigma_s: f64) -> Demo {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{Rng, SeedableRng};
+    use rand::SeedableRng;
 
     fn set(demos: Vec<Demo>) -> Dataset {
         Dataset {
@@ -99,12 +99,8 @@ mod tests {
             .iter()
             .map(|&t| {
                 let p = f(t);
-                // Box–Muller from two uniforms.
                 (0..2)
-                    .map(|k| {
-                        let (u, v): (f64, f64) = (r.gen_range(1e-12..1.0), r.gen());
-                        p[k] + sigma * (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-                    })
+                    .map(|k| p[k] + sigma * crate::data::tests::gauss(&mut r))
                     .collect()
             })
             .collect();

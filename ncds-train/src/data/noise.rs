@@ -140,10 +140,7 @@ mod tests {
     /// (5, 5) over its duration, with Gaussian noise `sigma` per coordinate.
     fn spiral(n: usize, step: f64, sigma: f64) -> Demo {
         let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        let mut gauss = move || {
-            let (u, v): (f64, f64) = (r.gen_range(1e-12..1.0), r.gen());
-            (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-        };
+        let mut gauss = move || crate::data::tests::gauss(&mut r);
         let t: Vec<f64> = (0..=n).map(|i| i as f64 * step).collect();
         let x = (0..=n)
             .map(|i| {
