@@ -644,7 +644,6 @@ fn demos_that_do_not_end_at_one_point_are_named_by_train_eval_and_suite() {
     let (apart, together) = (tmp("apart.csv"), tmp("together.csv"));
     write(&apart, &demo_csv());
     write(&together, &demo_csv_one_end());
-    let stderr = run_ok_stderr;
     let tiny = [
         "--epochs",
         "3",
@@ -656,16 +655,16 @@ fn demos_that_do_not_end_at_one_point_are_named_by_train_eval_and_suite() {
         "8",
     ];
     let blob = tmp("apart.ncds");
-    let warned = stderr(train_csv(&apart, &blob).args(tiny));
+    let warned = run_ok_stderr(train_csv(&apart, &blob).args(tiny));
     assert!(
         warned.contains("apart.csv: the demos do not end at one point")
             && warned.contains("translate each to end on the mean of their last samples")
             && warned.contains("demo 3 of 3 (in the source's order) moves by 3.5606,"),
         "{warned}"
     );
-    let e = stderr(bin().arg("eval").arg(&blob).arg("--csv").arg(&apart));
+    let e = run_ok_stderr(bin().arg("eval").arg(&blob).arg("--csv").arg(&apart));
     assert!(e.contains("demo 3 of 3"), "{e}");
-    let suite = stderr(
+    let suite = run_ok_stderr(
         bin()
             .args(["suite", "--kinds", "seds", "--epochs", "5", "--csv"])
             .arg(&apart)
@@ -677,8 +676,8 @@ fn demos_that_do_not_end_at_one_point_are_named_by_train_eval_and_suite() {
         "{suite}"
     );
     let quiet = [
-        stderr(train_csv(&together, &tmp("together.ncds")).args(tiny)),
-        stderr(bin().arg("eval").arg(&blob).arg("--csv").arg(&together)),
+        run_ok_stderr(train_csv(&together, &tmp("together.ncds")).args(tiny)),
+        run_ok_stderr(bin().arg("eval").arg(&blob).arg("--csv").arg(&together)),
     ];
     for q in quiet {
         assert!(!q.contains("do not end at one point"), "{q}");
