@@ -117,6 +117,10 @@ def test_panda_heading_poses_face_the_motion_and_train_a_pose_model(tmp_path):
     assert "pose            state" in info
 
 
+def _rms(v):
+    return (sum(x * x for x in v) / len(v)) ** 0.5
+
+
 def test_noisy_demos_add_their_noise_end_on_the_target_and_smooth_back(tmp_path):
     clean, noisy = tmp_path / "clean.csv", tmp_path / "noisy.csv"
     gen = REPO / "scripts/make_noisy_demos.py"
@@ -130,8 +134,7 @@ def test_noisy_demos_add_their_noise_end_on_the_target_and_smooth_back(tmp_path)
         assert len(d) == 3001 and d[-1][1:] == [5.0, 5.0] and n[name][-1][1:] == [5.0, 5.0]
         assert all(abs(b[0] - a[0] - 0.001) < 1e-9 for a, b in zip(d, d[1:]))
         residuals += [p - q for a, b in zip(d[:-1], n[name][:-1]) for p, q in zip(a[1:], b[1:])]
-    rms = (sum(r * r for r in residuals) / len(residuals)) ** 0.5
-    assert abs(rms - 0.2) < 0.005, rms
+    assert abs(_rms(residuals) - 0.2) < 0.005, _rms(residuals)
     again = tmp_path / "again.csv"
     run(sys.executable, gen, "--sigma", "0.2", "--seed", "3", "-o", again)
     assert again.read_bytes() == noisy.read_bytes()
@@ -165,13 +168,9 @@ def test_noisy_pose_demos_add_their_noise_and_keep_their_ends(tmp_path):
             assert a[0] == b[0]
             mm += [p - q for p, q in zip(a[1:4], b[1:4])]
             deg.append(_angle_deg(a[4:8], b[4:8]))
-
-    def rms(v):
-        return (sum(x * x for x in v) / len(v)) ** 0.5
-
     # 0.5 mm per coordinate; 1° per axis, so an rms angle of √3 degrees.
-    assert abs(rms(mm) - 0.5) < 0.01, rms(mm)
-    assert abs(rms(deg) - 3 ** 0.5) < 0.03, rms(deg)
+    assert abs(_rms(mm) - 0.5) < 0.01, _rms(mm)
+    assert abs(_rms(deg) - 3 ** 0.5) < 0.03, _rms(deg)
     run(BIN, "train", "--csv", noisy, "--smooth", "0.02", "--epochs", "2", "--fit-retries", "0",
             "--quiet", "-o", tmp_path / "p.ncds")
     assert "pose            state" in run(BIN, "inspect", tmp_path / "p.ncds").stdout
