@@ -7,9 +7,12 @@ the direct default kind on Panda joint-space V demos, and a pose model
 (scripts/make_pose_demos.py) at its defaults and the preset's structure
 (scripts/make_panda_demos.py, seed 0), measured with
 scripts/mcu-image (QEMU mps2-an386, -icount), with each model's DTWD from
-`ncds-train eval`. Trains what is missing into out/mcu/. Prints Markdown.
-usage: scripts/mcu_report.py"""
+`ncds-train eval`. Trains what is missing into out/mcu/. Prints Markdown:
+every row, or with --only the rows of the names given (the table's first
+column).
+usage: scripts/mcu_report.py [--only NAME...]"""
 
+import argparse
 import json
 import subprocess
 from pathlib import Path
@@ -77,8 +80,7 @@ def source(shape):
 
 
 def ensure(shape, h, q, extra, suffix):
-    label = shape[4:] if shape.startswith("csv:") else shape
-    name = "LASA8D" if "," in shape else (f"{label}{suffix}" if h is None else f"{label}-H{h}-Q{q}{suffix}")
+    name = row_name(shape, h, q, suffix)
     model = OUT / f"{name}.ncds"
     if not model.exists():
         dims = [] if h is None else ["--hidden", str(h), "--quadrature", str(q)]
@@ -103,12 +105,31 @@ def dtwd(name, ev):
     return f"{ev['dtwd_point_mean']:.2f} mm"
 
 
+def row_name(shape, h, q, suffix):
+    """The table's name of a row: `LASA8D` for the stacked set, else the
+    shape (or CSV set), H and Q when the kind has them, and the suffix."""
+    label = shape[4:] if shape.startswith("csv:") else shape
+    if "," in shape:
+        return "LASA8D"
+    return f"{label}{suffix}" if h is None else f"{label}-H{h}-Q{q}{suffix}"
+
+
 def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="print only these rows (the table's first column)")
+    args = ap.parse_args()
+    configs = CONFIGS
+    if args.only:
+        names = [row_name(shape, h, q, suffix) for shape, h, q, _, suffix in CONFIGS]
+        unknown = sorted(set(args.only) - set(names))
+        if unknown:
+            ap.error(f"no row named {', '.join(unknown)}; the rows are {', '.join(names)}")
+        configs = [c for c, n in zip(CONFIGS, names) if n in args.only]
     OUT.mkdir(parents=True, exist_ok=True)
     subprocess.run(["cargo", "build", "--release", "-q", "-p", "ncds-train"], check=True, cwd=REPO)
     print("| model | D | H | Q | .text | .rodata | .data | .bss | blob | stack HWM (f(x) alone) | instructions f(x) | control step | est. time at 168 MHz | 1 kHz? | DTWD per point |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for shape, h, q, extra, suffix in CONFIGS:
+    for shape, h, q, extra, suffix in configs:
         name, ev, fp = ensure(shape, h, q, extra, suffix)
         s = fp["sections"]
         us = fp["step_instructions"] * CPI / MHZ
