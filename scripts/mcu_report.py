@@ -59,9 +59,9 @@ CONFIGS = (
     + [("csv:panda-v", 32, 4, ["--latent", "2", "--flow-layers", "6", "--flow-hidden", "16", "--coupling", "spline",
                                "--spline-bins", "4"], "-latent2-m4f-1khz-spline4")]
     # A pose model (R³ × SO(3), scripts/make_pose_demos.py, seed 0) at the
-    # 6-D defaults and with the preset's structure (6 couplings for poses).
+    # 6-D defaults and with the preset's structure (5 couplings for poses).
     + [("csv:pose", 64, 8, [], "-default")]
-    + [("csv:pose", 32, 4, ["--flow-hidden", "16", "--flow-layers", "6"], "-m4f-1khz")]
+    + [("csv:pose", 32, 4, ["--flow-hidden", "16", "--flow-layers", "5"], "-m4f-1khz")]
 )
 
 

@@ -85,9 +85,10 @@ pub const M4F_1KHZ_SPLINE_BINS: u8 = 4;
 
 /// Coupling layers of `--preset m4f-1khz` for pose models: their twist
 /// (Log, the squash, `J_r`) and 7 + 6 CAN frames cost what 2 couplings
-/// do, and 8 couplings take 126 k instructions per control step; 6 take
-/// 108 k (docs/mcu.md).
-pub const M4F_1KHZ_POSE_FLOW_LAYERS: usize = 6;
+/// do, and 8 couplings take 126 k instructions per control step, 6 take
+/// 108 k (at the ≈ 110 k a 1 kHz loop allows) and 5 take 99 k, at DTWD
+/// within 7 % of the host default on both pose sets (docs/mcu.md).
+pub const M4F_1KHZ_POSE_FLOW_LAYERS: usize = 5;
 
 /// Coupling layers of `--preset m4f-1khz` for latent models above 2-D:
 /// with 8, a 7-DoF latent model takes 108 k instructions per control step

@@ -61,8 +61,8 @@ enum CouplingArg {
 pub(super) enum PresetArg {
     /// A 1 kHz control loop on a 168 MHz Cortex-M4F: the default kind with
     /// H = 32, Q = 4 and 8 couplings × 16, spline couplings of 4 bins for
-    /// 2-D data and affine ones above, 6 couplings for pose models and
-    /// latent models above 2-D (docs/mcu.md).
+    /// 2-D data and affine ones above, 5 couplings for pose models and 6
+    /// for latent models above 2-D (docs/mcu.md).
     #[value(name = "m4f-1khz")]
     M4f1khz,
 }
@@ -83,7 +83,7 @@ pub struct TrainArgs {
     hidden: Option<usize>,
     /// A named structure for a deployment target: `m4f-1khz`, the default
     /// kind sized for a 1 kHz loop on a 168 MHz Cortex-M4F (H = 32, Q = 4,
-    /// 8 couplings × 16, 6 for pose and latent models above 2-D; spline couplings of 4 bins for
+    /// 8 couplings × 16, 5 for pose models and 6 for latent models above 2-D; spline couplings of 4 bins for
     /// 2-D data, affine above; docs/mcu.md). Replaces --hidden, --quadrature, --flow-layers,
     /// --flow-hidden, --coupling and --spline-bins.
     #[arg(long, value_enum, conflicts_with_all = ["hidden", "quadrature", "flow_layers", "flow_hidden", "coupling", "spline_bins"])]

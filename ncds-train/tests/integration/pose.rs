@@ -59,12 +59,12 @@ fn pose_models_train_deterministically_and_answer_twists_and_pose_rollouts() {
         run_ok(train_csv(&csv, out).args(["--epochs", "40", "--fit-retries", "0", "--quiet"]));
     }
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
-    // The M4F preset sizes a pose model with 6 couplings.
+    // The M4F preset sizes a pose model with 5 couplings.
     let preset = tmp("preset.ncds");
     run_ok(train_csv(&csv, &preset).args(["--preset", "m4f-1khz", "--epochs", "1", "--quiet"]));
     let info = run_ok(bin().arg("inspect").arg(&preset));
     assert!(
-        info.contains("flow            6 affine couplings, hidden 16,"),
+        info.contains("flow            5 affine couplings, hidden 16,"),
         "{info}"
     );
     assert!(
