@@ -175,11 +175,14 @@ impl ModelSpec {
 
 impl ModelSpec {
     /// This spec with the structure of `train --preset m4f-1khz`
-    /// ([`M4F_1KHZ`], [`m4f_1khz_coupling`]; a latent model above 2-D
-    /// [`M4F_1KHZ_LATENT_FLOW_LAYERS`] couplings).
-    pub fn m4f_1khz(self) -> Self {
+    /// ([`M4F_1KHZ`], [`m4f_1khz_coupling`]), for a pose model (`pose`)
+    /// with [`M4F_1KHZ_POSE_FLOW_LAYERS`] couplings, else for a latent
+    /// model above 2-D with [`M4F_1KHZ_LATENT_FLOW_LAYERS`].
+    pub fn m4f_1khz(self, pose: bool) -> Self {
         let (hidden, quadrature, mut flow_layers, flow_hidden) = M4F_1KHZ;
-        if self.latent.is_some() && self.dim > 2 {
+        if pose {
+            flow_layers = M4F_1KHZ_POSE_FLOW_LAYERS;
+        } else if self.latent.is_some() && self.dim > 2 {
             flow_layers = M4F_1KHZ_LATENT_FLOW_LAYERS;
         }
         Self {
@@ -192,15 +195,6 @@ impl ModelSpec {
         }
     }
 
-    /// [`Self::m4f_1khz`] for a pose model: [`M4F_1KHZ_POSE_FLOW_LAYERS`]
-    /// couplings.
-    pub fn m4f_1khz_pose(self) -> Self {
-        Self {
-            flow_layers: M4F_1KHZ_POSE_FLOW_LAYERS,
-            ..self.m4f_1khz()
-        }
-    }
-
     /// The defaults `ncds-train train` uses for `kind` in dimension `dim`:
     /// for the default kind on 2-D data the structure of `--preset
     /// m4f-1khz` (H = 32, Q = 4, 8 spline couplings × 16 of 4 bins), which
@@ -210,22 +204,23 @@ impl ModelSpec {
     pub fn defaults(kind: ModelKind, dim: usize) -> Self {
         let spec = Self::defaults_above_2d(kind, dim);
         if kind == ModelKind::Metric && dim == 2 {
-            spec.m4f_1khz()
+            spec.m4f_1khz(false)
         } else {
             spec
         }
     }
 
     /// The defaults of a latent model (`train --latent d`) of `kind` on
-    /// `dim`-dimensional data (not poses): [`Self::defaults`], with spline
-    /// couplings of [`DEFAULT_SPLINE_BINS`] bins from 3-D up to
-    /// [`LATENT_SPLINE_MAX_DIM`]. There they fit closer than affine ones
-    /// (the 7-DoF Panda sets over six seeds: 10 % on the V, 8 % on the S;
-    /// even on LASA-4D; docs/results.md, "Couplings"), and the latent model
-    /// beats the direct default kind on both 7-DoF sets only with them.
-    pub fn latent_defaults(kind: ModelKind, dim: usize) -> Self {
+    /// `dim`-dimensional data (`pose`: pose demonstrations):
+    /// [`Self::defaults`], with spline couplings of [`DEFAULT_SPLINE_BINS`]
+    /// bins from 3-D up to [`LATENT_SPLINE_MAX_DIM`] but for poses. There
+    /// they fit closer than affine ones (the 7-DoF Panda sets over six
+    /// seeds: 10 % on the V, 8 % on the S; even on LASA-4D;
+    /// docs/results.md, "Couplings"), and the latent model beats the direct
+    /// default kind on both 7-DoF sets only with them.
+    pub fn latent_defaults(kind: ModelKind, dim: usize, pose: bool) -> Self {
         let mut spec = Self::defaults(kind, dim);
-        if (3..=LATENT_SPLINE_MAX_DIM).contains(&dim) {
+        if !pose && (3..=LATENT_SPLINE_MAX_DIM).contains(&dim) {
             spec.coupling = DEFAULT_SPLINE;
         }
         spec

@@ -103,8 +103,9 @@ impl Method {
         }
     }
 
-    /// Its model structure in dimension `dim`.
-    pub fn spec(self, dim: usize) -> ModelSpec {
+    /// Its model structure in dimension `dim` (`pose`: pose
+    /// demonstrations), the one `train` gives its flags there.
+    pub fn spec(self, dim: usize, pose: bool) -> ModelSpec {
         if self == Method::Seds {
             return seds::spec(dim, &seds::SedsConfig::default());
         }
@@ -112,14 +113,14 @@ impl Method {
             Method::Affine | Method::Spline | Method::LatentSpline | Method::LatentAffine => {
                 ModelSpec::defaults_above_2d(self.kind(), dim)
             }
-            Method::Latent => ModelSpec::latent_defaults(self.kind(), dim),
+            Method::Latent => ModelSpec::latent_defaults(self.kind(), dim, pose),
             _ => ModelSpec::defaults(self.kind(), dim),
         };
         if self == Method::Eflow {
             spec.field = ncds_embedded::blob::FieldKind::Linear;
         }
         if self == Method::M4f1khz {
-            return spec.m4f_1khz();
+            return spec.m4f_1khz(pose);
         }
         if matches!(self, Method::Spline | Method::LatentSpline) {
             spec.coupling = crate::spec::DEFAULT_SPLINE;
@@ -544,7 +545,7 @@ fn train_network(
     epochs: Option<usize>,
     fit_reference: Option<f64>,
 ) -> Vec<u8> {
-    let spec = job.kind.spec(train_ds.dim());
+    let spec = job.kind.spec(train_ds.dim(), train_ds.pose.is_some());
     let cfg = TrainConfig {
         seed: job.seed,
         progress: false,
@@ -767,11 +768,11 @@ mod tests {
         // own name in jobs and plans.
         let e = jobs(&motions("Worm").unwrap(), &[Method::Eflow], 1);
         assert_eq!(e[0].name(), "Worm-eflow-s0");
-        let spec = Method::Eflow.spec(2);
+        let spec = Method::Eflow.spec(2, false);
         assert_eq!(spec.kind, ModelKind::Metric);
         assert_eq!(spec.field, ncds_embedded::blob::FieldKind::Linear);
         assert_eq!(
-            Method::Metric.spec(2).field,
+            Method::Metric.spec(2, false).field,
             ncds_embedded::blob::FieldKind::Network
         );
         let m = Manifest::new(&e, None);
@@ -779,12 +780,12 @@ mod tests {
         // The latent option: d = 2, or D − 1 below 3-D; a plan names it.
         let l = jobs(&motions("Angle+Sine").unwrap(), &[Method::Latent], 1);
         assert_eq!(l[0].name(), "Angle+Sine-latent-s0");
-        let latent = |d| Method::Latent.spec(d).latent.map(|l| l.dim);
+        let latent = |d| Method::Latent.spec(d, false).latent.map(|l| l.dim);
         assert_eq!(
             (latent(2), latent(4), latent(8)),
             (Some(1), Some(2), Some(2))
         );
-        assert_eq!(Method::Metric.spec(4).latent, None);
+        assert_eq!(Method::Metric.spec(4, false).latent, None);
         let m = Manifest::new(&l, None);
         assert_eq!(m.jobs[0].job().unwrap(), l[0]);
         // Spline couplings, direct and latent: their own names, the
@@ -799,29 +800,32 @@ mod tests {
         let m = Manifest::new(&sp, None);
         assert_eq!(m.jobs[1].job().unwrap(), sp[1]);
         let spline = crate::spec::DEFAULT_SPLINE;
-        assert_eq!(Method::Spline.spec(4).coupling, spline);
-        assert_eq!(Method::Spline.spec(4).latent, None);
-        assert_eq!(Method::LatentSpline.spec(4).coupling, spline);
-        assert_eq!(Method::LatentSpline.spec(4).latent.map(|l| l.dim), Some(2));
-        let affine4 = Method::LatentAffine.spec(4);
+        assert_eq!(Method::Spline.spec(4, false).coupling, spline);
+        assert_eq!(Method::Spline.spec(4, false).latent, None);
+        assert_eq!(Method::LatentSpline.spec(4, false).coupling, spline);
+        assert_eq!(
+            Method::LatentSpline.spec(4, false).latent.map(|l| l.dim),
+            Some(2)
+        );
+        let affine4 = Method::LatentAffine.spec(4, false);
         assert_eq!(affine4.coupling, ncds_embedded::blob::Coupling::Affine);
         assert_eq!(affine4.latent.map(|l| l.dim), Some(2));
         // `latent` is `train --latent`'s default: splines from 3-D to 7-D,
         // affine couplings above.
-        assert_eq!(Method::Latent.spec(4).coupling, spline);
-        assert_eq!(Method::Latent.spec(7).coupling, spline);
+        assert_eq!(Method::Latent.spec(4, false).coupling, spline);
+        assert_eq!(Method::Latent.spec(7, false).coupling, spline);
         assert_eq!(
-            Method::Latent.spec(8).coupling,
+            Method::Latent.spec(8, false).coupling,
             ncds_embedded::blob::Coupling::Affine
         );
         assert_eq!(
-            Method::Latent.spec(2).coupling,
-            Method::Metric.spec(2).coupling
+            Method::Latent.spec(2, false).coupling,
+            Method::Metric.spec(2, false).coupling
         );
         // The M4F preset: its structure, splines in 2-D.
         let m = jobs(&motions("Worm").unwrap(), &[Method::M4f1khz], 1);
         assert_eq!(m[0].name(), "Worm-m4f-1khz-s0");
-        let p = Method::M4f1khz.spec(2);
+        let p = Method::M4f1khz.spec(2, false);
         assert_eq!(
             (p.hidden, p.quadrature, p.flow_layers, p.flow_hidden),
             crate::spec::M4F_1KHZ
@@ -840,18 +844,39 @@ mod tests {
                 s.coupling,
             )
         };
-        assert_eq!(structure(Method::Metric.spec(2)), structure(p));
+        assert_eq!(structure(Method::Metric.spec(2, false)), structure(p));
         let above = |coupling| (64, 8, 8, 32, coupling);
         let affine = ncds_embedded::blob::Coupling::Affine;
         for d in [2, 7] {
-            assert_eq!(structure(Method::Affine.spec(d)), above(affine), "{d}-D");
-            assert_eq!(structure(Method::Spline.spec(d)), above(spline), "{d}-D");
+            assert_eq!(
+                structure(Method::Affine.spec(d, false)),
+                above(affine),
+                "{d}-D"
+            );
+            assert_eq!(
+                structure(Method::Spline.spec(d, false)),
+                above(spline),
+                "{d}-D"
+            );
         }
-        assert_eq!(structure(Method::Metric.spec(7)), above(affine));
+        assert_eq!(structure(Method::Metric.spec(7, false)), above(affine));
         assert_eq!(
-            structure(Method::Eflow.spec(2)),
-            structure(Method::Metric.spec(2))
+            structure(Method::Eflow.spec(2, false)),
+            structure(Method::Metric.spec(2, false))
         );
+        // Pose demonstrations (6-D states) take the structure `train` gives
+        // them: the preset's pose couplings, affine latent models.
+        let pose = Method::M4f1khz.spec(6, true);
+        assert_eq!(
+            structure(pose),
+            (32, 4, crate::spec::M4F_1KHZ_POSE_FLOW_LAYERS, 16, affine)
+        );
+        assert_ne!(
+            crate::spec::M4F_1KHZ_POSE_FLOW_LAYERS,
+            Method::M4f1khz.spec(6, false).flow_layers
+        );
+        assert_eq!(Method::Latent.spec(6, true).coupling, affine);
+        assert_eq!(Method::Latent.spec(6, false).coupling, spline);
     }
 
     #[test]

@@ -337,18 +337,17 @@ impl TrainArgs {
         let kind = self.kind();
         let spec = self.spec_flags(dim, kind, pose);
         match self.preset {
-            Some(PresetArg::M4f1khz) if pose => spec.m4f_1khz_pose(),
-            Some(PresetArg::M4f1khz) => spec.m4f_1khz(),
+            Some(PresetArg::M4f1khz) => spec.m4f_1khz(pose),
             None => spec,
         }
     }
 
     /// The structure the individual flags give, each flag not given at
     /// its default for `kind` in dimension `dim` (a latent model's own
-    /// defaults unless `pose`).
+    /// defaults, [`ModelSpec::latent_defaults`]).
     fn spec_flags(&self, dim: usize, kind: ModelKind, pose: bool) -> ModelSpec {
-        let defaults = if self.latent.is_some() && !pose {
-            ModelSpec::latent_defaults(kind, dim)
+        let defaults = if self.latent.is_some() {
+            ModelSpec::latent_defaults(kind, dim, pose)
         } else {
             ModelSpec::defaults(kind, dim)
         };

@@ -640,3 +640,59 @@ fn eval_measures_a_pose_model_around_obstacles_in_its_position() {
     ));
     assert!(err.contains("missing column `x3`"), "{err}");
 }
+
+/// `inspect`'s lines of `model` but its `file` and `training` lines (the
+/// path it was read from and the path of its demonstrations).
+fn structure_and_weights(model: &std::path::Path) -> Vec<String> {
+    run_ok(bin().arg("inspect").arg(model))
+        .lines()
+        .filter(|l| !l.starts_with("file ") && !l.starts_with("training "))
+        .map(str::to_owned)
+        .collect()
+}
+
+#[test]
+fn suite_trains_pose_demos_as_train_does_the_m4f_preset_and_the_latent_option() {
+    let csv = tmp("suite-pose.csv");
+    std::fs::write(&csv, pose_csv()).unwrap();
+    let out = tmp("suite-pose");
+    let _ = std::fs::remove_dir_all(&out);
+    run_ok(
+        bin()
+            .arg("suite")
+            .arg("--csv")
+            .arg(&csv)
+            .args([
+                "--kinds",
+                "m4f-1khz,latent",
+                "--seeds",
+                "1",
+                "--epochs",
+                "2",
+                "-o",
+            ])
+            .arg(&out),
+    );
+    for (kind, flags) in [
+        ("m4f-1khz", ["--preset", "m4f-1khz"]),
+        ("latent", ["--latent", "2"]),
+    ] {
+        let trained = tmp(&format!("train-{kind}.ncds"));
+        run_ok(
+            train_csv(&csv, &trained)
+                .args(flags)
+                .args(["--epochs", "2", "--seed", "0", "--quiet"]),
+        );
+        let job = out.join(format!("models/suite-pose-{kind}-s0.ncds"));
+        let (a, b) = (structure_and_weights(&job), structure_and_weights(&trained));
+        assert_eq!(a, b, "suite's {kind} job against train {flags:?}");
+        assert!(a.iter().any(|l| l.starts_with("payload crc32")), "{a:?}");
+    }
+    let preset = structure_and_weights(&out.join("models/suite-pose-m4f-1khz-s0.ncds"));
+    assert!(
+        preset
+            .iter()
+            .any(|l| l.starts_with("flow            5 affine couplings")),
+        "{preset:?}"
+    );
+}
