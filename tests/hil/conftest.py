@@ -157,7 +157,12 @@ def firmware(out_dir, request):
             proc = subprocess.Popen(args, stderr=err)
         fw = Firmware(proc, log)
         try:
-            client.status(timeout=30, bursts=1)  # booted: its first STATUS is on the bus
+            st = client.status(timeout=30, bursts=1)  # booted: its first STATUS is on the bus
+            # The host's check before it sends states: the controller runs
+            # the model the client's DBC was written for.
+            if st.state != "fault":
+                assert st.model_id == client.model_id, (
+                    f"the controller runs model {st.model_id:#010x}, the DBC is of {client.model_id:#010x}")
             yield fw
             if expect_exit is None:
                 assert proc.poll() is None, f"firmware died:\n{fw.stderr()}"

@@ -113,6 +113,13 @@ class Client:
             self.obstacle_set = self.obstacle_move = self.obstacle_remove = None
         self.base = self.command_msg.frame_id
         self.dim = self.state_msg.dim
+        #: The model the DBC was written for: the id STATUS reports while
+        #: that model runs (docs/can-protocol.md, "Changing the model").
+        with open(dbc_path) as f:
+            found = re.search(r"model id (0x[0-9a-fA-F]{8})", f.read())
+        if not found:
+            raise ValueError(f"{dbc_path}: no model id in its comment")
+        self.model_id = int(found.group(1), 16)
         sigs = {s.name: s for s in self.state_msg.msg.signals}
         #: State bounds from the DBC's signal ranges (the controller rejects states outside).
         self.bounds = [(sigs[n].minimum, sigs[n].maximum) for n in self.state_msg.names]

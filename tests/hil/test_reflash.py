@@ -9,22 +9,19 @@ own assembler never completes (docs/can-protocol.md, "Changing the model")."""
 
 from __future__ import annotations
 
-import re
 import shutil
 import subprocess
 
 from ncds_can import Client, query
 
 
-def dbc_for(model, path) -> tuple[Client, int]:
-    """The classic-CAN DBC of `model` at `path`, and the model id its comment names."""
+def dbc_for(model, path):
+    """Writes the classic-CAN DBC of `model` to `path`."""
     subprocess.run(
         ["firmware-sim", "dbc", "--image", str(model), "--base-id", hex(0x120), "-o", str(path)],
         check=True,
     )
-    found = re.search(r"model id (0x[0-9a-f]{8})", path.read_text())
-    assert found, f"no model id in {path}"
-    return path, int(found.group(1), 16)
+    return path
 
 
 def test_a_model_of_another_dimension_flashed_in_place_is_served_after_a_reload(
@@ -32,11 +29,12 @@ def test_a_model_of_another_dimension_flashed_in_place_is_served_after_a_reload(
 ):
     image = out_dir / "reflash.ncds"
     shutil.copy(model, image)
-    dbc2, id2 = dbc_for(model, out_dir / "reflash-2d.dbc")
-    dbc5, id5 = dbc_for(model_5d, out_dir / "reflash-5d.dbc")
-    assert id2 != id5
+    dbc2 = dbc_for(model, out_dir / "reflash-2d.dbc")
+    dbc5 = dbc_for(model_5d, out_dir / "reflash-5d.dbc")
     host2 = Client(bus, str(dbc2))
     host5_probe = Client(bus, str(dbc5))
+    id2, id5 = host2.model_id, host5_probe.model_id
+    assert id2 != id5
     # A 5-D state whose first two components are also a valid 2-D state.
     x5 = []
     for k, (lo, hi) in enumerate(host5_probe.bounds):
