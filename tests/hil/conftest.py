@@ -157,7 +157,9 @@ def firmware(out_dir, request):
             proc = subprocess.Popen(args, stderr=err)
         fw = Firmware(proc, log)
         try:
-            st = client.status(timeout=30, bursts=1)  # booted: its first STATUS is on the bus
+            # Booted and past validation: its first STATUS after `booting`
+            # is on the bus.
+            st = client.wait_status(lambda s: s.state != "booting", timeout=30, what="after booting")
             # The host's check before it sends states: the controller runs
             # the model the client's DBC was written for.
             if st.state != "fault":
