@@ -131,12 +131,10 @@ impl Rig {
         assert_eq!(bits(&answers[0].1), bits(&expected_velocity(x)));
     }
 
-    /// Velocity answers sent since the last call, `(seq, vector)`; status
-    /// pages are folded into `self.report`.
-    fn answers(&mut self) -> Vec<(u8, Vec<f32>)> {
-        let mut out: Vec<(u8, Vec<f32>)> = Vec::new();
-        let mut parts_seen = 0;
-        let mut v = vec![f32::NAN; self.layout.dim()];
+    /// The VELOCITY frames sent since the last call, as sent; status pages
+    /// are folded into `self.report`.
+    fn velocity_frames(&mut self) -> Vec<LoopFrame> {
+        let mut out = Vec::new();
         while let Some(f) = self.bus.sent.pop_front() {
             let id = match f.id() {
                 embedded_can::Id::Standard(s) => s.as_raw(),
@@ -145,19 +143,32 @@ impl Rig {
             if id == Message::Status.id(BASE) {
                 self.report.decode_page(f.data()).unwrap();
             } else if id == Message::Velocity.id(BASE) {
-                let (seq, part) = self
-                    .layout
-                    .decode_header(Message::Velocity, f.data())
-                    .unwrap();
-                self.layout
-                    .decode_components(part as usize, f.data(), &mut v);
-                parts_seen += 1;
-                if parts_seen == self.layout.parts() {
-                    out.push((seq, v.clone()));
-                    parts_seen = 0;
-                }
+                out.push(f);
             } else {
                 panic!("unexpected id {id:#x}");
+            }
+        }
+        out
+    }
+
+    /// Velocity answers sent since the last call, `(seq, vector)`, read in
+    /// the host's layout `self.layout`; status pages are folded into
+    /// `self.report`.
+    fn answers(&mut self) -> Vec<(u8, Vec<f32>)> {
+        let mut out: Vec<(u8, Vec<f32>)> = Vec::new();
+        let mut parts_seen = 0;
+        let mut v = vec![f32::NAN; self.layout.dim()];
+        for f in self.velocity_frames() {
+            let (seq, part) = self
+                .layout
+                .decode_header(Message::Velocity, f.data())
+                .unwrap();
+            self.layout
+                .decode_components(part as usize, f.data(), &mut v);
+            parts_seen += 1;
+            if parts_seen == self.layout.parts() {
+                out.push((seq, v.clone()));
+                parts_seen = 0;
             }
         }
         assert_eq!(parts_seen, 0, "a velocity vector was sent incomplete");
@@ -497,6 +508,106 @@ fn hold_resume_reload_and_stop_commands() {
     assert_eq!(rig.step(10), Exit::Stop);
     rig.answers();
     assert_eq!(rig.report.counters, Counters::default());
+}
+
+/// A controller whose model has `new_dim` components, driven by a host still
+/// on the `old_dim` layout (a model of another dimension flashed and
+/// reloaded under it): four states `x = (1, 2, …)`, then 300 periods of
+/// silence, so a status burst reports the counters (and, if a state was
+/// answered, the input timeout sends its zero answer). Returns the rig,
+/// whose `layout` is the host's, and the VELOCITY frames the controller
+/// sent.
+fn old_layout_under_new_model(old_dim: usize, new_dim: usize, bus: Bus) -> (Rig, Vec<LoopFrame>) {
+    let mut rig = Rig::new(new_dim, bus);
+    rig.layout = Layout::new(old_dim, bus).unwrap();
+    let x: Vec<f32> = (1..=old_dim).map(|i| i as f32).collect();
+    for seq in 0..4u8 {
+        let f = rig.state_frames(seq, &x);
+        rig.push(f);
+        rig.step(1);
+    }
+    rig.step(300);
+    let sent = rig.velocity_frames();
+    (rig, sent)
+}
+
+/// The cases of docs/can-protocol.md, *Changing the model*: what an
+/// old-layout host's frames become under a model of another dimension.
+#[test]
+fn old_layout_frames_under_a_model_of_another_dimension_are_as_the_protocol_doc_says() {
+    // CAN FD, frame lengths differ (2-D: 12 B, 5-D: 24 B): every old frame is bad.
+    let (rig, sent) = old_layout_under_new_model(2, 5, Bus::Fd);
+    assert!(sent.is_empty());
+    assert_eq!(rig.report.counters.bad_frames, 4);
+    assert_eq!(rig.report.counters.incomplete_vectors, 0);
+
+    // Classic CAN, a larger new model: old states are incomplete vectors
+    // (the fourth is still pending when the burst is sent).
+    let (rig, sent) = old_layout_under_new_model(2, 5, Bus::Classic);
+    assert!(sent.is_empty());
+    assert_eq!(rig.report.counters.incomplete_vectors, 3);
+    assert_eq!(rig.report.counters.bad_frames, 0);
+
+    // Classic CAN, a smaller new model: the first parts of an old state are
+    // a whole new state and are answered, in fewer parts than the old
+    // assembler waits for; the old state's remaining parts are bad frames.
+    // (Four answers, then the timeout's zero answer.)
+    let (rig, sent) = old_layout_under_new_model(5, 2, Bus::Classic);
+    let new_layout = Layout::new(2, Bus::Classic).unwrap();
+    assert_eq!(sent.len(), 5 * new_layout.parts());
+    assert!(new_layout.parts() < rig.layout.parts());
+    let mut v = [0.0f32; 2];
+    for f in &sent[..new_layout.parts()] {
+        let (_, part) = new_layout
+            .decode_header(Message::Velocity, f.data())
+            .unwrap();
+        new_layout.decode_components(part as usize, f.data(), &mut v);
+    }
+    assert_eq!(bits(&v), bits(&expected_velocity(&[1.0, 2.0])));
+    let extra = (rig.layout.parts() - new_layout.parts()) as u16;
+    assert_eq!(rig.report.counters.bad_frames, 4 * extra);
+    assert_eq!(rig.report.counters.incomplete_vectors, 0);
+
+    // CAN FD between dimensions of one frame length (6 and 7 in 32 B): the
+    // old host reads every answer as a whole vector of its own dimension,
+    // and no counter moves.
+    for (old_dim, new_dim) in [(7, 6), (6, 7)] {
+        let (mut rig, sent) = old_layout_under_new_model(old_dim, new_dim, Bus::Fd);
+        assert_eq!(sent.len(), 5, "{old_dim}-D host, {new_dim}-D model");
+        for f in sent {
+            rig.bus.sent.push_back(f).unwrap();
+        }
+        let mut answers = rig.answers();
+        assert_eq!(
+            answers.pop(),
+            Some((3, vec![0.0; old_dim])),
+            "the timeout's zero answer"
+        );
+        assert_eq!(answers.len(), 4);
+        // The model sees the old state cut or zero-padded to its dimension;
+        // the host sees the answer zero-padded or cut to its own.
+        let mut x = vec![0.0f32; new_dim];
+        for (i, c) in x.iter_mut().enumerate().take(old_dim) {
+            *c = (i + 1) as f32;
+        }
+        let mut want = expected_velocity(&x);
+        want.resize(old_dim, 0.0);
+        for (seq, (got_seq, v)) in answers.iter().enumerate() {
+            assert_eq!(*got_seq as usize, seq);
+            assert_eq!(bits(v), bits(&want), "{old_dim}-D host, {new_dim}-D model");
+        }
+        let c = rig.report.counters;
+        assert_eq!(
+            (
+                c.bad_frames,
+                c.incomplete_vectors,
+                c.non_finite_input,
+                c.out_of_bounds_input
+            ),
+            (0, 0, 0, 0),
+            "{old_dim}-D host, {new_dim}-D model: {c:?}"
+        );
+    }
 }
 
 #[test]
