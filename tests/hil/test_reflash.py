@@ -4,8 +4,11 @@ says so in STATUS (`model_id`, the number the new DBC names), as a flashed
 device does on a field update. Frames of the old layout are counted, never
 answered as a state of the new one, except where the protocol cannot tell:
 on classic CAN the first D parts of a larger model's state are a whole
-D-vector. A host that has not checked `model_id` then gets an answer its
-own assembler never completes (docs/can-protocol.md, "Changing the model")."""
+D-vector, and a host that has not checked `model_id` gets an answer its
+own assembler never completes (tested here); on CAN FD between dimensions
+of one frame length every answer completes, as a wrong velocity
+(docs/can-protocol.md, "Changing the model", and the native test it
+names)."""
 
 from __future__ import annotations
 
