@@ -53,6 +53,60 @@ pub struct Contraction {
     pub frac_nonneg: f64,
 }
 
+/// The deployed f32 field against its f64 path (the same generic core code,
+/// the same weights and quadrature) at a set of points.
+#[derive(Clone, Debug, Serialize)]
+pub struct Parity {
+    /// Points evaluated.
+    pub points: usize,
+    /// Largest `‖f_f32(x) − f_f64(x)‖` over them (physical units/s).
+    pub err_max: f64,
+    /// Largest `‖f_f64(x)‖` over them (physical units/s).
+    pub norm_max: f64,
+}
+
+impl Parity {
+    /// `err_max` relative to `norm_max` (0 for a field that is 0 there).
+    pub fn relative(&self) -> f64 {
+        if self.norm_max > 0.0 {
+            self.err_max / self.norm_max
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Measures how far the deployed f32 `f` is from its f64 path at `pts`:
+/// the precision the firmware computes with, against the reference.
+pub fn f32_parity(m: &Deployed, pts: &[Vec<f64>]) -> Parity {
+    let (err_max, norm_max) = pts
+        .par_iter()
+        .map(|x| {
+            let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+            // The f64 path at the f32 point, so only arithmetic differs.
+            let x64: Vec<f64> = xf.iter().map(|&v| v as f64).collect();
+            let reference = m.velocity_f64(&x64);
+            let got = m.velocity(&xf);
+            (
+                dist(
+                    &got.iter().map(|&v| v as f64).collect::<Vec<_>>(),
+                    &reference,
+                ),
+                norm(&reference),
+            )
+        })
+        .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
+    Parity {
+        points: pts.len(),
+        err_max,
+        norm_max,
+    }
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|c| c * c).sum::<f64>().sqrt()
+}
+
 /// Grid (D = 2, `n × n`) or `n²` uniform samples (D ≥ 3) over the box.
 pub fn sample_box(lo: &[f64], hi: &[f64], n: usize, seed: u64) -> Vec<Vec<f64>> {
     let d = lo.len();
@@ -151,6 +205,9 @@ pub struct Report {
     pub v_rate_bound: f64,
     /// Contraction on the demonstrations' samples.
     pub contraction_demos: Contraction,
+    /// The deployed f32 field against its f64 path on the margin-box grid
+    /// and the demo samples.
+    pub f32_parity: Parity,
     /// For metric and seds models: largest step increase of `V = ‖ψ(x) − ψ(x*)‖²`
     /// along 2 ms Euler rollouts from the same starts over one longest demo
     /// duration (see [`lyapunov_max_increase`]; ≤ 0: V decreased everywhere).
@@ -366,6 +423,7 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         v_rate_bound: rate_bound(m.header()),
         contraction_box: contraction(m, &grid),
         contraction_demos: contraction(m, &demo_pts),
+        f32_parity: f32_parity(m, &[grid.as_slice(), demo_pts.as_slice()].concat()),
         v_max_increase: v_inc,
         nearby_mean_dist: nearby.0,
         nearby_monotone: nearby.1,

@@ -251,6 +251,13 @@ fn eval_table(r: &eval::Report, l: &Lengths, latent: bool) -> String {
         100.0 * r.contraction_demos.frac_nonneg,
         r.contraction_demos.points
     );
+    let _ = writeln!(
+        s,
+        "f32 against f64                max |f32 - f64| {:.3e}{u}/s, {:.1e} of max |f| ({} points: margin box and demos)",
+        r.f32_parity.err_max,
+        r.f32_parity.relative(),
+        r.f32_parity.points
+    );
     match r.speed_limit {
         Some(limit) => {
             let _ = writeln!(

@@ -584,6 +584,27 @@ fn eval_plot_and_quadrature_take_the_users_own_csv_demonstrations() {
             r[field]
         );
     }
+    // The f32 field against its f64 path, on the margin-box grid (50 × 50
+    // in 2-D) and every 10th demo sample, printed as in the JSON.
+    let parity = &r["f32_parity"];
+    let samples = demo_csv().lines().skip(1).filter(|l| !l.is_empty()).count();
+    let points = parity["points"].as_u64().unwrap();
+    assert!(
+        (2500 + samples as u64 / 10..=2500 + samples as u64).contains(&points),
+        "{parity}"
+    );
+    let (err, fastest) = (
+        parity["err_max"].as_f64().unwrap(),
+        parity["norm_max"].as_f64().unwrap(),
+    );
+    assert!(err >= 0.0 && err < 1e-3 * fastest, "{parity}");
+    assert!(
+        table.contains(&format!(
+            "f32 against f64                max |f32 - f64| {err:.3e}/s, {:.1e} of max |f| ({points} points: margin box and demos)",
+            err / fastest
+        )),
+        "{table}"
+    );
     // The same demonstrations through eval and train's preprocessing: the
     // DTWD of the CSV equals that of the same data given again.
     let again = run_ok(bin().arg("eval").arg(&blob).arg("--csv").arg(&csv));

@@ -267,3 +267,42 @@ fn the_flow_inverts_and_the_decoder_projects_onto_the_manifold() {
         }
     }
 }
+
+/// `eval`'s f32 line: the deployed f32 field against the core's own f64
+/// path on the same points.
+#[test]
+fn eval_measures_the_deployed_f32_field_against_its_f64_path() {
+    use ncds_train::eval::{f32_parity, Parity};
+    for s in [
+        spec(ModelKind::Metric, 2),
+        with_splines(spec(ModelKind::Metric, 2), 8, 1.0),
+        latent_spec(7, 2, 2.0),
+    ] {
+        let t = random_model(&s, 5);
+        let m = deployed::load_bytes(&t.to_blob(), "fixture").unwrap();
+        let pts = points(s.dim, 200, 9);
+        let p = f32_parity(&m, &pts);
+        assert_eq!(p.points, 200);
+        // The two precisions differ, by no more than the trainer parity above.
+        assert!(
+            p.err_max > 0.0 && p.relative() <= 1e-4,
+            "D={}: {p:?}",
+            s.dim
+        );
+        // `norm_max` is the fastest f64 velocity at the (f32) points.
+        let fastest = pts
+            .iter()
+            .map(|x| {
+                let x: Vec<f64> = x.iter().map(|&c| c as f32 as f64).collect();
+                m.velocity_f64(&x).iter().map(|c| c * c).sum::<f64>().sqrt()
+            })
+            .fold(0.0, f64::max);
+        assert_eq!(p.norm_max, fastest);
+    }
+    let still = Parity {
+        points: 1,
+        err_max: 0.0,
+        norm_max: 0.0,
+    };
+    assert_eq!(still.relative(), 0.0);
+}
