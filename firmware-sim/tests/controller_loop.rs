@@ -155,25 +155,28 @@ impl Rig {
     /// the host's layout `self.layout`; status pages are folded into
     /// `self.report`.
     fn answers(&mut self) -> Vec<(u8, Vec<f32>)> {
-        let mut out: Vec<(u8, Vec<f32>)> = Vec::new();
-        let mut parts_seen = 0;
-        let mut v = vec![f32::NAN; self.layout.dim()];
-        for f in self.velocity_frames() {
-            let (seq, part) = self
-                .layout
-                .decode_header(Message::Velocity, f.data())
-                .unwrap();
-            self.layout
-                .decode_components(part as usize, f.data(), &mut v);
-            parts_seen += 1;
-            if parts_seen == self.layout.parts() {
-                out.push((seq, v.clone()));
-                parts_seen = 0;
-            }
-        }
-        assert_eq!(parts_seen, 0, "a velocity vector was sent incomplete");
-        out
+        let frames = self.velocity_frames();
+        assemble(&self.layout, &frames)
     }
+}
+
+/// VELOCITY `frames` read as a host on `layout` reads them: `(seq, vector)`
+/// per `layout.parts()` frames; panics if a vector is left incomplete.
+fn assemble(layout: &Layout, frames: &[LoopFrame]) -> Vec<(u8, Vec<f32>)> {
+    let mut out: Vec<(u8, Vec<f32>)> = Vec::new();
+    let mut parts_seen = 0;
+    let mut v = vec![f32::NAN; layout.dim()];
+    for f in frames {
+        let (seq, part) = layout.decode_header(Message::Velocity, f.data()).unwrap();
+        layout.decode_components(part as usize, f.data(), &mut v);
+        parts_seen += 1;
+        if parts_seen == layout.parts() {
+            out.push((seq, v.clone()));
+            parts_seen = 0;
+        }
+    }
+    assert_eq!(parts_seen, 0, "a velocity vector was sent incomplete");
+    out
 }
 
 fn bits(v: &[f32]) -> Vec<u32> {
@@ -556,14 +559,8 @@ fn old_layout_frames_under_a_model_of_another_dimension_are_as_the_protocol_doc_
     let new_layout = Layout::new(2, Bus::Classic).unwrap();
     assert_eq!(sent.len(), 5 * new_layout.parts());
     assert!(new_layout.parts() < rig.layout.parts());
-    let mut v = [0.0f32; 2];
-    for f in &sent[..new_layout.parts()] {
-        let (_, part) = new_layout
-            .decode_header(Message::Velocity, f.data())
-            .unwrap();
-        new_layout.decode_components(part as usize, f.data(), &mut v);
-    }
-    assert_eq!(bits(&v), bits(&expected_velocity(&[1.0, 2.0])));
+    let answers = assemble(&new_layout, &sent);
+    assert_eq!(bits(&answers[0].1), bits(&expected_velocity(&[1.0, 2.0])));
     let extra = (rig.layout.parts() - new_layout.parts()) as u16;
     assert_eq!(rig.report.counters.bad_frames, 4 * extra);
     assert_eq!(rig.report.counters.incomplete_vectors, 0);
@@ -572,12 +569,9 @@ fn old_layout_frames_under_a_model_of_another_dimension_are_as_the_protocol_doc_
     // old host reads every answer as a whole vector of its own dimension,
     // and no counter moves.
     for (old_dim, new_dim) in [(7, 6), (6, 7)] {
-        let (mut rig, sent) = old_layout_under_new_model(old_dim, new_dim, Bus::Fd);
+        let (rig, sent) = old_layout_under_new_model(old_dim, new_dim, Bus::Fd);
         assert_eq!(sent.len(), 5, "{old_dim}-D host, {new_dim}-D model");
-        for f in sent {
-            rig.bus.sent.push_back(f).unwrap();
-        }
-        let mut answers = rig.answers();
+        let mut answers = assemble(&rig.layout, &sent);
         assert_eq!(
             answers.pop(),
             Some((3, vec![0.0; old_dim])),
