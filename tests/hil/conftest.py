@@ -88,7 +88,9 @@ def out_dir() -> Path:
     return d
 
 
-def _dbc(model: Path, out: Path, fd: bool) -> Path:
+def write_dbc(model: Path, out: Path, fd: bool) -> Path:
+    """Writes the DBC of `model` on the rig's base id (CAN FD if `fd`) to
+    `out` (`firmware-sim dbc`); returns `out`."""
     args = ["firmware-sim", "dbc", "--image", str(model), "--base-id", hex(BASE), "-o", str(out)]
     if fd:
         args.append("--fd")
@@ -98,12 +100,12 @@ def _dbc(model: Path, out: Path, fd: bool) -> Path:
 
 @pytest.fixture(scope="session")
 def dbc(model, out_dir) -> Path:
-    return _dbc(model, out_dir / "ncds-classic.dbc", fd=False)
+    return write_dbc(model, out_dir / "ncds-classic.dbc", fd=False)
 
 
 @pytest.fixture(scope="session")
 def dbc_fd(model, out_dir) -> Path:
-    return _dbc(model, out_dir / "ncds-fd.dbc", fd=True)
+    return write_dbc(model, out_dir / "ncds-fd.dbc", fd=True)
 
 
 @pytest.fixture(scope="session")

@@ -11,6 +11,7 @@ import subprocess
 
 import pytest
 
+from conftest import write_dbc
 from ncds_can import Client, closed_loop, read_rollout
 
 
@@ -26,11 +27,7 @@ def test_5d_closed_loop_matches_rollout_and_reaches_target(model_5d, bus, firmwa
     )
     trajs, _ = read_rollout(ref_path)
     dbc = out_dir / f"ncds-5d-{'fd' if fd else 'classic'}.dbc"
-    subprocess.run(
-        ["firmware-sim", "dbc", "--image", str(model_5d), "--base-id", hex(0x120),
-         *(["--fd"] if fd else []), "-o", str(dbc)],
-        check=True,
-    )
+    write_dbc(model_5d, dbc, fd)
     client = Client(bus, str(dbc))
     with firmware(model_5d, client, fd=fd, timeout_ms=1000) as fw:
         seq = 0

@@ -15,6 +15,7 @@ import subprocess
 
 import pytest
 
+from conftest import write_dbc
 from ncds_can import Client, closed_loop, read_rollout, write_trajectories
 
 # The Panda's published limits (rad, rad/s), as scripts/make_panda_demos.py has them.
@@ -53,7 +54,7 @@ def test_latent_7dof_closed_loop_matches_rollout_keeps_limits_and_returns_after_
     run("ncds-train", "rollout", model_latent7, "--starts", starts, "--dt", DT, "--steps", STEPS, "-o", ref_path)
     trajs, _ = read_rollout(ref_path)
     dbc = out_dir / f"{name}.dbc"
-    run("firmware-sim", "dbc", "--image", model_latent7, "--base-id", hex(0x120), *(["--fd"] if fd else []), "-o", dbc)
+    write_dbc(model_latent7, dbc, fd)
     client = Client(bus, str(dbc))
     with firmware(model_latent7, client, fd=fd, timeout_ms=1000) as fw:
         start = sorted(trajs)[0]
@@ -109,7 +110,7 @@ def test_latent_44d_over_fd_matches_rollout_and_reaches_target(model_latent44, b
     run("ncds-train", "rollout", model_latent44, "--starts", starts, "--dt", dt, "--steps", steps, "-o", ref_path)
     trajs, _ = read_rollout(ref_path)
     dbc = out_dir / "latent44-fd.dbc"
-    run("firmware-sim", "dbc", "--image", model_latent44, "--base-id", hex(0x120), "--fd", "-o", dbc)
+    write_dbc(model_latent44, dbc, fd=True)
     client = Client(bus, str(dbc))
     assert client.obstacle_set is None, "obstacles above 20-D have no messages in the DBC"
     with firmware(model_latent44, client, fd=True, timeout_ms=1000) as fw:

@@ -14,6 +14,7 @@ import os
 import struct
 import subprocess
 
+from conftest import write_dbc
 from ncds_can import Client, read_rollout
 
 DT, STEPS = 0.02, 500  # 10 s
@@ -89,7 +90,7 @@ def test_pose_closed_loop_reaches_the_target_pose_and_recovers_from_a_turn(model
     run("ncds-train", "rollout", model_pose, "--starts", starts, "--dt", DT, "--steps", STEPS, "-o", ref_path)
     ref = read_rollout(ref_path)[0][0]
     dbc = out_dir / "pose.dbc"
-    run("firmware-sim", "dbc", "--image", model_pose, "--base-id", hex(0x120), "-o", dbc)
+    write_dbc(model_pose, dbc, fd=False)
     client = Client(bus, str(dbc))
     assert client.dim == 7 and client.vel_msg.names == ["vx", "vy", "vz", "wx", "wy", "wz"]
     with firmware(model_pose, client, timeout_ms=1000) as fw:
@@ -152,7 +153,7 @@ def test_pose_closed_loop_goes_round_a_turned_ellipsoid_set_over_can(model_pose,
         w.writerow(["x1", "x2", "x3", "r1", "r2", "r3", "margin", "qw", "qx", "qy", "qz"])
         w.writerow([repr(c) for c in centre] + list(axes) + [margin] + [repr(f32(c)) for c in quaternion])
     dbc = out_dir / "pose-fd.dbc"
-    run("firmware-sim", "dbc", "--image", model_pose, "--base-id", hex(0x120), "--fd", "-o", dbc)
+    write_dbc(model_pose, dbc, fd=True)
     client = Client(bus, str(dbc))
     assert client.obstacle_set.names[7:11] == ["qw", "qx", "qy", "qz"], client.obstacle_set.names
     with firmware(model_pose, client, fd=True, timeout_ms=1000):

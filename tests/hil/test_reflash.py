@@ -13,18 +13,9 @@ names)."""
 from __future__ import annotations
 
 import shutil
-import subprocess
 
+from conftest import write_dbc
 from ncds_can import Client, query
-
-
-def dbc_for(model, path):
-    """Writes the classic-CAN DBC of `model` to `path`."""
-    subprocess.run(
-        ["firmware-sim", "dbc", "--image", str(model), "--base-id", hex(0x120), "-o", str(path)],
-        check=True,
-    )
-    return path
 
 
 def test_a_model_of_another_dimension_flashed_in_place_is_served_after_a_reload(
@@ -32,8 +23,8 @@ def test_a_model_of_another_dimension_flashed_in_place_is_served_after_a_reload(
 ):
     image = out_dir / "reflash.ncds"
     shutil.copy(model, image)
-    dbc2 = dbc_for(model, out_dir / "reflash-2d.dbc")
-    dbc5 = dbc_for(model_5d, out_dir / "reflash-5d.dbc")
+    dbc2 = write_dbc(model, out_dir / "reflash-2d.dbc", fd=False)
+    dbc5 = write_dbc(model_5d, out_dir / "reflash-5d.dbc", fd=False)
     host2 = Client(bus, str(dbc2))
     host5_probe = Client(bus, str(dbc5))
     id2, id5 = host2.model_id, host5_probe.model_id

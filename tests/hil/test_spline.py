@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import subprocess
 
+from conftest import write_dbc
 from ncds_can import Client, closed_loop, query, read_rollout
 
 
@@ -20,10 +21,7 @@ def test_spline_closed_loop_matches_rollout_and_query(model_spline, shape, bus, 
     )
     trajs, _ = read_rollout(ref_path)
     dbc = out_dir / "ncds-spline.dbc"
-    subprocess.run(
-        ["firmware-sim", "dbc", "--image", str(model_spline), "--base-id", hex(0x120), "-o", str(dbc)],
-        check=True,
-    )
+    write_dbc(model_spline, dbc, fd=False)
     client = Client(bus, str(dbc))
     pairs = []
     with firmware(model_spline, client, timeout_ms=1000):
