@@ -110,14 +110,18 @@ def dbc_fd(model, out_dir) -> Path:
 
 @pytest.fixture(scope="session")
 def reference(model, shape, out_dir):
-    """`ncds-train rollout` from the demo starts: {start: [[x...], ...]} and dt."""
+    """`ncds-train rollout` from the demo starts: {start: [[x...], ...]} and
+    dt, over two durations of the longest demo (the first two thirds of the
+    rollout's default three: a rollout's step k does not depend on later
+    steps, and the closed loops in the emulated VM cost ≈ 9 ms a step)."""
     path = out_dir / "rollout-reference.csv"
     dt = 0.02
     subprocess.run(
         ["ncds-train", "rollout", str(model), "--lasa", shape, "--dt", str(dt), "-o", str(path)],
         check=True,
     )
-    return read_rollout(path)
+    trajs, dt = read_rollout(path)
+    return {s: t[: 2 * (len(t) - 1) // 3 + 1] for s, t in trajs.items()}, dt
 
 
 @pytest.fixture

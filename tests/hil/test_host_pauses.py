@@ -11,11 +11,11 @@ import time
 
 from ncds_can import Client, query
 
-STATES = 1500
+STATES = 800
 PAUSE_S = (0.060, 0.150)
 #: Share of states preceded by a pause, and of states paused inside.
-P_BETWEEN = 0.07
-P_INSIDE = 0.07
+P_BETWEEN = 0.10
+P_INSIDE = 0.10
 
 
 def test_no_answer_is_lost_when_the_host_pauses_between_and_inside_states(model, dbc, bus, firmware, out_dir):

@@ -22,8 +22,10 @@ from ncds_can import Client, closed_loop, read_rollout, write_trajectories
 Q_MIN = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
 Q_MAX = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]
 QD_MAX = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]
-DT, STEPS = 0.01, 1200  # 12 s: twice the demos' 4–6 s
-PUSH_STEP, PUSH = 150, [0.15, 0.0, -0.1, 0.0, 0.1, 0.0, 0.0]
+DT, STEPS = 0.02, 600  # 12 s: twice the demos' 4–6 s
+#: The push, 1.5 s into the run, and the time it has to return (3 s).
+PUSH_STEP, PUSH = round(1.5 / DT), [0.15, 0.0, -0.1, 0.0, 0.1, 0.0, 0.0]
+RETURN_STEPS = round(3.0 / DT)
 
 
 def run(*args):
@@ -93,7 +95,8 @@ def test_latent_7dof_closed_loop_matches_rollout_keeps_limits_and_returns_after_
     dist = manifold_dist(model_latent7, pushed[PUSH_STEP + 1:], out_dir / f"{name}-manifold.csv")
     on = manifold_dist(model_latent7, ref[PUSH_STEP:PUSH_STEP + 1], out_dir / f"{name}-manifold-ref.csv")[0]
     assert dist[0] > 0.02 and dist[0] > 5 * on, f"the push moved the state off the manifold: {dist[0]} vs {on}"
-    assert dist[300] <= 0.1 * dist[0], f"3 s after the push: {dist[300]:.4f} of {dist[0]:.4f}"
+    back = dist[RETURN_STEPS]
+    assert back <= 0.1 * dist[0], f"3 s after the push: {back:.4f} of {dist[0]:.4f}"
     assert status.state == "running"
     status.counters.pop("deadline_misses")
     assert all(v == 0 for v in status.counters.values()), status.counters

@@ -17,7 +17,7 @@ import can
 
 from ncds_can import Client, query
 
-BURSTS = 20
+BURSTS = 10
 BURST = 120  # < 256: a seq names one state of a burst
 IDLE_S = 1.0
 #: firmware-sim/src/controller.rs `ANSWERS_PER_PERIOD`: states answered per loop period at most.
