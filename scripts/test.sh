@@ -37,11 +37,13 @@ concurrently() {
   fi
   timings+=("$(printf '%5d s  %s ∥ %s' $((SECONDS - t0)) "${a[*]}" "$*")")
 }
-stage scripts/setup.sh
+# The binaries the SocketCAN and MCU suites run, built while the set-up
+# installs what the tests need (it waits on the network and the disk, the
+# build on the CPU; the host build needs nothing it installs), then the
+# fixture models.
+concurrently scripts/setup.sh -- stage cargo build --release -p ncds-train -p firmware-sim
 stage cargo fmt --all --check
 stage cargo fmt --manifest-path firmware-mcu/Cargo.toml --check
-# The binaries the SocketCAN and MCU suites run, and their fixture models.
-stage cargo build --release -p ncds-train -p firmware-sim
 stage tests/fixture-models
 export NCDS_BINARIES_BUILT=1
 # Every check that builds or runs on the host: lints, the Cortex-M4F builds,
