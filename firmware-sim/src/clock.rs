@@ -1,7 +1,8 @@
 //! Time for the loop: a monotonic clock and a way to wait for a deadline.
 
 /// A monotonic nanosecond clock that can wait. On Linux it is
-/// `std::time::Instant` and `sleep`; on an MCU a cycle counter and `wfi`.
+/// `std::time::Instant` and `sleep`; on the Cortex-M4F image SysTick,
+/// polled until the deadline (`firmware-mcu/src/systick_clock.rs`).
 pub trait Clock {
     /// Nanoseconds since an arbitrary fixed origin; never decreases.
     fn now_ns(&mut self) -> u64;
@@ -55,22 +56,18 @@ impl<T: SharedClock> Clock for &T {
     }
 }
 
-/// [`ManualClock`] behind a shared reference.
-#[derive(Debug, Default)]
-pub struct CellClock {
-    /// The current time.
-    pub now: core::cell::Cell<u64>,
-    /// Nanoseconds each reading adds after it is taken.
-    pub per_read_ns: u64,
-}
-
-impl SharedClock for CellClock {
+/// [`ManualClock`] behind a shared reference: a loop and a trace bus on
+/// one manual time.
+impl SharedClock for core::cell::Cell<ManualClock> {
     fn now_ns(&self) -> u64 {
-        let now = self.now.get();
-        self.now.set(now + self.per_read_ns);
+        let mut clock = self.get();
+        let now = clock.now_ns();
+        self.set(clock);
         now
     }
     fn wait_until(&self, deadline_ns: u64) {
-        self.now.set(self.now.get().max(deadline_ns));
+        let mut clock = self.get();
+        clock.wait_until(deadline_ns);
+        self.set(clock);
     }
 }

@@ -171,9 +171,17 @@ impl<C: SharedClock, I: Iterator<Item = TraceFrame>, W: Write> embedded_can::nb:
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::clock::CellClock;
+    use crate::clock::ManualClock;
     use embedded_can::nb::Can;
     use heapless::String;
+
+    /// A manual clock standing at `ns`.
+    fn at(ns: u64) -> ManualClock {
+        ManualClock {
+            now: ns,
+            per_read_ns: 0,
+        }
+    }
 
     fn frame(ts_us: u64, id: u32, data: &[u8]) -> TraceFrame {
         TraceFrame::new(ts_us, id, false, None, data).unwrap()
@@ -181,22 +189,21 @@ mod tests {
 
     #[test]
     fn frames_arrive_at_their_time_and_answers_are_stamped_on_the_trace_axis() {
-        let clock = CellClock::default();
-        clock.now.set(5_000_000);
+        let clock = Cell::new(at(5_000_000));
         let ended = Cell::new(None);
         let trace = [frame(2_000_000, 0x101, &[1]), frame(2_001_500, 0x101, &[2])];
         let mut out = String::<256>::new();
         let mut bus = TraceBus::new(&clock, trace.into_iter(), &mut out, "can0", &ended);
         assert_eq!(bus.receive().unwrap().data(), &[1]);
         assert!(matches!(bus.receive(), Err(nb::Error::WouldBlock)));
-        clock.now.set(6_499_999);
+        clock.set(at(6_499_999));
         assert!(matches!(bus.receive(), Err(nb::Error::WouldBlock)));
-        clock.now.set(6_500_000);
+        clock.set(at(6_500_000));
         assert_eq!(bus.receive().unwrap().data(), &[2]);
         assert_eq!(ended.get(), None);
         assert!(matches!(bus.receive(), Err(nb::Error::WouldBlock)));
         assert_eq!(ended.get(), Some(6_500_000));
-        clock.now.set(7_750_000);
+        clock.set(at(7_750_000));
         let answer = LoopFrame::new(StandardId::new(0x102).unwrap(), &[9; 12]).unwrap();
         bus.transmit(&answer).unwrap();
         assert!(!bus.write_failed());
@@ -246,8 +253,7 @@ mod tests {
 
     #[test]
     fn timestamps_at_the_ends_of_the_range_neither_wrap_nor_panic() {
-        let clock = CellClock::default();
-        clock.now.set(u64::MAX - 10_000);
+        let clock = Cell::new(at(u64::MAX - 10_000));
         let ended = Cell::new(None);
         let trace = [frame(u64::MAX, 0x101, &[1]), frame(0, 0x101, &[2])];
         let mut out = String::<256>::new();
@@ -255,7 +261,7 @@ mod tests {
         assert_eq!(bus.receive().unwrap().data(), &[1]);
         // A timestamp before the first one is due at once.
         assert_eq!(bus.receive().unwrap().data(), &[2]);
-        clock.now.set(u64::MAX);
+        clock.set(at(u64::MAX));
         let answer = LoopFrame::new(StandardId::new(0x102).unwrap(), &[]).unwrap();
         bus.transmit(&answer).unwrap();
         assert_eq!(bus.out().as_str(), "(18446744073709.551615) can0 102#\n");

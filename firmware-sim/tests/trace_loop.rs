@@ -4,7 +4,7 @@
 
 use std::cell::Cell;
 
-use firmware_sim::clock::CellClock;
+use firmware_sim::clock::ManualClock;
 use firmware_sim::replay::Replay;
 use firmware_sim::trace::TraceFrame;
 use firmware_sim::trace_bus::TraceBus;
@@ -90,17 +90,17 @@ fn looped(
     frames: &[TraceFrame],
     per_read_ns: u64,
 ) -> (String, StatusReport, Exit) {
-    let clock = CellClock {
-        now: Cell::new(7 * MS),
+    let clock = Cell::new(ManualClock {
+        now: 7 * MS,
         per_read_ns,
-    };
+    });
     let ended = Cell::new(None);
     let mut out = String::new();
     let mut ctl = Controller::new(config(bus), Ok(Linear::new(dim)), None);
     let exit = {
         let mut can = TraceBus::new(&clock, frames.iter().copied(), &mut out, "can0", &ended);
         let exit = run(&mut can, &mut &clock, &mut ctl, || {
-            ended.get().is_some_and(|t| clock.now.get() > t + 20 * MS)
+            ended.get().is_some_and(|t| clock.get().now > t + 20 * MS)
         });
         assert!(!can.write_failed());
         exit
