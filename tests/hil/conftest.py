@@ -113,7 +113,8 @@ def reference(model, shape, out_dir):
     """`ncds-train rollout` from the demo starts: {start: [[x...], ...]} and
     dt, over two durations of the longest demo (the first two thirds of the
     rollout's default three: a rollout's step k does not depend on later
-    steps, and the closed loops in the emulated VM cost ≈ 9 ms a step)."""
+    steps, and a closed-loop step in the emulated VM costs 4–9 ms, alone
+    and beside the host checks)."""
     path = out_dir / "rollout-reference.csv"
     dt = 0.02
     subprocess.run(
