@@ -7,8 +7,10 @@
 //! The board has no CAN controller, so the loop is driven by a candump trace
 //! read over semihosting (`args: TRACE OUT`), lock-step, exactly as
 //! `firmware-sim --replay` does; the frames it sends go to OUT. With
-//! `--realtime` the fixed-rate loop of `firmware-sim` (`runner::run`) runs
-//! instead, on SysTick time, with the trace played at its own pace
+//! `--realtime` it boots as a device on a bus (the booting STATUS burst,
+//! then validation) and the fixed-rate loop of `firmware-sim`
+//! (`runner::run`) runs instead, on SysTick time, with the trace played at
+//! its own pace
 //! (`firmware_sim::trace_bus`): frames arrive when the core's clock reaches
 //! their timestamps, and a period whose work overruns is a deadline miss.
 //! Otherwise it then measures, on the emulated core:
@@ -41,7 +43,6 @@ use firmware_sim::trace::TraceFrame;
 use firmware_sim::trace_bus::TraceBus;
 use firmware_sim::{Config, Controller, Exit, ModelPolicy, Policy};
 use ncds_embedded::can::Bus;
-use ncds_embedded::BlobError;
 use semihosting::{eprintln, println, process};
 
 use crate::measure::{Stack, Ticks};
@@ -151,8 +152,37 @@ fn main() -> ! {
     let mut ticks = Ticks::start();
     let insn_per_tick = ticks.calibrate();
     let cfg = Config::new(args.base, if args.fd { Bus::Fd } else { Bus::Classic });
-    let image: Result<Served, BlobError> = Served::load(model_region(), scratch());
-    let code = match image {
+    let code = if args.realtime {
+        let code = realtime(cfg, &args);
+        report_stack(&stack);
+        code
+    } else {
+        lockstep(cfg, &args, &stack, &mut ticks, insn_per_tick)
+    };
+    println!("firmware: SysTick calibration {insn_per_tick:.3} instructions per tick");
+    process::exit(code);
+}
+
+/// Validates the flash, runs the trace lock-step through the controller
+/// and, with a valid model, measures its control step. Exit code 0 with a
+/// valid model, 3 in `fault`.
+#[inline(never)] // its buffers on its own frame, not on main's
+fn lockstep(cfg: Config, args: &Args, stack: &Stack, ticks: &mut Ticks, insn_per_tick: f32) -> i32 {
+    let image = load_image();
+    let code = if image.is_ok() { 0 } else { 3 };
+    let policy = run_trace(cfg, image, args);
+    report_stack(stack);
+    if let Some(policy) = policy {
+        measure::control_step(policy, cfg, ticks, insn_per_tick, stack);
+    }
+    code
+}
+
+/// Validates the flashed blob in place and says so: the policy, or the
+/// defect's STATUS detail (the controller then holds in `fault`).
+#[inline(always)] // the policy built in the caller's frame
+fn load_image() -> Result<Served, u8> {
+    match Served::load(model_region(), scratch()) {
         Ok(policy) => {
             println!(
                 "firmware: flash image at {MODEL_ADDR:#010x}: valid, {}, scratch {} of {SCRATCH_LEN} f32 for {} lanes",
@@ -160,31 +190,13 @@ fn main() -> ! {
                 policy.scratch_used(),
                 policy.lanes(),
             );
-            if args.realtime {
-                run_loop(cfg, Ok(policy), &args);
-                report_stack(&stack);
-            } else {
-                let policy = run_trace(cfg, Ok(policy), &args);
-                report_stack(&stack);
-                if let Some(policy) = policy {
-                    measure::control_step(policy, cfg, &mut ticks, insn_per_tick, &stack);
-                }
-            }
-            0
+            Ok(policy)
         }
         Err(e) => {
             eprintln!("firmware: flash image at {MODEL_ADDR:#010x}: {e}; refusing it, holding in fault (detail {})", e.code());
-            if args.realtime {
-                run_loop::<Served>(cfg, Err(e.code()), &args);
-            } else {
-                run_trace::<Served>(cfg, Err(e.code()), &args);
-            }
-            report_stack(&stack);
-            3
+            Err(e.code())
         }
-    };
-    println!("firmware: SysTick calibration {insn_per_tick:.3} instructions per tick");
-    process::exit(code);
+    }
 }
 
 fn report_stack(stack: &Stack) {
@@ -247,20 +259,50 @@ impl Iterator for TraceLines<'_> {
 /// input timeout, so the host's silence ends in `holding` as it would.
 const LINGER_NS: u64 = 100_000_000;
 
-/// Runs the fixed-rate loop on SysTick time against the trace played at
-/// its own pace, until a stop command or [`LINGER_NS`] after its last
-/// frame. A reload re-sends the booting status and restarts the loop on
-/// the same model (the flash cannot change during a run).
-fn run_loop<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) {
+/// Boots as a device on a bus does: sends the booting STATUS burst,
+/// validates the flash, then runs the fixed-rate loop on SysTick time
+/// against the trace played at its own pace, its first frame due once
+/// validation is done (a host waits for the controller to leave
+/// `booting`), until a stop command or [`LINGER_NS`] after its last frame.
+/// A reload re-sends the booting burst and restarts the loop on the same
+/// model (the flash cannot change during a run). Exit code 0 with a valid
+/// model, 3 in `fault`.
+#[inline(never)] // its buffers on its own frame, not on main's
+fn realtime(cfg: Config, args: &Args) -> i32 {
     let (frames, out) = open_files(args);
     let clock = SysTickClock::new();
     let ended = Cell::new(None);
     let mut bus = TraceBus::new(&clock, frames, out, IFACE, &ended);
+    firmware_sim::announce_boot(&mut bus, cfg.base, None);
+    let image = load_image();
+    let code = if image.is_ok() { 0 } else { 3 };
+    bus.start_trace_now();
+    run_loop(cfg, image, &mut bus, &clock, &ended);
+    if bus.write_failed() || !bus.out().flush() {
+        eprintln!("firmware: cannot write {}", args.out.as_str());
+        process::exit(2);
+    }
+    code
+}
+
+/// The trace bus of the fixed-rate loop.
+type LoopBus<'a> = TraceBus<'a, SysTickClock, TraceLines<'a>, LineWriter>;
+
+/// The fixed-rate loop on `bus` from now on, restarted at each reload,
+/// and its report.
+#[inline(never)] // the controller on its own frame, not beside validation's
+fn run_loop(
+    cfg: Config,
+    image: Result<Served, u8>,
+    bus: &mut LoopBus<'_>,
+    clock: &SysTickClock,
+    ended: &Cell<Option<u64>>,
+) {
     let start = clock.now_ns();
     let mut ctl = Controller::new(cfg, image, None);
     let mut answered = 0;
     loop {
-        let exit = firmware_sim::run(&mut bus, &mut &clock, &mut ctl, || {
+        let exit = firmware_sim::run(bus, &mut &*clock, &mut ctl, || {
             ended.get().is_some_and(|t| clock.now_ns() > t + LINGER_NS)
         });
         answered += ctl.stats().count;
@@ -268,15 +310,11 @@ fn run_loop<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) {
             break;
         }
         let report = *ctl.report();
-        firmware_sim::announce_boot(&mut bus, cfg.base, Some(&report));
+        firmware_sim::announce_boot(bus, cfg.base, Some(&report));
         let image = ctl.into_policy().ok_or(report.detail);
         ctl = Controller::new(cfg, image, Some(&report));
     }
     let elapsed_us = (clock.now_ns() - start) / 1000;
-    if bus.write_failed() || !bus.out().flush() {
-        eprintln!("firmware: cannot write {}", args.out.as_str());
-        process::exit(2);
-    }
     let r = ctl.report();
     println!(
         "firmware: fixed-rate loop every {} us for {elapsed_us} us of core time: answered {answered} states; \
@@ -289,6 +327,7 @@ fn run_loop<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) {
 }
 
 /// Runs the trace through the controller; gives the policy back.
+#[inline(never)] // its buffers on its own frame, not on the caller's
 fn run_trace<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) -> Option<P> {
     let (frames, mut out) = open_files(args);
     let mut replay = Replay::new(Controller::new(cfg, image, None));

@@ -66,6 +66,15 @@ impl<'c, C: SharedClock, I: Iterator<Item = TraceFrame>, W: Write> TraceBus<'c, 
         }
     }
 
+    /// Makes the trace's first frame due now, as for a host that starts
+    /// sending once the controller is past `booting` (docs/can-protocol.md,
+    /// *Boot and a bad image*): a controller that validates its image
+    /// after announcing its boot calls this when it is done. Frames it sent
+    /// before keep their stamps, at the trace's first timestamp or after.
+    pub fn start_trace_now(&mut self) {
+        self.origin_ns = self.clock.now_ns();
+    }
+
     /// Whether a line could not be written.
     pub fn write_failed(&self) -> bool {
         self.write_failed
@@ -211,6 +220,30 @@ mod tests {
         assert_eq!(
             bus.out().as_str(),
             "(2.002750) can0 102##1090909090909090909090909\n"
+        );
+    }
+
+    #[test]
+    fn a_trace_started_late_is_due_from_then_on() {
+        let clock = Cell::new(at(1_000_000));
+        let ended = Cell::new(None);
+        let trace = [frame(3_000_000, 0x101, &[1]), frame(3_000_400, 0x101, &[2])];
+        let mut out = String::<256>::new();
+        let mut bus = TraceBus::new(&clock, trace.into_iter(), &mut out, "can0", &ended);
+        let status = LoopFrame::new(StandardId::new(0x103).unwrap(), &[0]).unwrap();
+        bus.transmit(&status).unwrap();
+        // Validation takes 2 ms: the first frame, due at once, waits for it.
+        clock.set(at(3_000_000));
+        bus.start_trace_now();
+        assert_eq!(bus.receive().unwrap().data(), &[1]);
+        clock.set(at(3_399_999));
+        assert!(matches!(bus.receive(), Err(nb::Error::WouldBlock)));
+        clock.set(at(3_400_000));
+        assert_eq!(bus.receive().unwrap().data(), &[2]);
+        bus.transmit(&status).unwrap();
+        assert_eq!(
+            bus.out().as_str(),
+            "(3.000000) can0 103#00\n(3.000400) can0 103#00\n"
         );
     }
 

@@ -261,6 +261,16 @@ def test_bad_image_is_reported_and_held(out, defect):
     assert all(p[1] == 3 and p[2] == detail for p in page0), "state fault with the defect's code"
     if defect == "payload-crc":
         assert r_sim.returncode == 3 and sim.read_bytes() == mcu.read_bytes()
+    # The fixed-rate loop boots the same way: the booting burst, then the
+    # defect in every STATUS after it, and no answer.
+    rt = out / f"bad-{defect}-rt.log"
+    r = run(REPO / "tests/mcu/run", image, trace, "-o", rt, "--base-id", BASE, "--realtime", check=False)
+    assert r.returncode == 3 and words in r.stderr, r.stdout + r.stderr
+    lines = rt.read_text().splitlines()
+    assert lines and all(" 123#" in l for l in lines), "a faulted controller sends STATUS only"
+    page0 = [bytes.fromhex(l.split("#")[1]) for l in lines if l.split("#")[1].startswith("00")]
+    assert page0[0][1] == 0 and len(page0) > 1, page0
+    assert all(p[1] == 3 and p[2] == detail for p in page0[1:]), "booting, then fault with the defect's code"
 
 
 
@@ -314,7 +324,7 @@ def test_the_fixed_rate_loop_runs_on_the_core_in_time(out, fd):
 
 def test_a_reload_in_the_fixed_rate_loop_restarts_it_on_the_same_model(out):
     """A `reload` command in the middle of the host's states: the loop
-    sends the booting STATUS, validates the flash again and goes on with
+    sends the booting STATUS, as at boot, and goes on with
     the same model id and the counters it had; every state is answered
     as the replay answers it."""
     model = HIL / "fixture-Sshape.ncds"
@@ -332,13 +342,15 @@ def test_a_reload_in_the_fixed_rate_loop_restarts_it_on_the_same_model(out):
     want, got = _answer_lines(sim), _answer_lines(rt)
     assert [f for _, f in got[: len(want)]] == [f for _, f in want] and len(got) == len(want) + 2
     # STATUS page 0 (`123#00` state detail heartbeat model_id): booting with
-    # model id 0 once, at the reload (the image validates the flash before
-    # the loop starts, as in the replay), running otherwise.
-    status = [l.split() for l in rt.read_text().splitlines() if " 123#00" in l]
+    # model id 0 twice, first at boot, before any other frame, then at the
+    # reload; running otherwise.
+    sent = rt.read_text().splitlines()
+    assert " 123#00" in sent[0] and bytes.fromhex(sent[0].split("#")[1])[1] == 0, sent[0]
+    status = [l.split() for l in sent if " 123#00" in l]
     pages = [(ts, bytes.fromhex(f.split("#")[1])) for ts, _, f in status]
     booting = [(ts, p) for ts, p in pages if p[1] == 0]
-    assert len(booting) == 1 and booting[0][1][4:8] == bytes(4), booting
-    assert float(booting[0][0].strip("()")) >= float(at.strip("()"))
+    assert len(booting) == 2 and all(p[4:8] == bytes(4) for _, p in booting), booting
+    assert float(booting[1][0].strip("()")) >= float(at.strip("()"))
     model_id = {p[4:8] for _, p in pages if p[1] != 0}
     assert len(model_id) == 1 and model_id != {bytes(4)}
     c_sim, c_rt = _counters(r_sim.stderr), _counters(r.stdout)
