@@ -8,7 +8,9 @@ virtual time per instruction (`-icount shift=3` and `4`: a 168 MHz core at
 1.34 and at 2.69 cycles per instruction, around mcu_report.py's assumed
 1.5). Prints Markdown, the rows in the order named: per model and speed,
 the states answered / dropped, the loop's deadline misses, the longest
-compute time and the longest time from a state's arrival to its answer.
+compute time, the longest time from a state's arrival to its answer and
+the share of the time until the trace's last frame that the core spent
+asleep in `wfi`.
 usage: scripts/mcu_loop_report.py [--only NAME...]"""
 
 import argparse
@@ -102,6 +104,7 @@ def loop_run(model, trace, name, shift):
         "dropped": num(r"overload_dropped=(\d+)"),
         "misses": num(r"deadline_misses=(\d+)"),
         "compute_max_us": num(r"compute max (\d+) us"),
+        "asleep_pct": round(100 * num(r"asleep (\d+) us") / num(r"asleep \d+ us of the (\d+) us")),
         "latency_us": worst_latency_us(trace, out),
     }
 
@@ -123,7 +126,7 @@ def main():
         cells = []
         for shift in SHIFTS:
             m = loop_run(model, trace, name, shift)
-            cells.append(f"{m['answered']} / {m['dropped']}, {m['misses']} misses, {m['compute_max_us']} µs, {m['latency_us']} µs")
+            cells.append(f"{m['answered']} / {m['dropped']}, {m['misses']} misses, {m['compute_max_us']} µs, {m['latency_us']} µs, {m['asleep_pct']} % asleep")
         print(f"| {name} | {fp['dim']} | {fp['step_instructions']:,} | {cells[0]} | {cells[1]} |")
 
 

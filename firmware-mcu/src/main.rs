@@ -12,7 +12,8 @@
 //! (`runner::run`) runs instead, on SysTick time, with the trace played at
 //! its own pace
 //! (`firmware_sim::trace_bus`): frames arrive when the core's clock reaches
-//! their timestamps, and a period whose work overruns is a deadline miss.
+//! their timestamps, and a period whose work overruns is a deadline miss;
+//! the core sleeps through the idle rest of each period ([`wake_timer`]).
 //! Otherwise it then measures, on the emulated core:
 //! - instructions per `f(x)` and per control step (assemble a state from its
 //!   frames, check, compute, encode the answer), from SysTick under
@@ -32,6 +33,7 @@
 mod measure;
 mod semi_io;
 mod systick_clock;
+mod wake_timer;
 
 use core::cell::Cell;
 
@@ -48,6 +50,7 @@ use semihosting::{eprintln, println, process};
 use crate::measure::{Stack, Ticks};
 use crate::semi_io::{LineReader, LineWriter};
 use crate::systick_clock::SysTickClock;
+use crate::wake_timer::WakeTimer;
 
 /// Where the flashing step writes the weight blob.
 pub const MODEL_ADDR: usize = 0x0010_0000;
@@ -270,7 +273,7 @@ const LINGER_NS: u64 = 100_000_000;
 #[inline(never)] // its buffers on its own frame, not on main's
 fn realtime(cfg: Config, args: &Args) -> i32 {
     let (frames, out) = open_files(args);
-    let clock = SysTickClock::new();
+    let clock = SysTickClock::new(WakeTimer::new());
     let ended = Cell::new(None);
     let mut bus = TraceBus::new(&clock, frames, out, IFACE, &ended);
     firmware_sim::announce_boot(&mut bus, cfg.base, None);
@@ -299,11 +302,24 @@ fn run_loop(
     ended: &Cell<Option<u64>>,
 ) {
     let start = clock.now_ns();
+    let slept_before = clock.slept_ns();
+    // Time and sleep at the first period after the trace ran out: the idle
+    // share of the part of the run in which the host was sending.
+    let streaming = Cell::new(None);
     let mut ctl = Controller::new(cfg, image, None);
     let mut answered = 0;
     loop {
         let exit = firmware_sim::run(bus, &mut &*clock, &mut ctl, || {
-            ended.get().is_some_and(|t| clock.now_ns() > t + LINGER_NS)
+            let Some(t) = ended.get() else {
+                return false;
+            };
+            if streaming.get().is_none() {
+                streaming.set(Some((
+                    clock.now_ns() - start,
+                    clock.slept_ns() - slept_before,
+                )));
+            }
+            clock.now_ns() > t + LINGER_NS
         });
         answered += ctl.stats().count;
         if exit != Exit::Reload {
@@ -315,12 +331,15 @@ fn run_loop(
         ctl = Controller::new(cfg, image, Some(&report));
     }
     let elapsed_us = (clock.now_ns() - start) / 1000;
+    let (streamed_ns, asleep_ns) = streaming.get().unwrap_or((0, 0));
     let r = ctl.report();
     println!(
         "firmware: fixed-rate loop every {} us for {elapsed_us} us of core time: answered {answered} states; \
-         compute max {} us; trace I/O {} us; counters {}",
+         compute max {} us; asleep {} us of the {} us to the trace's end; trace I/O {} us; counters {}",
         cfg.period_ns / 1000,
         r.compute_us_max,
+        asleep_ns / 1000,
+        streamed_ns / 1000,
         bus.io_ns() / 1000,
         r.counters
     );

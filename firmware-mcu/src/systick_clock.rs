@@ -1,16 +1,27 @@
 //! The loop's clock on the core: SysTick's 24-bit down-counter on the core
 //! clock, extended to 64 bits by the readings themselves (the loop reads it
 //! every period, far more often than the counter wraps), less the time
-//! the trace bus hid ([`SharedClock::hide_ns`]).
+//! the trace bus hid ([`SharedClock::hide_ns`]). It waits asleep
+//! ([`WakeTimer`]), spinning only for the last microseconds.
 
 use core::cell::Cell;
 
 use cortex_m::peripheral::SYST;
 use firmware_sim::clock::SharedClock;
 
+use crate::wake_timer::WakeTimer;
+
 /// Nanoseconds per SysTick tick: the board's 25 MHz core clock (in QEMU's
 /// virtual time, which `-icount` ties to instructions executed).
 pub const NS_PER_TICK: u64 = 40;
+
+/// How long before a deadline a wait stops sleeping and spins: more than
+/// arming and leaving the timer take at 16 ns per instruction, so a wait
+/// ends on time, to the tick.
+const SPIN_NS: u64 = 2_000;
+/// The longest single sleep: half a SysTick wrap, so that the clock is
+/// read at least once per wrap.
+const MAX_SLEEP_TICKS: u64 = 1 << 23;
 
 /// SysTick counted since the clock was made. Needs SysTick running from
 /// the core clock with the full 24-bit reload ([`crate::measure::Ticks`]).
@@ -18,16 +29,25 @@ pub struct SysTickClock {
     last: Cell<u32>,
     ticks: Cell<u64>,
     hidden_ns: Cell<u64>,
+    wake: WakeTimer,
+    slept_ns: Cell<u64>,
 }
 
 impl SysTickClock {
-    /// A clock reading 0 now.
-    pub fn new() -> Self {
+    /// A clock reading 0 now, waiting with `wake`.
+    pub fn new(wake: WakeTimer) -> Self {
         SysTickClock {
             last: Cell::new(SYST::get_current()),
             ticks: Cell::new(0),
             hidden_ns: Cell::new(0),
+            wake,
+            slept_ns: Cell::new(0),
         }
+    }
+
+    /// Nanoseconds spent asleep in [`SharedClock::wait_until`] so far.
+    pub fn slept_ns(&self) -> u64 {
+        self.slept_ns.get()
     }
 }
 
@@ -42,10 +62,26 @@ impl SharedClock for SysTickClock {
         (self.ticks.get() * NS_PER_TICK).saturating_sub(self.hidden_ns.get())
     }
 
-    /// Busy-waits: the period's idle time runs as instructions, so under
-    /// `-icount` it passes as it would on the part.
+    /// Sleeps until [`SPIN_NS`] before the deadline, then spins on the
+    /// counter: on the part the core idles in `wfi` for the rest of each
+    /// period; under `-icount` (`sleep=off`) the idle time passes at once.
     fn wait_until(&self, deadline_ns: u64) {
-        while self.now_ns() < deadline_ns {}
+        loop {
+            let now = self.now_ns();
+            if now >= deadline_ns {
+                return;
+            }
+            let left = deadline_ns - now;
+            if left <= SPIN_NS {
+                while self.now_ns() < deadline_ns {}
+                return;
+            }
+            let ticks = ((left - SPIN_NS) / NS_PER_TICK).clamp(1, MAX_SLEEP_TICKS);
+            let before = self.now_ns();
+            self.wake.sleep(ticks as u32);
+            self.slept_ns
+                .set(self.slept_ns.get() + self.now_ns().saturating_sub(before));
+        }
     }
 
     fn hide_ns(&self, ns: u64) {

@@ -2,7 +2,8 @@
 
 /// A monotonic nanosecond clock that can wait. On Linux it is
 /// `std::time::Instant` and `sleep`; on the Cortex-M4F image SysTick,
-/// polled until the deadline (`firmware-mcu/src/systick_clock.rs`).
+/// asleep in `wfi` on a one-shot timer until just before the deadline
+/// (`firmware-mcu/src/systick_clock.rs`).
 pub trait Clock {
     /// Nanoseconds since an arbitrary fixed origin; never decreases.
     fn now_ns(&mut self) -> u64;

@@ -9,6 +9,7 @@ tests/fixture-models)."""
 from __future__ import annotations
 
 import csv
+import re
 import struct
 import subprocess
 import sys
@@ -292,7 +293,8 @@ def test_the_fixed_rate_loop_runs_on_the_core_in_time(out, fd):
     fixture model's control step is a few percent of a period, so the loop
     answers exactly what the lock-step replay answers, in order, each in the
     period its state arrived in; after the trace's last state the host's
-    silence holds it, with one more zero-velocity answer and stale input."""
+    silence holds it, with one more zero-velocity answer and stale input.
+    The core sleeps through the idle rest of each period."""
     model = HIL / "fixture-Sshape.ncds"
     name = f"loop-{'fd' if fd else 'classic'}"
     extra = ["--fd"] if fd else []
@@ -320,6 +322,10 @@ def test_the_fixed_rate_loop_runs_on_the_core_in_time(out, fd):
     assert c_rt.pop("stale_input") == c_sim.pop("stale_input") + 1
     assert c_rt == c_sim, (c_rt, c_sim)
     assert c_rt["deadline_misses"] == 0 and c_rt["bad_frames"] == 4
+    # The idle rest of each period is spent asleep (`wfi`), not spinning:
+    # the control step takes about a tenth of a period here.
+    m = re.search(r"asleep (\d+) us of the (\d+) us to the trace's end", r.stdout)
+    assert m and int(m[1]) > 0.7 * int(m[2]), r.stdout
 
 
 def test_a_reload_in_the_fixed_rate_loop_restarts_it_on_the_same_model(out):
