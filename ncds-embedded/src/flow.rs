@@ -48,7 +48,8 @@ pub fn split_sizes(k: usize, d: usize) -> (usize, usize) {
 
 /// The most conditioner outputs a layer may have (`|B_k|` times
 /// [`Coupling::raw_per_coordinate`]): bounds the working memory of a flow
-/// evaluation, which [`crate::Model::load`] takes on the stack.
+/// evaluation, which [`crate::model::Model::from_blob`] takes on the stack
+/// to compute `ψ(x*)`.
 pub const MAX_CONDITIONER_OUTPUTS: usize = 1024;
 
 /// The scalar bijection a coupling layer applies to each transformed

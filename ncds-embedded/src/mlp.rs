@@ -92,7 +92,7 @@ impl<'a> MlpView<'a> {
     /// Value and directional derivative: `(MLP(x), J_MLP(x)·dx)`, for `tanh`
     /// networks (the flow's conditioners). Value and tangent are kept
     /// in separate arrays and accumulated in the same pass over each layer's
-    /// weights ([`accumulate_pair`]), so every weight is loaded once for both
+    /// weights (`accumulate_pair`), so every weight is loaded once for both
     /// and the sums are contiguous vectors. The value is bit-identical to
     /// [`Self::eval`] (tested). `scratch`: at least [`Self::jvp_scratch_len`].
     #[cfg_attr(target_arch = "x86_64", inline(always))]

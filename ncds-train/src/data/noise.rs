@@ -60,7 +60,7 @@ pub fn noise_sigma(d: &Demo) -> Vec<f64> {
 /// The noise of the finite-difference velocities training fits on `d`
 /// (every `downsample`-th sample) as a share of the demo's mean speed:
 /// `√2 ‖σ‖ / (downsample · s̄)`, with `σ` from [`noise_sigma`] and `s̄` the
-/// motion's mean step (its length over [`SPEED_SEGMENTS`] segments, per
+/// motion's mean step (its length over `SPEED_SEGMENTS` segments, per
 /// sample). `None` for a demo of fewer than [`MIN_NOISE_SAMPLES`] samples
 /// or one that does not move.
 pub fn velocity_noise_share(d: &Demo, downsample: usize) -> Option<f64> {

@@ -10,7 +10,7 @@
 //! unconstrained problem over `(J_k, S_k)` is the constrained problem over
 //! `A_k` with margin ε. The mixture (weights, means, covariances through
 //! the precision's Cholesky factor) is optimized jointly with the `A_k`,
-//! as in SEDS, from an EM fit of the states ([`init`]). Optimizer: full-
+//! as in SEDS, from an EM fit of the states (`init`). Optimizer: full-
 //! batch Adam with a cosine schedule; the iterate with the lowest loss is
 //! kept. The result deploys as kind `seds` ([`ncds_embedded::gmr`]).
 

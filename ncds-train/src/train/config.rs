@@ -125,10 +125,10 @@ pub struct TrainConfig {
 /// the convergence theorem keeps its `V`, docs/method.md "Speed limit").
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SpeedLimit {
-    /// The default: [`DEFAULT_SPEED_LIMIT_FACTOR`] times the fastest
+    /// The default: `DEFAULT_SPEED_LIMIT_FACTOR` times the fastest
     /// demonstrated speed on 2-D data and for direct (not latent) models
-    /// above [`UNLIMITED_UP_TO_DIM`] dimensions, none otherwise
-    /// ([`limited_by_default`]; measured in docs/results.md "Speed limit
+    /// above `UNLIMITED_UP_TO_DIM` dimensions, none otherwise
+    /// (`limited_by_default`; measured in docs/results.md "Speed limit
     /// above 2-D": in 2-D the limit shortens far-start routes at no cost;
     /// from 4-D to 8-D some far starts then take longer than 3 durations;
     /// on the 20-D to 44-D lifts it brings every far start of the direct
