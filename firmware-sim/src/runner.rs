@@ -116,7 +116,9 @@ pub fn run<C: Can, K: Clock, P: Policy>(
         let now = clock.now_ns();
         if now > next {
             ctl.count_deadline_miss();
-            next = now + period; // realign; missed periods are not replayed
+            // Back onto the period grid: the periods the work overran are
+            // skipped, not replayed, and the next one starts on time.
+            next += (now - next).div_ceil(period) * period;
         }
         clock.wait_until(next);
         next += period;

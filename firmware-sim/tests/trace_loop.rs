@@ -8,7 +8,7 @@ use firmware_sim::clock::ManualClock;
 use firmware_sim::replay::Replay;
 use firmware_sim::trace::TraceFrame;
 use firmware_sim::trace_bus::TraceBus;
-use firmware_sim::{run, Config, Controller, Exit};
+use firmware_sim::{run, Check, Config, Controller, Exit, Policy};
 use ncds_embedded::can::{Bus, Layout, Message, StatusReport};
 
 const BASE: u16 = 0x180;
@@ -176,4 +176,84 @@ fn a_loop_slower_than_the_trace_misses_deadlines_and_answers_the_newest_states()
         "{c:?}"
     );
     assert!(c.overload_dropped > 0, "{c:?}");
+}
+
+/// [`Linear`] on a manual clock, but one state's answer takes
+/// `slow_ns`: an overrun of the period it is computed in.
+struct SlowOnce<'c> {
+    inner: Linear,
+    clock: &'c Cell<ManualClock>,
+    slow_x0: f32,
+    slow_ns: u64,
+}
+
+impl Policy for SlowOnce<'_> {
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+    fn check(&self, x: &[f32]) -> Check {
+        self.inner.check(x)
+    }
+    fn velocity(&mut self, x: &[f32], v: &mut [f32]) {
+        if x[0] == self.slow_x0 {
+            let mut c = self.clock.get();
+            c.now += self.slow_ns;
+            self.clock.set(c);
+        }
+        self.inner.velocity(x, v);
+    }
+    fn model_id(&self) -> u32 {
+        self.inner.model_id()
+    }
+    fn bounds(&self) -> (&[f32], &[f32]) {
+        self.inner.bounds()
+    }
+    fn unit(&self) -> &str {
+        self.inner.unit()
+    }
+}
+
+#[test]
+fn after_an_overrun_the_loop_is_back_on_its_period_grid() {
+    let frames = trace(2, Bus::Classic, 40);
+    let replay_log = replayed(2, Bus::Classic, &frames);
+    let clock = Cell::new(ManualClock {
+        now: 7 * MS,
+        per_read_ns: 0,
+    });
+    let ended = Cell::new(None);
+    let mut out = String::new();
+    // State 10's answer takes 1.6 ms: its period and the next overrun.
+    let policy = SlowOnce {
+        inner: Linear::new(2),
+        clock: &clock,
+        slow_x0: component(10, 0),
+        slow_ns: 1_600_000,
+    };
+    let mut ctl = Controller::new(config(Bus::Classic), Ok(policy), None);
+    {
+        let mut can = TraceBus::new(&clock, frames.iter().copied(), &mut out, "can0", &ended);
+        run(&mut can, &mut &clock, &mut ctl, || {
+            ended.get().is_some_and(|t| clock.get().now > t + 20 * MS)
+        });
+    }
+    assert_eq!(ctl.report().counters.deadline_misses, 1);
+    let (got, _) = answers(&out);
+    let (want, _) = answers(&replay_log);
+    // The replay answers each state in its own millisecond. The loop
+    // answers state 10 at 10.0 + 1.6 ms, states 11 and 12 together in the
+    // period that starts at 12 ms (the one at 11 ms was overrun), and from
+    // there on each state in its own millisecond again, as the replay.
+    let stamp = |line: &str| TraceFrame::parse(line).unwrap().unwrap().ts_us;
+    assert_eq!(got.len(), want.len());
+    for (g, w) in got.iter().zip(&want) {
+        let (tg, tw) = (stamp(g), stamp(w));
+        let k = (tw - 1_000_000) / 1000;
+        match k {
+            10 => assert_eq!(tg, tw + 1600, "{g}"),
+            11 => assert_eq!(tg, tw + 1000, "{g}"),
+            _ => assert_eq!(tg, tw, "state {k}: {g} against {w}"),
+        }
+        assert_eq!(g.split_once(' ').unwrap().1, w.split_once(' ').unwrap().1);
+    }
 }
