@@ -13,7 +13,8 @@
 //! its own pace
 //! (`firmware_sim::trace_bus`): frames arrive when the core's clock reaches
 //! their timestamps, and a period whose work overruns is a deadline miss;
-//! the core sleeps through the idle rest of each period ([`wake_timer`]).
+//! the core sleeps through the idle rest of each period ([`wake_timer`]),
+//! and a watchdog resets it if the loop stalls ([`watchdog`]).
 //! Otherwise it then measures, on the emulated core:
 //! - instructions per `f(x)` and per control step (assemble a state from its
 //!   frames, check, compute, encode the answer), from SysTick under
@@ -26,7 +27,8 @@
 //! [`SCRATCH_LEN`] scalars.
 //!
 //! Exit status (semihosting): 0 ran with a valid model, 3 ran in `fault`
-//! (bad image), 2 bad arguments or I/O, 101 panic or HardFault.
+//! (bad image), 2 bad arguments or I/O, 101 panic or HardFault; the
+//! watchdog resets the core instead.
 #![no_std]
 #![no_main]
 
@@ -34,6 +36,7 @@ mod measure;
 mod semi_io;
 mod systick_clock;
 mod wake_timer;
+mod watchdog;
 
 use core::cell::Cell;
 
@@ -96,6 +99,8 @@ struct Args {
     realtime: bool,
     /// Read unmapped memory at boot (tests the HardFault handler).
     fault_test: bool,
+    /// Stall the fixed-rate loop after 100 periods (tests the watchdog).
+    hang_test: bool,
 }
 
 fn parse_args() -> Option<Args> {
@@ -109,6 +114,7 @@ fn parse_args() -> Option<Args> {
         fd: false,
         realtime: false,
         fault_test: false,
+        hang_test: false,
     };
     let mut positional = 0;
     while let Some(arg) = it.next() {
@@ -116,6 +122,7 @@ fn parse_args() -> Option<Args> {
             "--fd" => a.fd = true,
             "--realtime" => a.realtime = true,
             "--fault-test" => a.fault_test = true,
+            "--hang-test" => a.hang_test = true,
             "--base-id" => {
                 let v = it.next()?;
                 a.base = match v.strip_prefix("0x") {
@@ -142,7 +149,7 @@ fn main() -> ! {
     let stack = Stack::paint();
     let Some(args) = parse_args() else {
         eprintln!(
-            "firmware: usage: TRACE OUT [--base-id ID] [--fd] [--realtime] [--fault-test] (semihosting args)"
+            "firmware: usage: TRACE OUT [--base-id ID] [--fd] [--realtime] [--fault-test] [--hang-test] (semihosting args)"
         );
         process::exit(2);
     };
@@ -280,7 +287,12 @@ fn realtime(cfg: Config, args: &Args) -> i32 {
     let image = load_image();
     let code = if image.is_ok() { 0 } else { 3 };
     bus.start_trace_now();
+    if args.hang_test {
+        clock.hang_after(100);
+    }
+    watchdog::start();
     run_loop(cfg, image, &mut bus, &clock, &ended);
+    watchdog::stop();
     if bus.write_failed() || !bus.out().flush() {
         eprintln!("firmware: cannot write {}", args.out.as_str());
         process::exit(2);
@@ -367,6 +379,20 @@ fn run_trace<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) -> Optio
         replay.ctl.report().counters
     );
     replay.ctl.into_policy()
+}
+
+/// The watchdog's interrupt: the fixed-rate loop has not come back to its
+/// wait for [`watchdog::TIMEOUT_MS`]. Says so and resets the core (under
+/// `tests/mcu/run`, `-no-reboot` makes QEMU exit on the reset).
+// SAFETY: the handler touches no state the interrupted code holds: it
+// prints over semihosting and resets.
+#[exception]
+unsafe fn NonMaskableInt() {
+    eprintln!(
+        "firmware: watchdog: the loop has not reached its wait for {} ms; resetting",
+        watchdog::TIMEOUT_MS
+    );
+    cortex_m::peripheral::SCB::sys_reset();
 }
 
 #[exception]

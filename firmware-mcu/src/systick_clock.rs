@@ -10,6 +10,7 @@ use cortex_m::peripheral::SYST;
 use firmware_sim::clock::SharedClock;
 
 use crate::wake_timer::WakeTimer;
+use crate::watchdog;
 
 /// Nanoseconds per SysTick tick: the board's 25 MHz core clock (in QEMU's
 /// virtual time, which `-icount` ties to instructions executed).
@@ -31,6 +32,9 @@ pub struct SysTickClock {
     hidden_ns: Cell<u64>,
     wake: WakeTimer,
     slept_ns: Cell<u64>,
+    /// Waits left before the clock stops returning from them (a stalled
+    /// loop, for the watchdog test); `None`: never.
+    hang_after: Cell<Option<u32>>,
 }
 
 impl SysTickClock {
@@ -42,7 +46,14 @@ impl SysTickClock {
             hidden_ns: Cell::new(0),
             wake,
             slept_ns: Cell::new(0),
+            hang_after: Cell::new(None),
         }
+    }
+
+    /// Makes the `waits`-th wait from now never return, without feeding the
+    /// watchdog: the loop stalls as on a stuck computation or driver.
+    pub fn hang_after(&self, waits: u32) {
+        self.hang_after.set(Some(waits));
     }
 
     /// Nanoseconds spent asleep in [`SharedClock::wait_until`] so far.
@@ -65,7 +76,18 @@ impl SharedClock for SysTickClock {
     /// Sleeps until [`SPIN_NS`] before the deadline, then spins on the
     /// counter: on the part the core idles in `wfi` for the rest of each
     /// period; under `-icount` (`sleep=off`) the idle time passes at once.
+    ///
+    /// Each wait feeds the watchdog: the loop came back to its wait.
     fn wait_until(&self, deadline_ns: u64) {
+        match self.hang_after.get() {
+            // Waits for an event that never comes: no timer is armed.
+            Some(0) => loop {
+                cortex_m::asm::wfi();
+            },
+            Some(n) => self.hang_after.set(Some(n - 1)),
+            None => {}
+        }
+        watchdog::feed();
         loop {
             let now = self.now_ns();
             if now >= deadline_ns {

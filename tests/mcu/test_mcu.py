@@ -363,6 +363,29 @@ def test_a_reload_in_the_fixed_rate_loop_restarts_it_on_the_same_model(out):
     assert c_rt.pop("stale_input") == c_sim.pop("stale_input") + 1
     assert c_rt == c_sim, (c_rt, c_sim)
 
+def test_the_watchdog_resets_a_stalled_loop(out):
+    """--hang-test stops the fixed-rate loop after 100 periods: it never
+    comes back to its wait, so the watchdog is not fed, its interrupt (NMI)
+    fires a second later, and the handler says so and resets the core
+    (QEMU, run with -no-reboot, exits on the reset). What the loop sent
+    before the stall is what the replay sends."""
+    model = HIL / "fixture-Sshape.ncds"
+    trace = make_trace(model, "Sshape", out, "hang", faults=False)
+    sim, rt = out / "hang-sim.log", out / "hang-rt.log"
+    run(BIN / "firmware-sim", "--replay", trace, "-o", sim, "--image", model, "--base-id", BASE)
+    r = run(REPO / "tests/mcu/run", model, trace, "-o", rt, "--base-id", BASE, "--realtime", "--hang-test",
+            check=False)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "firmware: watchdog: the loop has not reached its wait for 1000 ms; resetting" in r.stderr
+    assert "fixed-rate loop every" not in r.stdout, "the loop never returned"
+    # The output is written in blocks: the reset loses the last one.
+    lines = rt.read_text().splitlines()
+    complete = lines if rt.read_text().endswith("\n") else lines[:-1]
+    got = [l.split()[-1] for l in complete if " 122#" in l]
+    want = [f for _, f in _answer_lines(sim)]
+    assert 40 <= len(got) < len(want) and got == [f.split()[-1] for f in want[: len(got)]], (len(got), len(want))
+
+
 def test_hardfault_exits_nonzero(out):
     model = HIL / "fixture-Sshape.ncds"
     trace = out / "empty.log"
