@@ -314,10 +314,10 @@ fn run_loop(
     ended: &Cell<Option<u64>>,
 ) {
     let start = clock.now_ns();
-    let slept_before = clock.slept_ns();
     // Time and sleep at the first period after the trace ran out: the idle
-    // share of the part of the run in which the host was sending.
-    let streaming = Cell::new(None);
+    // share of the part of the run in which the host was sending (the
+    // clock has not waited before the loop).
+    let mut streaming = None;
     let mut ctl = Controller::new(cfg, image, None);
     let mut answered = 0;
     loop {
@@ -325,11 +325,8 @@ fn run_loop(
             let Some(t) = ended.get() else {
                 return false;
             };
-            if streaming.get().is_none() {
-                streaming.set(Some((
-                    clock.now_ns() - start,
-                    clock.slept_ns() - slept_before,
-                )));
+            if streaming.is_none() {
+                streaming = Some((clock.now_ns() - start, clock.slept_ns()));
             }
             clock.now_ns() > t + LINGER_NS
         });
@@ -343,7 +340,7 @@ fn run_loop(
         ctl = Controller::new(cfg, image, Some(&report));
     }
     let elapsed_us = (clock.now_ns() - start) / 1000;
-    let (streamed_ns, asleep_ns) = streaming.get().unwrap_or((0, 0));
+    let (streamed_ns, asleep_ns) = streaming.unwrap_or((0, 0));
     let r = ctl.report();
     println!(
         "firmware: fixed-rate loop every {} us for {elapsed_us} us of core time: answered {answered} states; \
