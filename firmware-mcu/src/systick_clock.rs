@@ -50,8 +50,9 @@ impl SysTickClock {
         }
     }
 
-    /// Makes the `waits`-th wait from now never return, without feeding the
-    /// watchdog: the loop stalls as on a stuck computation or driver.
+    /// Lets `waits` more waits return, then never returns from the next,
+    /// without feeding the watchdog: the loop stalls as on a stuck
+    /// computation or driver.
     pub fn hang_after(&self, waits: u32) {
         self.hang_after.set(Some(waits));
     }
