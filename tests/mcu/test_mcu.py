@@ -1,8 +1,9 @@
 """The Cortex-M4F image (QEMU mps2-an386) runs the same control loop as
 firmware-sim: on the same trace its frames are byte-identical to
 `firmware-sim --replay`, its velocities equal `ncds-train query`, its
-fixed-rate loop on the core's own clock answers what the replay answers, a
-bad or missing image is reported and held, and a HardFault exits non-zero.
+fixed-rate loop on the core's own clock answers what the replay answers and
+sleeps between periods, a watchdog resets a stalled loop, a bad or missing
+image is reported and held, and a HardFault exits non-zero.
 Run on the host: `python3 -m pytest tests/mcu` (fixture models from
 tests/fixture-models)."""
 
@@ -362,6 +363,7 @@ def test_a_reload_in_the_fixed_rate_loop_restarts_it_on_the_same_model(out):
     c_sim, c_rt = _counters(r_sim.stderr), _counters(r.stdout)
     assert c_rt.pop("stale_input") == c_sim.pop("stale_input") + 1
     assert c_rt == c_sim, (c_rt, c_sim)
+
 
 def test_the_watchdog_resets_a_stalled_loop(out):
     """--hang-test stops the fixed-rate loop after 100 periods: it never
