@@ -39,6 +39,7 @@ mod wake_timer;
 mod watchdog;
 
 use core::cell::Cell;
+use core::sync::atomic::{AtomicBool, Ordering};
 
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use firmware_sim::clock::SharedClock;
@@ -101,6 +102,9 @@ struct Args {
     fault_test: bool,
     /// Stall the fixed-rate loop after 100 periods (tests the watchdog).
     hang_test: bool,
+    /// As `hang_test`, and the watchdog's handler stalls too (tests its
+    /// reset output).
+    lockup_test: bool,
 }
 
 fn parse_args() -> Option<Args> {
@@ -115,6 +119,7 @@ fn parse_args() -> Option<Args> {
         realtime: false,
         fault_test: false,
         hang_test: false,
+        lockup_test: false,
     };
     let mut positional = 0;
     while let Some(arg) = it.next() {
@@ -123,6 +128,7 @@ fn parse_args() -> Option<Args> {
             "--realtime" => a.realtime = true,
             "--fault-test" => a.fault_test = true,
             "--hang-test" => a.hang_test = true,
+            "--lockup-test" => a.lockup_test = true,
             "--base-id" => {
                 let v = it.next()?;
                 a.base = match v.strip_prefix("0x") {
@@ -149,7 +155,7 @@ fn main() -> ! {
     let stack = Stack::paint();
     let Some(args) = parse_args() else {
         eprintln!(
-            "firmware: usage: TRACE OUT [--base-id ID] [--fd] [--realtime] [--fault-test] [--hang-test] (semihosting args)"
+            "firmware: usage: TRACE OUT [--base-id ID] [--fd] [--realtime] [--fault-test] [--hang-test] [--lockup-test] (semihosting args)"
         );
         process::exit(2);
     };
@@ -287,9 +293,10 @@ fn realtime(cfg: Config, args: &Args) -> i32 {
     let image = load_image();
     let code = if image.is_ok() { 0 } else { 3 };
     bus.start_trace_now();
-    if args.hang_test {
+    if args.hang_test || args.lockup_test {
         clock.hang_after(100);
     }
+    NMI_STALLS.store(args.lockup_test, Ordering::Relaxed);
     watchdog::start();
     run_loop(cfg, image, &mut bus, &clock, &ended);
     watchdog::stop();
@@ -378,9 +385,14 @@ fn run_trace<P: Policy>(cfg: Config, image: Result<P, u8>, args: &Args) -> Optio
     replay.ctl.into_policy()
 }
 
+/// Whether the watchdog's handler stalls instead of resetting
+/// (`--lockup-test`).
+static NMI_STALLS: AtomicBool = AtomicBool::new(false);
+
 /// The watchdog's interrupt: the fixed-rate loop has not come back to its
 /// wait for [`watchdog::TIMEOUT_MS`]. Says so and resets the core (under
-/// `tests/mcu/run`, `-no-reboot` makes QEMU exit on the reset).
+/// `tests/mcu/run`, `-no-reboot` makes QEMU exit on the reset). With
+/// `--lockup-test` it stalls instead, and the watchdog's own reset ends it.
 // SAFETY: the handler touches no state the interrupted code holds: it
 // prints over semihosting and resets.
 #[exception]
@@ -389,6 +401,9 @@ unsafe fn NonMaskableInt() {
         "firmware: watchdog: the loop has not reached its wait for {} ms; resetting",
         watchdog::TIMEOUT_MS
     );
+    while NMI_STALLS.load(Ordering::Relaxed) {
+        cortex_m::asm::wfi();
+    }
     cortex_m::peripheral::SCB::sys_reset();
 }
 

@@ -2,7 +2,9 @@
 //! interrupt wired to NMI), armed while the fixed-rate loop runs: every
 //! period's wait feeds it, so a loop that stops coming back to its wait (a
 //! stuck computation or driver) raises NMI after [`TIMEOUT_MS`], and the
-//! NMI handler reports it and resets the core.
+//! NMI handler reports it and resets the core. Should the handler not get
+//! that far, the watchdog's second timeout resets the core itself (its
+//! reset output is enabled).
 
 use core::ptr::write_volatile;
 
@@ -12,9 +14,11 @@ const CONTROL: *mut u32 = 0x4000_8008 as *mut u32;
 const INTCLR: *mut u32 = 0x4000_800C as *mut u32;
 const LOCK: *mut u32 = 0x4000_8C00 as *mut u32;
 const UNLOCK_KEY: u32 = 0x1ACC_E551;
-/// Counter and interrupt enabled (the reset output is not: the NMI
-/// handler resets, after saying why).
+/// Counter and interrupt enabled: the first timeout raises NMI.
 const CONTROL_INTEN: u32 = 1;
+/// Reset output enabled: a second timeout with the interrupt still
+/// raised resets the core.
+const CONTROL_RESEN: u32 = 1 << 1;
 
 /// How long the loop may go without reaching its wait: a stall, not a slow
 /// period. The longest legitimate gap is a period's 4 answers plus a
@@ -37,7 +41,7 @@ pub fn start() {
     write(LOCK, UNLOCK_KEY);
     write(LOAD, TIMEOUT_MS * TICKS_PER_MS);
     write(INTCLR, 1);
-    write(CONTROL, CONTROL_INTEN);
+    write(CONTROL, CONTROL_INTEN | CONTROL_RESEN);
     write(LOCK, 0);
 }
 

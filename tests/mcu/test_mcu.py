@@ -2,7 +2,8 @@
 firmware-sim: on the same trace its frames are byte-identical to
 `firmware-sim --replay`, its velocities equal `ncds-train query`, its
 fixed-rate loop on the core's own clock answers what the replay answers and
-sleeps between periods, a watchdog resets a stalled loop, a bad or missing
+sleeps between periods, a watchdog resets a stalled loop (in hardware if
+its handler stalls too), a bad or missing
 image is reported and held, and a HardFault exits non-zero.
 Run on the host: `python3 -m pytest tests/mcu` (fixture models from
 tests/fixture-models)."""
@@ -10,6 +11,7 @@ tests/fixture-models)."""
 from __future__ import annotations
 
 import csv
+import os
 import re
 import struct
 import subprocess
@@ -386,6 +388,23 @@ def test_the_watchdog_resets_a_stalled_loop(out):
     got = [l.split()[-1] for l in complete if " 122#" in l]
     want = [f for _, f in _answer_lines(sim)]
     assert 40 <= len(got) < len(want) and got == [f.split()[-1] for f in want[: len(got)]], (len(got), len(want))
+
+
+def test_the_watchdog_resets_the_core_itself_when_its_handler_stalls(out):
+    """--lockup-test stalls the loop and then the watchdog's handler too, as
+    a fault inside it would: the watchdog's second timeout resets the core
+    through its reset output, and the run ends (without it, it would run
+    until the timeout, exit 124)."""
+    model = HIL / "fixture-Sshape.ncds"
+    trace = out / "hang.log"
+    if not trace.exists():
+        trace = make_trace(model, "Sshape", out, "hang", faults=False)
+    r = subprocess.run([str(REPO / "tests/mcu/run"), str(model), str(trace), "-o", str(out / "lockup-rt.log"),
+                        "--base-id", BASE, "--realtime", "--lockup-test"], capture_output=True, text=True,
+                       env={**os.environ, "NCDS_MCU_TIMEOUT": "30"})
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "firmware: watchdog: the loop has not reached its wait for 1000 ms; resetting" in r.stderr
+    assert "fixed-rate loop every" not in r.stdout
 
 
 def test_hardfault_exits_nonzero(out):
