@@ -1,5 +1,5 @@
 //! Command line of `firmware-sim` (names and flags are a contract):
-//! `--can IFACE --image MODEL [--base-id ID] [--rate-hz N] [--timeout-ms N] [--fd]`,
+//! `--can IFACE --image MODEL [--base-id ID] [--rate-hz N] [--timeout-ms N] [--fd] [--rt-priority N]`,
 //! `--replay TRACE -o OUT --image MODEL [...]` and `dbc --image MODEL [--base-id ID] [--fd] -o FILE`.
 
 use std::path::PathBuf;
@@ -83,6 +83,16 @@ struct RunArgs {
     /// Vectors as CAN FD frames (the interface must be FD-capable).
     #[arg(long)]
     fd: bool,
+    /// Run the loop under SCHED_FIFO at this priority (1 to 99) with its
+    /// memory locked; needs root, CAP_SYS_NICE and CAP_IPC_LOCK, or the
+    /// matching limits, and refuses to start without them.
+    #[arg(
+        long = "rt-priority",
+        value_name = "N",
+        value_parser = clap::value_parser!(u8).range(1..=99),
+        conflicts_with = "replay"
+    )]
+    rt_priority: Option<u8>,
     /// Run the loop lock-step on a candump trace instead of a bus.
     #[arg(long, value_name = "TRACE", conflicts_with = "iface")]
     replay: Option<PathBuf>,
@@ -133,6 +143,7 @@ fn controller(a: &RunArgs) -> Result<i32> {
         rate_hz: a.rate_hz,
         timeout_ms: a.timeout_ms,
         fd: a.fd,
+        rt_priority: a.rt_priority,
     };
     match (&a.replay, &a.out, &a.iface) {
         (Some(trace), Some(out), _) => sim::replay(trace, out, image, &settings),
@@ -217,6 +228,30 @@ mod tests {
             let cli = parse(&["--can", "vcan0", "--image", "m.bin", "--rate-hz", good]).unwrap();
             assert_eq!(cli.run.rate_hz.to_string(), good);
         }
+    }
+
+    #[test]
+    fn rt_priority_is_1_to_99_and_not_for_a_replay() {
+        let base = ["--can", "vcan0", "--image", "m.bin", "--rt-priority"];
+        for bad in ["0", "100", "1000"] {
+            let e = parse(&[&base[..], &[bad]].concat()).unwrap_err();
+            assert!(e.to_string().contains("--rt-priority"), "{bad}: {e}");
+        }
+        let cli = parse(&[&base[..], &["99"]].concat()).unwrap();
+        assert_eq!(cli.run.rt_priority, Some(99));
+        assert_eq!(parse(&base[..4]).unwrap().run.rt_priority, None);
+        let e = parse(&[
+            "--replay",
+            "t.log",
+            "-o",
+            "o.log",
+            "--image",
+            "m.bin",
+            "--rt-priority",
+            "10",
+        ])
+        .unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::ArgumentConflict);
     }
 
     #[test]

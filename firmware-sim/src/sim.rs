@@ -6,6 +6,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::realtime::schedule_loop_thread;
+use crate::service::ServiceManager;
 use crate::socket::Driver;
 use anyhow::{bail, Context, Result};
 use firmware_sim::controller::{ComputeStats, Request, HISTOGRAM_BINS};
@@ -21,15 +23,21 @@ use ncds_embedded::can::{Bus, StatusReport};
 use ncds_embedded::Model;
 use socketcan::{CanFdSocket, CanSocket};
 
-/// `std::time::Instant` and `thread::sleep`.
-struct StdClock(Instant);
+/// `std::time::Instant` and `thread::sleep`; each wait feeds the service
+/// manager's watchdog, if one runs.
+struct StdClock {
+    start: Instant,
+    service: ServiceManager,
+}
 
 impl Clock for StdClock {
     fn now_ns(&mut self) -> u64 {
-        self.0.elapsed().as_nanos() as u64
+        self.start.elapsed().as_nanos() as u64
     }
     fn wait_until(&mut self, deadline_ns: u64) {
-        let now = self.now_ns();
+        let now = Instant::now();
+        self.service.loop_waits(now);
+        let now = now.duration_since(self.start).as_nanos() as u64;
         if deadline_ns > now {
             std::thread::sleep(Duration::from_nanos(deadline_ns - now));
         }
@@ -48,6 +56,8 @@ pub struct BusSettings {
     pub timeout_ms: u32,
     /// Vectors as CAN FD frames.
     pub fd: bool,
+    /// `SCHED_FIFO` priority of the loop, if one is asked for.
+    pub rt_priority: Option<u8>,
 }
 
 impl BusSettings {
@@ -63,6 +73,7 @@ impl BusSettings {
 /// Runs the controller on `iface` with the flash image `image` until
 /// stop or SIGTERM; returns the exit code.
 pub fn run(iface: &str, image: &Path, a: &BusSettings) -> Result<i32> {
+    let scheduling = schedule_loop_thread(a.rt_priority)?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop))
@@ -73,21 +84,26 @@ pub fn run(iface: &str, image: &Path, a: &BusSettings) -> Result<i32> {
         timeout_ns: a.timeout_ms as u64 * 1_000_000,
         ..Config::new(a.base_id, a.bus())
     };
+    let service = ServiceManager::from_env();
     eprintln!(
-        "firmware-sim: {iface}, base id {:#x}, {} Hz, timeout {} ms, {}",
+        "firmware-sim: {iface}, base id {:#x}, {} Hz, timeout {} ms, {}; {scheduling}{}",
         a.base_id,
         a.rate_hz,
         a.timeout_ms,
-        if a.fd { "CAN FD" } else { "classic CAN" }
+        if a.fd { "CAN FD" } else { "classic CAN" },
+        match service.watchdog_timeout() {
+            Some(t) => format!("; service watchdog {} ms", t.as_millis()),
+            None => String::new(),
+        }
     );
     if a.fd {
         let mut sock = Driver::<CanFdSocket>::open(iface, a.base_id)
             .with_context(|| format!("{iface}: cannot open CAN FD socket"))?;
-        serve(&mut sock, image, cfg, &stop)
+        serve(&mut sock, image, cfg, service, &stop)
     } else {
         let mut sock = Driver::<CanSocket>::open(iface, a.base_id)
             .with_context(|| format!("{iface}: cannot open CAN socket"))?;
-        serve(&mut sock, image, cfg, &stop)
+        serve(&mut sock, image, cfg, service, &stop)
     }
 }
 
@@ -149,6 +165,11 @@ struct Serve<'a, C> {
 impl<C: embedded_can::nb::Can> Booted for Serve<'_, C> {
     type Out = Exit;
     fn start(&mut self, image: Result<HostPolicy<'_>, u8>) -> Exit {
+        let status = match &image {
+            Ok(policy) => format!("serving, {}", BootSummary(policy.model())),
+            Err(code) => format!("fault: the flash image is refused (detail {code})"),
+        };
+        self.clock.service.ready(&status);
         let mut ctl = Controller::new(self.cfg, image, self.previous.as_ref());
         let stop = self.stop;
         let exit = run_loop(self.can, &mut self.clock, &mut ctl, || {
@@ -164,11 +185,15 @@ fn serve<C: embedded_can::nb::Can>(
     can: &mut C,
     image: &Path,
     cfg: Config,
+    service: ServiceManager,
     stop: &AtomicBool,
 ) -> Result<i32> {
     let mut s = Serve {
         can,
-        clock: StdClock(Instant::now()),
+        clock: StdClock {
+            start: Instant::now(),
+            service,
+        },
         cfg,
         previous: None,
         stop,
@@ -177,7 +202,10 @@ fn serve<C: embedded_can::nb::Can>(
         announce_boot(s.can, cfg.base, s.previous.as_ref());
         let exit = boot(image, &mut s);
         match exit {
-            Exit::Reload => eprintln!("firmware-sim: reload commanded"),
+            Exit::Reload => {
+                eprintln!("firmware-sim: reload commanded");
+                s.clock.service.reloading();
+            }
             Exit::Stop | Exit::Shutdown => {
                 let why = if exit == Exit::Stop {
                     "stop commanded"
@@ -185,6 +213,7 @@ fn serve<C: embedded_can::nb::Can>(
                     "signal"
                 };
                 eprintln!("firmware-sim: {why}, exiting");
+                s.clock.service.stopping(why);
                 return Ok(0);
             }
         }

@@ -146,22 +146,23 @@ class Firmware:
 def firmware(out_dir, request):
     """Factory: `with firmware(image, client, fd=False, timeout_ms=2000, rate_hz=None) as fw:` starts
     the controller on vcan0 and checks on exit that it is still alive and
-    shuts down cleanly on SIGTERM."""
+    shuts down cleanly on SIGTERM. `args` are added to its command line,
+    `env` to its environment."""
 
     @contextmanager
     def start(image: Path, client: Client, fd: bool = False, timeout_ms: int = 2000, expect_exit=None,
-              rate_hz: int | None = None):
+              rate_hz: int | None = None, args: tuple[str, ...] = (), env: dict[str, str] | None = None):
         log = out_dir / f"firmware-{request.node.name}.log"
-        args = [
+        argv = [
             "firmware-sim", "--can", "vcan0", "--image", str(image),
-            "--base-id", hex(BASE), "--timeout-ms", str(timeout_ms),
+            "--base-id", hex(BASE), "--timeout-ms", str(timeout_ms), *args,
         ]
         if fd:
-            args.append("--fd")
+            argv.append("--fd")
         if rate_hz is not None:
-            args += ["--rate-hz", str(rate_hz)]
+            argv += ["--rate-hz", str(rate_hz)]
         with open(log, "w") as err:
-            proc = subprocess.Popen(args, stderr=err)
+            proc = subprocess.Popen(argv, stderr=err, env=None if env is None else {**os.environ, **env})
         fw = Firmware(proc, log)
         try:
             # Booted and past validation: its first STATUS after `booting`
