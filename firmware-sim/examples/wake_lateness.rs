@@ -1,0 +1,136 @@
+//! How late a 1 kHz loop's thread wakes from its sleep on this host, as
+//! `firmware-sim` schedules it: the default timer slack, the 1 ns slack the
+//! loop asks for, and `--rt-priority`'s SCHED_FIFO with locked memory.
+//! The three run in turn on fresh threads, `--rounds` times, so the host's
+//! load falls on all of them alike.
+//!
+//! ```text
+//! cargo run --release -p firmware-sim --example wake_lateness -- [--periods N] [--rounds R] [--priority P]
+//! ```
+
+use std::time::{Duration, Instant};
+
+use nix::sys::mman::{mlockall, munlockall, MlockAllFlags};
+use nix::sys::prctl;
+use thread_priority::{
+    set_thread_priority_and_policy, thread_native_id, RealtimeThreadSchedulePolicy, ThreadPriority,
+    ThreadPriorityValue, ThreadSchedulePolicy,
+};
+
+const PERIOD: Duration = Duration::from_millis(1);
+
+#[derive(Clone, Copy, Debug)]
+enum Mode {
+    DefaultSlack,
+    Slack1ns,
+    Fifo(u8),
+}
+
+impl Mode {
+    fn name(self) -> String {
+        match self {
+            Mode::DefaultSlack => "normal, default timer slack".into(),
+            Mode::Slack1ns => "normal, timer slack 1 ns".into(),
+            Mode::Fifo(p) => format!("SCHED_FIFO {p}, memory locked"),
+        }
+    }
+
+    /// Schedules the calling thread; `Err` says why it cannot.
+    fn apply(self) -> Result<(), String> {
+        match self {
+            Mode::DefaultSlack => Ok(()),
+            Mode::Slack1ns => prctl::set_timerslack(1).map_err(|e| e.to_string()),
+            Mode::Fifo(p) => {
+                let value = ThreadPriorityValue::try_from(p)?;
+                set_thread_priority_and_policy(
+                    thread_native_id(),
+                    ThreadPriority::Crossplatform(value),
+                    ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+                )
+                .map_err(|e| format!("{e:?}"))?;
+                mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE)
+                    .map_err(|e| e.to_string())
+            }
+        }
+    }
+}
+
+/// Wake-up lateness in ns of `periods` sleeps to a 1 ms grid, as the
+/// loop's `StdClock::wait_until` sleeps.
+fn lateness(mode: Mode, periods: usize) -> Result<Vec<u64>, String> {
+    std::thread::spawn(move || {
+        mode.apply()?;
+        let start = Instant::now();
+        let mut next = start + PERIOD;
+        let mut late = Vec::with_capacity(periods);
+        for _ in 0..periods {
+            let now = Instant::now();
+            if next > now {
+                std::thread::sleep(next - now);
+            }
+            late.push(Instant::now().saturating_duration_since(next).as_nanos() as u64);
+            next += PERIOD;
+        }
+        if matches!(mode, Mode::Fifo(_)) {
+            let _ = munlockall();
+        }
+        Ok(late)
+    })
+    .join()
+    .expect("the measuring thread panicked")
+}
+
+fn quantile(sorted: &[u64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize] as f64 / 1e3
+}
+
+fn arg(args: &[String], name: &str, default: usize) -> usize {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .map(|v| {
+            v.parse()
+                .unwrap_or_else(|_| panic!("{name}: `{v}` is not a count"))
+        })
+        .unwrap_or(default)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let periods = arg(&args, "--periods", 5000);
+    let rounds = arg(&args, "--rounds", 3);
+    let priority = arg(&args, "--priority", 80) as u8;
+    let modes = [Mode::DefaultSlack, Mode::Slack1ns, Mode::Fifo(priority)];
+    let mut all: Vec<Vec<u64>> = vec![Vec::new(); modes.len()];
+    let mut refused: Vec<Option<String>> = vec![None; modes.len()];
+    for _ in 0..rounds {
+        for (k, mode) in modes.iter().enumerate() {
+            match lateness(*mode, periods) {
+                Ok(late) => all[k].extend(late),
+                Err(e) => refused[k] = Some(e),
+            }
+        }
+    }
+    println!(
+        "wake-up lateness of a 1 kHz sleep, {rounds} rounds of {periods} periods per mode (us)"
+    );
+    println!("| scheduling | p50 | p90 | p99 | p99.9 | max |");
+    println!("|---|---|---|---|---|---|");
+    for (k, mode) in modes.iter().enumerate() {
+        if let Some(e) = &refused[k] {
+            println!("| {} | refused: {e} | | | | |", mode.name());
+            continue;
+        }
+        let mut s = all[k].clone();
+        s.sort_unstable();
+        println!(
+            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            mode.name(),
+            quantile(&s, 0.5),
+            quantile(&s, 0.9),
+            quantile(&s, 0.99),
+            quantile(&s, 0.999),
+            quantile(&s, 1.0)
+        );
+    }
+}
