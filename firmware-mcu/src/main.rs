@@ -35,6 +35,7 @@
 mod measure;
 mod semi_io;
 mod systick_clock;
+mod thread_stack;
 mod wake_timer;
 mod watchdog;
 
@@ -100,6 +101,8 @@ struct Args {
     realtime: bool,
     /// Read unmapped memory at boot (tests the HardFault handler).
     fault_test: bool,
+    /// Recurse without end at boot (tests the thread stack's guard).
+    overflow_test: bool,
     /// Stall the fixed-rate loop after 100 periods (tests the watchdog).
     hang_test: bool,
     /// As `hang_test`, and the watchdog's handler stalls too (tests its
@@ -118,6 +121,7 @@ fn parse_args() -> Option<Args> {
         fd: false,
         realtime: false,
         fault_test: false,
+        overflow_test: false,
         hang_test: false,
         lockup_test: false,
     };
@@ -127,6 +131,7 @@ fn parse_args() -> Option<Args> {
             "--fd" => a.fd = true,
             "--realtime" => a.realtime = true,
             "--fault-test" => a.fault_test = true,
+            "--overflow-test" => a.overflow_test = true,
             "--hang-test" => a.hang_test = true,
             "--lockup-test" => a.lockup_test = true,
             "--base-id" => {
@@ -152,10 +157,16 @@ fn parse_args() -> Option<Args> {
 
 #[entry]
 fn main() -> ! {
+    thread_stack::enter(run)
+}
+
+/// The image's work, on the thread stack.
+extern "C" fn run() -> ! {
     let stack = Stack::paint();
+    Stack::paint_handler_stack();
     let Some(args) = parse_args() else {
         eprintln!(
-            "firmware: usage: TRACE OUT [--base-id ID] [--fd] [--realtime] [--fault-test] [--hang-test] [--lockup-test] (semihosting args)"
+            "firmware: usage: TRACE OUT [--base-id ID] [--fd] [--realtime] [--fault-test] [--overflow-test] [--hang-test] [--lockup-test] (semihosting args)"
         );
         process::exit(2);
     };
@@ -164,6 +175,15 @@ fn main() -> ! {
         // SAFETY: deliberately invalid; only reached with --fault-test.
         let v = unsafe { core::ptr::read_volatile(0xF000_0000 as *const u32) };
         println!("firmware: read {v} from unmapped memory (no fault?)");
+    }
+    if args.overflow_test {
+        let (bottom, top) = thread_stack::bounds();
+        println!(
+            "firmware: overflow test: recursing on the thread stack ({} bytes)",
+            top - bottom
+        );
+        let depth = exhaust_stack(0);
+        println!("firmware: recursed {depth} levels and returned (no guard?)");
     }
     let mut ticks = Ticks::start();
     let insn_per_tick = ticks.calibrate();
@@ -401,9 +421,64 @@ unsafe fn NonMaskableInt() {
         "firmware: watchdog: the loop has not reached its wait for {} ms; resetting",
         watchdog::TIMEOUT_MS
     );
+    report_handler_stack();
     while NMI_STALLS.load(Ordering::Relaxed) {
         cortex_m::asm::wfi();
     }
+    cortex_m::peripheral::SCB::sys_reset();
+}
+
+/// The handler stack's high-water mark, said by a handler after its
+/// message (so the message's printing counts).
+fn report_handler_stack() {
+    let s = Stack::handler_stack();
+    eprintln!(
+        "firmware: handler stack high-water mark {} bytes of {} (painted)",
+        s.high_water(),
+        s.size()
+    );
+}
+
+/// One level of `--overflow-test`'s recursion: 1 KiB of frame each, and
+/// work after the call, so it is neither a loop nor a tail call.
+#[inline(never)]
+#[allow(unconditional_recursion)]
+fn exhaust_stack(depth: u32) -> u32 {
+    let mut frame = [0u8; 1024];
+    frame[depth as usize % 1024] = depth as u8;
+    core::hint::black_box(&mut frame);
+    exhaust_stack(depth + 1).wrapping_add(frame[(depth as usize * 7) % 1024] as u32)
+}
+
+/// A MemManage fault: the thread stack ran into its guard (or another
+/// access the MPU refused). Runs on the main stack, says which, and resets
+/// the core.
+// SAFETY: the handler reads fault status registers, prints over
+// semihosting and resets; it touches no state the interrupted code holds.
+#[exception]
+unsafe fn MemoryManagement() -> ! {
+    let scb = &*cortex_m::peripheral::SCB::PTR;
+    let (cfsr, mmfar) = (scb.cfsr.read(), scb.mmfar.read());
+    let psp = cortex_m::register::psp::read();
+    match thread_stack::classify(cfsr, mmfar, psp) {
+        thread_stack::Fault::Overflow { address } => {
+            let (bottom, top) = thread_stack::bounds();
+            match address {
+                Some(a) => eprintln!(
+                    "firmware: stack overflow: the thread stack's {} bytes are exhausted (an access at {a:#010x}, below its bottom at {bottom:#010x}); resetting",
+                    top - bottom
+                ),
+                None => eprintln!(
+                    "firmware: stack overflow: the thread stack's {} bytes are exhausted (a fault's frame pushed below its bottom at {bottom:#010x}); resetting",
+                    top - bottom
+                ),
+            }
+        }
+        thread_stack::Fault::Other { mmfsr } => eprintln!(
+            "firmware: MemManage fault (MMFSR {mmfsr:#04x}, MMFAR {mmfar:#010x}); resetting"
+        ),
+    }
+    report_handler_stack();
     cortex_m::peripheral::SCB::sys_reset();
 }
 

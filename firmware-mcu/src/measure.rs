@@ -19,24 +19,45 @@ extern "C" {
     static _stack_start: u32;
 }
 
-/// The painted stack region.
+/// A painted stack region.
 pub struct Stack {
     bottom: usize,
     top: usize,
 }
 
 impl Stack {
-    /// Paints everything between the end of static data and the current
-    /// stack pointer (minus a margin for this frame).
+    /// Paints the thread stack from its bottom to the current stack
+    /// pointer (minus a margin for this frame).
     pub fn paint() -> Self {
+        let (bottom, top) = crate::thread_stack::bounds();
+        let sp = cortex_m::register::psp::read() as usize;
+        Self::paint_below(bottom, top, sp - 256)
+    }
+
+    /// The handler stack: the main stack (MSP) of the fault and NMI
+    /// handlers, from the end of static data to the top of RAM.
+    pub fn handler_stack() -> Self {
         // The linker symbols only give addresses; nothing is read through them.
-        let bottom = core::ptr::addr_of!(__sheap) as usize;
-        let top = core::ptr::addr_of!(_stack_start) as usize;
+        Stack {
+            bottom: core::ptr::addr_of!(__sheap) as usize,
+            top: core::ptr::addr_of!(_stack_start) as usize,
+        }
+    }
+
+    /// Paints the handler stack below the main stack pointer; called on the
+    /// thread stack, while no handler runs.
+    pub fn paint_handler_stack() -> Self {
+        let Stack { bottom, top } = Self::handler_stack();
         let sp = cortex_m::register::msp::read() as usize;
+        Self::paint_below(bottom, top, sp - 64)
+    }
+
+    fn paint_below(bottom: usize, top: usize, end: usize) -> Self {
         let mut p = bottom;
-        while p + 4 <= sp - 256 {
-            // SAFETY: bottom..sp-256 is unused RAM between .bss/.uninit and
-            // the live stack; word-aligned (cortex-m-rt aligns __sheap).
+        while p + 4 <= end {
+            // SAFETY: bottom..end is the unused part of a stack below its
+            // live frames; word-aligned (memory.x's 1 KiB units,
+            // cortex-m-rt's aligned __sheap).
             unsafe { core::ptr::write_volatile(p as *mut u32, PAINT) };
             p += 4;
         }
@@ -54,7 +75,7 @@ impl Stack {
         self.top - p
     }
 
-    /// Size of the stack region (RAM above static data).
+    /// Size of the region.
     pub fn size(&self) -> usize {
         self.top - self.bottom
     }
@@ -64,7 +85,7 @@ impl Stack {
 /// and returns its result and the bytes of stack it used (including its own
 /// call frame).
 pub fn stack_used_by<R>(stack: &Stack, f: impl FnOnce() -> R) -> (R, usize) {
-    let sp = cortex_m::register::msp::read() as usize;
+    let sp = cortex_m::register::psp::read() as usize;
     let mut p = stack.bottom;
     while p + 4 <= sp - 64 {
         // SAFETY: unused stack below the live frames, word-aligned.

@@ -407,6 +407,34 @@ def test_the_watchdog_resets_the_core_itself_when_its_handler_stalls(out):
     assert "fixed-rate loop every" not in r.stdout
 
 
+def test_a_thread_stack_that_overflows_faults_in_its_guard_and_resets(out):
+    """--overflow-test recurses without end on the thread stack (1 KiB a
+    level) at boot: its first access below the stack's bottom faults in the
+    MPU's guard, the MemManage handler (on the main stack) says so and resets
+    the core (QEMU, run with -no-reboot, exits on the reset), and the image
+    never gets past the recursion."""
+    model = HIL / "fixture-Sshape.ncds"
+    trace = out / "hang.log"
+    if not trace.exists():
+        trace = make_trace(model, "Sshape", out, "hang", faults=False)
+    r = run(REPO / "tests/mcu/run", model, trace, "-o", out / "overflow.log", "--base-id", BASE,
+            "--overflow-test", check=False)
+    assert r.returncode == 0, r.stdout + r.stderr
+    size = int(re.search(r"recursing on the thread stack \((\d+) bytes\)", r.stdout).group(1))
+    m = re.search(r"firmware: stack overflow: the thread stack's (\d+) bytes are exhausted "
+                  r"\(an access at 0x([0-9a-f]{8}), below its bottom at 0x20000000\); resetting", r.stderr)
+    assert m, r.stdout + r.stderr
+    assert int(m.group(1)) == size
+    # Within the last level's frame below the bottom: nothing was written
+    # further down, and nothing above it was overwritten.
+    assert 0x20000000 - 2048 <= int(m.group(2), 16) < 0x20000000, m.group(2)
+    assert "returned (no guard?)" not in r.stdout
+    # The handler ran on the main stack, well inside it.
+    used, total = map(int, re.search(r"handler stack high-water mark (\d+) bytes of (\d+)", r.stderr).groups())
+    assert 0 < used < total // 4, (used, total)
+    assert "flash image at" not in r.stdout, "the image went on after the overflow"
+
+
 def test_hardfault_exits_nonzero(out):
     model = HIL / "fixture-Sshape.ncds"
     trace = out / "empty.log"
