@@ -211,6 +211,9 @@ mod tests {
         Cli::try_parse_from(["firmware-sim"].iter().chain(args))
     }
 
+    /// A replay's arguments, before the flag under test.
+    const REPLAY: [&str; 6] = ["--replay", "t.log", "-o", "o.log", "--image", "m.bin"];
+
     #[test]
     fn rate_and_timeout_take_their_defaults() {
         let cli = parse(&["--can", "vcan0", "--image", "m.bin"]).unwrap();
@@ -240,36 +243,14 @@ mod tests {
         let cli = parse(&[&base[..], &["99"]].concat()).unwrap();
         assert_eq!(cli.run.rt_priority, Some(99));
         assert_eq!(parse(&base[..4]).unwrap().run.rt_priority, None);
-        let e = parse(&[
-            "--replay",
-            "t.log",
-            "-o",
-            "o.log",
-            "--image",
-            "m.bin",
-            "--rt-priority",
-            "10",
-        ])
-        .unwrap_err();
+        let e = parse(&[&REPLAY[..], &["--rt-priority", "10"]].concat()).unwrap_err();
         assert_eq!(e.kind(), ErrorKind::ArgumentConflict);
     }
 
     #[test]
     fn a_zero_timeout_is_refused_on_a_bus_and_on_a_replay() {
-        for args in [
-            &["--can", "vcan0", "--image", "m.bin", "--timeout-ms", "0"][..],
-            &[
-                "--replay",
-                "t.log",
-                "-o",
-                "o.log",
-                "--image",
-                "m.bin",
-                "--timeout-ms",
-                "0",
-            ],
-        ] {
-            let e = parse(args).unwrap_err();
+        for args in [&["--can", "vcan0", "--image", "m.bin"][..], &REPLAY[..]] {
+            let e = parse(&[args, &["--timeout-ms", "0"]].concat()).unwrap_err();
             assert_eq!(e.kind(), ErrorKind::ValueValidation);
             assert!(e.to_string().contains("--timeout-ms"), "{e}");
         }
