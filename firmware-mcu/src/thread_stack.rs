@@ -10,7 +10,7 @@
 
 use core::arch::asm;
 
-use cortex_m::peripheral::{scb::Exception, MPU, SCB};
+use cortex_m::peripheral::{MPU, SCB};
 
 extern "C" {
     static _thread_stack_bottom: u32;
@@ -30,6 +30,8 @@ const GUARD_RASR: u32 = (1 << 28) | ((GUARD_SIZE.trailing_zeros() - 1) << 1) | 1
 /// (PRIVDEFENA) everywhere but the guard.
 const MPU_CTRL_ENABLE_PRIVDEFENA: u32 = 0b101;
 
+/// SHCSR: the MemManage fault enabled.
+const SHCSR_MEMFAULTENA: u32 = 1 << 16;
 /// The largest frame an exception entry pushes: 8 words, and 18 more with
 /// the FPU's context.
 const MAX_EXCEPTION_FRAME: u32 = 26 * 4;
@@ -51,19 +53,21 @@ pub fn bounds() -> (usize, usize) {
 /// thread stack (PSP). Called once, first thing in `main`, whose own frame
 /// stays on the main stack.
 pub fn enter(run: extern "C" fn() -> !) -> ! {
-    // SAFETY: boot, single core, nothing else touches the MPU or SCB yet.
-    let (mpu, scb) = unsafe { (&*MPU::PTR, &mut *(SCB::PTR as *mut _)) };
-    // SAFETY: region 0 made the no-access guard below RAM; everything else
-    // keeps the default map, so no access the image makes changes meaning.
+    // SAFETY: boot, single core: nothing else touches the MPU or SHCSR
+    // (the peripherals the image takes later are SysTick's). Region 0 is
+    // the no-access guard below RAM; everything else keeps the default map,
+    // so no access the image makes changes meaning. MEMFAULTENA sends the
+    // guard's faults to MemManage rather than HardFault.
     unsafe {
+        let (mpu, scb) = (&*MPU::PTR, &*SCB::PTR);
         mpu.rnr.write(0);
         mpu.rbar.write(GUARD_BASE);
         mpu.rasr.write(GUARD_RASR);
         mpu.ctrl.write(MPU_CTRL_ENABLE_PRIVDEFENA);
+        scb.shcsr.modify(|r| r | SHCSR_MEMFAULTENA);
     }
     cortex_m::asm::dsb();
     cortex_m::asm::isb();
-    enable_memmanage(scb);
     let (_, top) = bounds();
     // CONTROL with SPSEL set: thread mode on PSP.
     let control = cortex_m::register::control::read().bits() | 0b10;
@@ -83,10 +87,6 @@ pub fn enter(run: extern "C" fn() -> !) -> ! {
             options(noreturn),
         )
     }
-}
-
-fn enable_memmanage(scb: &mut SCB) {
-    scb.enable(Exception::MemoryManagement);
 }
 
 /// What a MemManage fault says of the thread stack, for its handler.
