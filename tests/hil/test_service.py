@@ -58,9 +58,15 @@ class Manager:
         raise AssertionError(f"no {prefix!r} after message {after}: {self.messages}")
 
     def close(self) -> list[str]:
-        time.sleep(0.3)
         self._done.set()
         self._thread.join()
+        # What arrived after the receiving thread's last look.
+        self.sock.setblocking(False)
+        while True:
+            try:
+                self.messages.append(self.sock.recv(4096).decode())
+            except BlockingIOError:
+                break
         self.sock.close()
         shutil.rmtree(self.dir, ignore_errors=True)
         return self.messages
