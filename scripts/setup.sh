@@ -22,6 +22,11 @@ command -v qemu-system-arm >/dev/null || {
   apt-get update -qq
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq qemu-system-arm >/dev/null
 }
+# systemd-analyze, which checks the shipped unit (firmware-sim/tests/systemd_unit.rs).
+command -v systemd-analyze >/dev/null || {
+  apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq systemd >/dev/null
+}
 # A font for the plot's labels.
 [ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || {
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq fonts-dejavu-core >/dev/null || true
