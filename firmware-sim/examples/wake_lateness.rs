@@ -1,5 +1,5 @@
 //! How late a 1 kHz loop's thread wakes from its sleep on this host, as
-//! `firmware-sim` schedules it: the default timer slack, the 1 ns slack the
+//! `firmware-sim` schedules it (`firmware_sim::realtime`): the default timer slack, the 1 ns slack the
 //! loop asks for, and `--rt-priority`'s SCHED_FIFO with locked memory.
 //! The three run in turn on fresh threads, `--rounds` times, so the host's
 //! load falls on all of them alike.
@@ -10,12 +10,8 @@
 
 use std::time::{Duration, Instant};
 
-use nix::sys::mman::{mlockall, munlockall, MlockAllFlags};
-use nix::sys::prctl;
-use thread_priority::{
-    set_thread_priority_and_policy, thread_native_id, RealtimeThreadSchedulePolicy, ThreadPriority,
-    ThreadPriorityValue, ThreadSchedulePolicy,
-};
+use firmware_sim::realtime::schedule_loop_thread;
+use nix::sys::mman::munlockall;
 
 const PERIOD: Duration = Duration::from_millis(1);
 
@@ -35,23 +31,17 @@ impl Mode {
         }
     }
 
-    /// Schedules the calling thread; `Err` says why it cannot.
+    /// Schedules the calling thread as `firmware-sim` does; `Err` says why
+    /// it cannot.
     fn apply(self) -> Result<(), String> {
-        match self {
-            Mode::DefaultSlack => Ok(()),
-            Mode::Slack1ns => prctl::set_timerslack(1).map_err(|e| e.to_string()),
-            Mode::Fifo(p) => {
-                let value = ThreadPriorityValue::try_from(p)?;
-                set_thread_priority_and_policy(
-                    thread_native_id(),
-                    ThreadPriority::Crossplatform(value),
-                    ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
-                )
-                .map_err(|e| format!("{e:?}"))?;
-                mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE)
-                    .map_err(|e| e.to_string())
-            }
-        }
+        let rt_priority = match self {
+            Mode::DefaultSlack => return Ok(()),
+            Mode::Slack1ns => None,
+            Mode::Fifo(p) => Some(p),
+        };
+        schedule_loop_thread(rt_priority)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
     }
 }
 
@@ -72,6 +62,7 @@ fn lateness(mode: Mode, periods: usize) -> Result<Vec<u64>, String> {
             next += PERIOD;
         }
         if matches!(mode, Mode::Fifo(_)) {
+            // mlockall is the process's: the next modes run without it.
             let _ = munlockall();
         }
         Ok(late)

@@ -12,6 +12,7 @@
 //! - [`trace`], [`replay`]: candump logs and the lock-step replay on them.
 //! - [`trace_bus`]: a bus that plays a trace at its own pace, for the
 //!   fixed-rate loop on a board without CAN.
+//! - `realtime` (Linux, feature `sim`): how the loop's thread is scheduled.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
@@ -21,6 +22,8 @@ pub mod controller;
 pub mod loopback;
 pub mod obstacles;
 pub mod policy;
+#[cfg(feature = "sim")]
+pub mod realtime;
 pub mod replay;
 pub mod runner;
 pub mod trace;

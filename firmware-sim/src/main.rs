@@ -6,7 +6,6 @@
 //! ```
 
 mod cli;
-mod realtime;
 mod service;
 mod sim;
 mod socket;

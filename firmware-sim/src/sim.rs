@@ -6,12 +6,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::realtime::schedule_loop_thread;
 use crate::service::ServiceManager;
 use crate::socket::Driver;
 use anyhow::{bail, Context, Result};
 use firmware_sim::controller::{ComputeStats, Request, HISTOGRAM_BINS};
 use firmware_sim::policy::BootSummary;
+use firmware_sim::realtime::schedule_loop_thread;
 use firmware_sim::replay::Replay;
 use firmware_sim::trace::TraceFrame;
 use firmware_sim::{
