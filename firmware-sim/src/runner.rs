@@ -28,8 +28,18 @@ pub enum Exit {
     Shutdown,
 }
 
+/// How long the loop waits before it offers a frame the driver refused
+/// for now (`WouldBlock`: a full transmit queue, on a slow bus or one where
+/// no node acknowledges) again. It waits on the clock, asleep, rather than
+/// spin: on a real-time thread a spin would hold its core until the
+/// period ends, every period the bus stays full. A classic frame takes
+/// 50–135 µs on a 1 Mbit/s bus, so a slot that frees is taken within about
+/// one frame's time.
+pub const TX_RETRY_NS: u64 = 50_000;
+
 /// Sends everything the controller queued. A frame the driver keeps
-/// refusing until `deadline_ns` is dropped and counted.
+/// refusing is offered again every [`TX_RETRY_NS`] until `deadline_ns`,
+/// then dropped and counted.
 pub fn flush<C: Can, K: Clock, P: Policy>(
     can: &mut C,
     clock: &mut K,
@@ -48,7 +58,14 @@ pub fn flush<C: Can, K: Clock, P: Policy>(
         loop {
             match can.transmit(&frame) {
                 Ok(_) => break,
-                Err(nb::Error::WouldBlock) if clock.now_ns() < deadline_ns => continue,
+                Err(nb::Error::WouldBlock) => {
+                    let now = clock.now_ns();
+                    if now >= deadline_ns {
+                        ctl.count_tx_dropped();
+                        break;
+                    }
+                    clock.wait_until((now + TX_RETRY_NS).min(deadline_ns));
+                }
                 Err(_) => {
                     ctl.count_tx_dropped();
                     break;

@@ -8,7 +8,8 @@
 //!   non-blocking socket: a frame sent while the interface's queue (10
 //!   frames by default on a CAN interface) is full fails at once. An MCU's
 //!   driver reports a full mailbox as `WouldBlock`, and the loop offers such
-//!   a frame again until its period ends; the driver gives `ENOBUFS` that
+//!   a frame again (every [`firmware_sim::runner::TX_RETRY_NS`]) until its
+//!   period ends; the driver gives `ENOBUFS` that
 //!   meaning, so a burst that overfills the queue for a moment waits for the
 //!   bus to drain instead of losing frames.
 //! - **An interface that goes away unbinds the socket for good.** When a

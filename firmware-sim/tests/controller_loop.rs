@@ -749,6 +749,35 @@ fn a_bus_that_refuses_every_send_is_survived_counted_and_left_when_it_returns() 
 }
 
 #[test]
+fn a_busy_driver_is_offered_a_frame_again_every_retry_interval_not_in_a_spin() {
+    use firmware_sim::loopback::TxMode;
+    use firmware_sim::runner::TX_RETRY_NS;
+    let mut rig = Rig::new(2, Bus::Classic);
+    // Each clock reading takes 10 ns: a loop that polls the driver between
+    // readings would offer each frame 100 000 times a period.
+    rig.clock.per_read_ns = 10;
+    let x = [-3.0f32, 0.5];
+    rig.answered_in_one_period(0, &x);
+    rig.bus.tx = TxMode::Busy;
+    let f = rig.state_frames(1, &x);
+    rig.push(f);
+    let (start, offers) = (rig.clock.now, rig.bus.tx_refused);
+    rig.step(1);
+    let (elapsed, offers) = (rig.clock.now - start, rig.bus.tx_refused - offers);
+    let dropped = rig.ctl.report().counters.tx_dropped as u64;
+    assert!(dropped >= 1, "the answer was dropped at the period's end");
+    // Each dropped frame was offered about once per retry interval over the
+    // time it waited, plus once at its deadline.
+    let bound = dropped * (elapsed / TX_RETRY_NS + 2);
+    assert!(
+        (dropped as usize..=bound as usize).contains(&offers),
+        "{offers} offers of {dropped} frames over {elapsed} ns"
+    );
+    rig.bus.tx = TxMode::Accept;
+    rig.answered_in_one_period(2, &x);
+}
+
+#[test]
 fn a_bus_that_takes_nothing_holds_each_period_until_its_end_and_no_longer() {
     use firmware_sim::loopback::TxMode;
     let mut rig = Rig::new(2, Bus::Classic);

@@ -1,0 +1,120 @@
+//! The CPU a 1 kHz loop takes on a bus whose transmit queue stays full (a
+//! congested bus, or one where no node acknowledges): `firmware_sim::run`
+//! on real time (`Instant`, `thread::sleep`) with a state arriving every
+//! period and every send refused (`WouldBlock`), as SocketCAN refuses sends
+//! into a full queue. Prints the loop thread's CPU time against the wall
+//! time, and how often the driver was offered a frame.
+//!
+//! ```text
+//! cargo run --release -p firmware-sim --example busy_bus_cpu -- MODEL [SECONDS]
+//! ```
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use embedded_can::{Frame, StandardId};
+use firmware_sim::loopback::{LoopError, LoopFrame};
+use firmware_sim::{run, Clock, Config, Controller, ModelPolicy, Policy};
+use ncds_embedded::blob::AlignedBytes;
+use ncds_embedded::can::{Bus, Layout, Message};
+use ncds_embedded::Model;
+use nix::time::{clock_gettime, ClockId};
+
+/// `Instant` and `thread::sleep`, as `firmware-sim`'s loop waits.
+struct Wall(Instant);
+
+impl Clock for Wall {
+    fn now_ns(&mut self) -> u64 {
+        self.0.elapsed().as_nanos() as u64
+    }
+    fn wait_until(&mut self, deadline_ns: u64) {
+        let now = self.now_ns();
+        if deadline_ns > now {
+            std::thread::sleep(Duration::from_nanos(deadline_ns - now));
+        }
+    }
+}
+
+/// A bus that hands the loop one state's frames every millisecond and
+/// refuses every send.
+struct FullQueue {
+    state: Vec<LoopFrame>,
+    start: Instant,
+    states_given: u64,
+    pending: VecDeque<LoopFrame>,
+    offers: u64,
+}
+
+impl embedded_can::nb::Can for FullQueue {
+    type Frame = LoopFrame;
+    type Error = LoopError;
+
+    fn transmit(&mut self, _: &LoopFrame) -> nb::Result<Option<LoopFrame>, LoopError> {
+        self.offers += 1;
+        Err(nb::Error::WouldBlock)
+    }
+
+    fn receive(&mut self) -> nb::Result<LoopFrame, LoopError> {
+        let due = self.start.elapsed().as_millis() as u64;
+        while self.states_given < due {
+            self.pending.extend(self.state.iter().copied());
+            self.states_given += 1;
+        }
+        self.pending.pop_front().ok_or(nb::Error::WouldBlock)
+    }
+}
+
+fn thread_cpu() -> Duration {
+    let t = clock_gettime(ClockId::CLOCK_THREAD_CPUTIME_ID).expect("thread CPU clock");
+    Duration::new(t.tv_sec() as u64, t.tv_nsec() as u32)
+}
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let path = args.next().expect("usage: busy_bus_cpu MODEL [SECONDS]");
+    let seconds: f64 = args.next().map_or(3.0, |s| s.parse().expect("SECONDS"));
+    let raw = std::fs::read(&path).expect("read model");
+    let bytes = AlignedBytes::new(&raw);
+    let model = Model::from_blob(bytes.as_bytes()).expect("valid blob");
+    let policy = ModelPolicy::on_heap(model).expect("scratch");
+    let (lo, hi) = (policy.bounds().0.to_vec(), policy.bounds().1.to_vec());
+    let mid: Vec<f32> = lo.iter().zip(&hi).map(|(a, b)| 0.5 * (a + b)).collect();
+    let bus = Bus::Classic;
+    let layout = Layout::new(mid.len(), bus).expect("dimension");
+    let id = StandardId::new(Message::State.id(0x100)).expect("id");
+    let state = (0..layout.parts())
+        .map(|p| {
+            let mut buf = [0u8; 64];
+            let data = layout.encode(0, p, &mid, &mut buf).expect("part");
+            LoopFrame::new(id, data).expect("frame")
+        })
+        .collect();
+    let cfg = Config {
+        // The host's states never stop: no hold from the input timeout.
+        timeout_ns: 1_000_000_000,
+        ..Config::new(0x100, bus)
+    };
+    let mut ctl = Controller::new(cfg, Ok(policy), None);
+    let mut can = FullQueue {
+        state,
+        start: Instant::now(),
+        states_given: 0,
+        pending: VecDeque::new(),
+        offers: 0,
+    };
+    let mut clock = Wall(Instant::now());
+    let (wall, cpu) = (Instant::now(), thread_cpu());
+    let end = Duration::from_secs_f64(seconds);
+    run(&mut can, &mut clock, &mut ctl, || wall.elapsed() >= end);
+    let (wall, cpu) = (wall.elapsed(), thread_cpu() - cpu);
+    let c = ctl.report().counters;
+    println!(
+        "{:.2} s: loop thread CPU {:.3} s ({:.1} %), {} offers to the driver, {} frames dropped, {} deadline misses",
+        wall.as_secs_f64(),
+        cpu.as_secs_f64(),
+        100.0 * cpu.as_secs_f64() / wall.as_secs_f64(),
+        can.offers,
+        c.tx_dropped,
+        c.deadline_misses
+    );
+}
