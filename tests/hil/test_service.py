@@ -1,6 +1,6 @@
 """`firmware-sim` as a Linux service: what a service manager hears over
 `NOTIFY_SOCKET` (systemd's `sd_notify` protocol; the test plays the
-manager), and `--rt-priority N`: the loop under SCHED_FIFO with its memory
+manager), through a reload, a refused image and an unplugged adapter, and `--rt-priority N`: the loop under SCHED_FIFO with its memory
 locked, or a start refused with the reason when the privilege is missing."""
 
 from __future__ import annotations
@@ -118,6 +118,39 @@ def test_a_refused_image_is_ready_in_fault_and_says_so(model, dbc, bus, firmware
     finally:
         messages = manager.close()
     assert messages[0] == "READY=1\nSTATUS=fault: the flash image is refused (detail 10)\n", messages[0]
+    assert messages[-1] == "STOPPING=1\nSTATUS=signal\n", messages[-1]
+
+
+def test_an_unplugged_adapter_is_no_stall_the_watchdog_is_fed_through_it(model, dbc, bus, firmware):
+    """A bus that goes away is the controller's to handle (it reopens its
+    socket), not the service manager's: the loop keeps reaching its wait,
+    so the watchdog is fed while the interface is gone."""
+    from test_faults import holds_then_answers_as_before, ip_link
+
+    client = Client(bus, str(dbc))
+    manager = Manager()
+    try:
+        with firmware(model, client, timeout_ms=200, env=manager.env()) as fw:
+            manager.wait_for("READY=1\n")
+            client.send_state(0, X)
+            v = client.velocity(0)
+            subprocess.run(["ip", "link", "del", "vcan0"], check=True)
+            try:
+                before = len(manager.messages)
+                time.sleep(1.5)
+                during = manager.messages[before:]
+            finally:
+                subprocess.run(["ip", "link", "add", "dev", "vcan0", "type", "vcan"], check=True)
+                subprocess.run(["ip", "link", "set", "vcan0", "mtu", "72"], check=True)
+                ip_link("up")
+            holds_then_answers_as_before(dbc, v)
+            log = fw.stderr()
+    finally:
+        messages = manager.close()
+    assert "vcan0 is gone" in log and "vcan0 is back: socket opened again" in log, log
+    feeds = during.count("WATCHDOG=1\n")
+    print(f"{feeds} watchdog feeds in the 1.5 s the interface was gone")
+    assert feeds >= 1 and set(during) == {"WATCHDOG=1\n"}, during
     assert messages[-1] == "STOPPING=1\nSTATUS=signal\n", messages[-1]
 
 
