@@ -11,37 +11,24 @@
 //! cargo run --release -p firmware-sim --example answer_latency -- MODEL [--seconds S] [--rounds R] [--rates 1000,10000]
 //! ```
 
+mod common;
+
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
+use common::{thread_cpu, Wall};
 use embedded_can::{Frame, StandardId};
 use firmware_sim::loopback::{LoopError, LoopFrame};
 use firmware_sim::realtime::schedule_loop_thread;
-use firmware_sim::{run, Clock, Config, Controller, ModelPolicy, Policy};
+use firmware_sim::{run, Config, Controller, ModelPolicy, Policy};
 use ncds_embedded::blob::AlignedBytes;
 use ncds_embedded::can::{Bus, Layout, Message};
 use ncds_embedded::Model;
-use nix::time::{clock_gettime, ClockId};
 
 /// The host's state period: 1 ms and a drift of 0.5 µs: its phase sweeps the loop's
 /// millisecond every 2 000 states.
 const HOST_PERIOD_NS: u64 = 1_000_500;
 const BASE: u16 = 0x100;
-
-/// `Instant` and `thread::sleep`, as `firmware-sim`'s loop waits.
-struct Wall(Instant);
-
-impl Clock for Wall {
-    fn now_ns(&mut self) -> u64 {
-        self.0.elapsed().as_nanos() as u64
-    }
-    fn wait_until(&mut self, deadline_ns: u64) {
-        let now = self.now_ns();
-        if deadline_ns > now {
-            std::thread::sleep(Duration::from_nanos(deadline_ns - now));
-        }
-    }
-}
 
 /// The host: a state due every [`HOST_PERIOD_NS`], its frames handed to
 /// the loop once due; the answers' last frames timed as they are sent.
@@ -97,11 +84,6 @@ impl embedded_can::nb::Can for Host {
         }
         self.pending.pop_front().ok_or(nb::Error::WouldBlock)
     }
-}
-
-fn thread_cpu() -> Duration {
-    let t = clock_gettime(ClockId::CLOCK_THREAD_CPUTIME_ID).expect("thread CPU clock");
-    Duration::new(t.tv_sec() as u64, t.tv_nsec() as u32)
 }
 
 /// One run at `rate_hz` for `seconds`: the latencies (ns) and the CPU share.

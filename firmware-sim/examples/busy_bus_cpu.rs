@@ -9,31 +9,18 @@
 //! cargo run --release -p firmware-sim --example busy_bus_cpu -- MODEL [SECONDS]
 //! ```
 
+mod common;
+
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
+use common::{thread_cpu, Wall};
 use embedded_can::{Frame, StandardId};
 use firmware_sim::loopback::{LoopError, LoopFrame};
-use firmware_sim::{run, Clock, Config, Controller, ModelPolicy, Policy};
+use firmware_sim::{run, Config, Controller, ModelPolicy, Policy};
 use ncds_embedded::blob::AlignedBytes;
 use ncds_embedded::can::{Bus, Layout, Message};
 use ncds_embedded::Model;
-use nix::time::{clock_gettime, ClockId};
-
-/// `Instant` and `thread::sleep`, as `firmware-sim`'s loop waits.
-struct Wall(Instant);
-
-impl Clock for Wall {
-    fn now_ns(&mut self) -> u64 {
-        self.0.elapsed().as_nanos() as u64
-    }
-    fn wait_until(&mut self, deadline_ns: u64) {
-        let now = self.now_ns();
-        if deadline_ns > now {
-            std::thread::sleep(Duration::from_nanos(deadline_ns - now));
-        }
-    }
-}
 
 /// A bus that hands the loop one state's frames every millisecond and
 /// refuses every send.
@@ -62,11 +49,6 @@ impl embedded_can::nb::Can for FullQueue {
         }
         self.pending.pop_front().ok_or(nb::Error::WouldBlock)
     }
-}
-
-fn thread_cpu() -> Duration {
-    let t = clock_gettime(ClockId::CLOCK_THREAD_CPUTIME_ID).expect("thread CPU clock");
-    Duration::new(t.tv_sec() as u64, t.tv_nsec() as u32)
 }
 
 fn main() {
