@@ -1,8 +1,8 @@
 //! How long a state waits for its answer in `firmware-sim`'s fixed-rate
-//! loop, at each `--rate-hz`: `firmware_sim::run` on real time (`Instant`,
-//! `thread::sleep`, the loop thread scheduled by `firmware_sim::realtime`
-//! as the binary schedules it) with a host that sends a state every
-//! 1.0005 ms, so its phase against the loop's periods sweeps through all
+//! loop, at each `--rate-hz`: `firmware_sim::run` on real time
+//! (`firmware_sim::clock::SleepClock`, as the binary waits, on a thread
+//! scheduled by `firmware_sim::realtime` as the binary's loop thread is)
+//! with a host that sends a state every 1.0005 ms, so its phase against the loop's periods sweeps through all
 //! values. The latency is from a state's arrival to its answer's last
 //! frame; the loop thread's CPU share beside it. Rates in turn, `--rounds`
 //! times, so the host's load falls on each alike.
@@ -16,8 +16,9 @@ mod common;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use common::{thread_cpu, Wall};
+use common::thread_cpu;
 use embedded_can::{Frame, StandardId};
+use firmware_sim::clock::SleepClock;
 use firmware_sim::loopback::{LoopError, LoopFrame};
 use firmware_sim::realtime::schedule_loop_thread;
 use firmware_sim::{run, Config, Controller, ModelPolicy, Policy};
@@ -108,7 +109,7 @@ fn measure(blob: &[u8], rate_hz: u32, seconds: f64) -> (Vec<u64>, f64) {
         arrived: [0; 256],
         latencies_ns: Vec::new(),
     };
-    let mut clock = Wall(start);
+    let mut clock = SleepClock::starting_at(start);
     let cpu = thread_cpu();
     let end = Duration::from_secs_f64(seconds);
     run(&mut host, &mut clock, &mut ctl, || start.elapsed() >= end);

@@ -1,8 +1,8 @@
 //! The CPU a 1 kHz loop takes on a bus whose transmit queue stays full (a
 //! congested bus, or one where no node acknowledges): `firmware_sim::run`
-//! on real time (`Instant`, `thread::sleep`) with a state arriving every
-//! period and every send refused (`WouldBlock`), as SocketCAN refuses sends
-//! into a full queue. Prints the loop thread's CPU time against the wall
+//! on real time (`firmware_sim::clock::SleepClock`, as the binary waits)
+//! with a state arriving every period and every send refused
+//! (`WouldBlock`), as SocketCAN refuses sends into a full queue. Prints the loop thread's CPU time against the wall
 //! time, and how often the driver was offered a frame.
 //!
 //! ```text
@@ -14,8 +14,9 @@ mod common;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use common::{thread_cpu, Wall};
+use common::thread_cpu;
 use embedded_can::{Frame, StandardId};
+use firmware_sim::clock::SleepClock;
 use firmware_sim::loopback::{LoopError, LoopFrame};
 use firmware_sim::{run, Config, Controller, ModelPolicy, Policy};
 use ncds_embedded::blob::AlignedBytes;
@@ -84,7 +85,7 @@ fn main() {
         pending: VecDeque::new(),
         offers: 0,
     };
-    let mut clock = Wall(Instant::now());
+    let mut clock = SleepClock::starting_at(Instant::now());
     let (wall, cpu) = (Instant::now(), thread_cpu());
     let end = Duration::from_secs_f64(seconds);
     run(&mut can, &mut clock, &mut ctl, || wall.elapsed() >= end);

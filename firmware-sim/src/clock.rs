@@ -11,6 +11,34 @@ pub trait Clock {
     fn wait_until(&mut self, deadline_ns: u64);
 }
 
+/// `std::time::Instant` and `thread::sleep`: the loop's time on Linux.
+#[cfg(feature = "std")]
+#[derive(Clone, Copy, Debug)]
+pub struct SleepClock {
+    start: std::time::Instant,
+}
+
+#[cfg(feature = "std")]
+impl SleepClock {
+    /// A clock whose origin is `start`.
+    pub fn starting_at(start: std::time::Instant) -> Self {
+        SleepClock { start }
+    }
+}
+
+#[cfg(feature = "std")]
+impl Clock for SleepClock {
+    fn now_ns(&mut self) -> u64 {
+        self.start.elapsed().as_nanos() as u64
+    }
+    fn wait_until(&mut self, deadline_ns: u64) {
+        let now = self.now_ns();
+        if deadline_ns > now {
+            std::thread::sleep(std::time::Duration::from_nanos(deadline_ns - now));
+        }
+    }
+}
+
 /// A clock that only moves when told to: for tests and lock-step replay.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ManualClock {

@@ -4,11 +4,12 @@
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use crate::service::ServiceManager;
 use crate::socket::Driver;
 use anyhow::{bail, Context, Result};
+use firmware_sim::clock::SleepClock;
 use firmware_sim::controller::{ComputeStats, Request, HISTOGRAM_BINS};
 use firmware_sim::policy::BootSummary;
 use firmware_sim::realtime::schedule_loop_thread;
@@ -23,24 +24,20 @@ use ncds_embedded::can::{Bus, StatusReport};
 use ncds_embedded::Model;
 use socketcan::{CanFdSocket, CanSocket};
 
-/// `std::time::Instant` and `thread::sleep`; each wait feeds the service
-/// manager's watchdog, if one runs.
+/// [`SleepClock`]; each wait feeds the service manager's watchdog, if one
+/// runs.
 struct StdClock {
-    start: Instant,
+    clock: SleepClock,
     service: ServiceManager,
 }
 
 impl Clock for StdClock {
     fn now_ns(&mut self) -> u64 {
-        self.start.elapsed().as_nanos() as u64
+        self.clock.now_ns()
     }
     fn wait_until(&mut self, deadline_ns: u64) {
-        let now = Instant::now();
-        self.service.loop_waits(now);
-        let now = now.duration_since(self.start).as_nanos() as u64;
-        if deadline_ns > now {
-            std::thread::sleep(Duration::from_nanos(deadline_ns - now));
-        }
+        self.service.loop_waits(Instant::now());
+        self.clock.wait_until(deadline_ns);
     }
 }
 
@@ -191,7 +188,7 @@ fn serve<C: embedded_can::nb::Can>(
     let mut s = Serve {
         can,
         clock: StdClock {
-            start: Instant::now(),
+            clock: SleepClock::starting_at(Instant::now()),
             service,
         },
         cfg,
