@@ -252,6 +252,7 @@ impl Flow {
                 let mut thb = Array2::zeros((n, pr * nb));
                 let mut dob = Array2::zeros((n, pr * nb));
                 let mut gth = Array2::zeros((n, pr * nb));
+                let (mut grad, mut hv) = (vec![0.0; 1 + pr], vec![0.0; 1 + pr]);
                 for r in 0..n {
                     for (j, &i) in l.b.iter().enumerate() {
                         let q = wbar[[r, i]];
@@ -259,8 +260,15 @@ impl Flow {
                         let cols = j * pr..(j + 1) * pr;
                         let raw = row_part(&st.raw, r, cols.clone());
                         let d_raw = row_part(&step.d_o, r, cols);
-                        let (grad, hv) =
-                            sc::second_order(shape, raw, d_raw, st.z_in[[r, i]], step.u[[r, j]]);
+                        sc::second_order(
+                            shape,
+                            raw,
+                            d_raw,
+                            st.z_in[[r, i]],
+                            step.u[[r, j]],
+                            &mut grad,
+                            &mut hv,
+                        );
                         wbar_in[[r, i]] = q / gb;
                         bb[[r, j]] = -q * hv[0] / gb;
                         for m in 0..pr {
