@@ -165,20 +165,38 @@ fn transformed(k: usize, d: usize) -> impl Iterator<Item = usize> {
 /// `(g(b), g'(b))` for the spline of transformed coordinate `j`, from a
 /// layer's raw outputs `o` (`(b, 1)` if the settings are invalid, which
 /// validation rules out).
-#[cfg_attr(target_arch = "x86_64", inline(always))]
-#[cfg_attr(not(target_arch = "x86_64"), inline(never))]
+#[inline(always)]
 fn spline_forward<T: Real>(o: &[T], j: usize, bins: u8, bound: f32, b: T) -> (T, T) {
     let p = spline::raw_len(bins as usize);
-    let s: Option<Spline<T>> = Spline::new(&o[j * p..(j + 1) * p], bins as usize, bound);
+    let raw = &o[j * p..(j + 1) * p];
+    crate::with_spline_knots!(bins as usize, |N| spline_forward_in::<T, N>(
+        raw, bins, bound, b
+    ))
+}
+
+/// [`spline_forward`] on a spline with room for `N` knots.
+#[cfg_attr(target_arch = "x86_64", inline(always))]
+#[cfg_attr(not(target_arch = "x86_64"), inline(never))]
+fn spline_forward_in<T: Real, const N: usize>(raw: &[T], bins: u8, bound: f32, b: T) -> (T, T) {
+    let s: Option<Spline<T, N>> = Spline::new(raw, bins as usize, bound);
     s.map_or((b, T::from_f32(1.0)), |g| g.forward(b))
 }
 
 /// `g⁻¹(y)` for the spline of transformed coordinate `j`, as [`spline_forward`].
-#[cfg_attr(target_arch = "x86_64", inline(always))]
-#[cfg_attr(not(target_arch = "x86_64"), inline(never))]
+#[inline(always)]
 fn spline_inverse<T: Real>(o: &[T], j: usize, bins: u8, bound: f32, y: T) -> T {
     let p = spline::raw_len(bins as usize);
-    let s: Option<Spline<T>> = Spline::new(&o[j * p..(j + 1) * p], bins as usize, bound);
+    let raw = &o[j * p..(j + 1) * p];
+    crate::with_spline_knots!(bins as usize, |N| spline_inverse_in::<T, N>(
+        raw, bins, bound, y
+    ))
+}
+
+/// [`spline_inverse`] on a spline with room for `N` knots.
+#[cfg_attr(target_arch = "x86_64", inline(always))]
+#[cfg_attr(not(target_arch = "x86_64"), inline(never))]
+fn spline_inverse_in<T: Real, const N: usize>(raw: &[T], bins: u8, bound: f32, y: T) -> T {
+    let s: Option<Spline<T, N>> = Spline::new(raw, bins as usize, bound);
     s.map_or(y, |g| g.inverse(y))
 }
 
@@ -187,14 +205,30 @@ fn spline_inverse<T: Real>(o: &[T], j: usize, bins: u8, bound: f32, y: T) -> T {
 /// conditioner's tangent, by one dual-number pass. The first two are the
 /// bits [`Spline::forward`] gives (dual arithmetic repeats the primal's
 /// operations).
+#[inline(always)]
+fn spline_jvp<T: Real>(raw: &[T], d_raw: &[T], b: T, bins: u8, bound: f32) -> Option<(T, T, T)> {
+    crate::with_spline_knots!(bins as usize, |N| spline_jvp_in::<
+        T,
+        N,
+        { spline::raw_len(N - 1) },
+    >(raw, d_raw, b, bins, bound))
+}
+
+/// [`spline_jvp`] on a spline with room for `N` knots and `R` raw outputs.
 #[cfg_attr(target_arch = "x86_64", inline(always))]
 #[cfg_attr(not(target_arch = "x86_64"), inline(never))]
-fn spline_jvp<T: Real>(raw: &[T], d_raw: &[T], b: T, bins: u8, bound: f32) -> Option<(T, T, T)> {
-    let mut lifted = [Dual::<T, 1>::constant(T::zero()); spline::raw_len(spline::MAX_BINS)];
+fn spline_jvp_in<T: Real, const N: usize, const R: usize>(
+    raw: &[T],
+    d_raw: &[T],
+    b: T,
+    bins: u8,
+    bound: f32,
+) -> Option<(T, T, T)> {
+    let mut lifted = [Dual::<T, 1>::constant(T::zero()); R];
     for (l, (&v, &dv)) in lifted.iter_mut().zip(raw.iter().zip(d_raw)) {
         *l = Dual { v, d: [dv] };
     }
-    let s: Spline<Dual<T, 1>> = Spline::new(&lifted[..raw.len()], bins as usize, bound)?;
+    let s: Spline<Dual<T, 1>, N> = Spline::new(lifted.get(..raw.len())?, bins as usize, bound)?;
     let (y, dy) = s.forward(Dual::constant(b));
     Some((y.v, dy.v, y.d[0]))
 }

@@ -31,6 +31,33 @@ pub const fn raw_len(bins: usize) -> usize {
 /// Knots a spline of [`MAX_BINS`] bins has.
 pub const MAX_KNOTS: usize = MAX_BINS + 1;
 
+/// Runs `$body` with `$n` (a `const usize`) the knot capacity of the
+/// smallest of 4, 8, 16 or [`MAX_BINS`] bins that holds `$bins` (5, 9, 17
+/// or [`MAX_KNOTS`]), for a [`Spline`] of that many knots. A spline's three
+/// knot arrays are set up and moved whole whatever its bins, so a model of
+/// few bins costs less in the smaller capacity (measured on the M4F image,
+/// `scripts/mcu-image`: a tenth of a 4-bin model's `f(x)`). The results do not
+/// depend on the capacity.
+#[macro_export]
+macro_rules! with_spline_knots {
+    ($bins:expr, |$n:ident| $body:expr) => {{
+        let bins: usize = $bins;
+        if bins <= 4 {
+            const $n: usize = 5;
+            $body
+        } else if bins <= 8 {
+            const $n: usize = 9;
+            $body
+        } else if bins <= 16 {
+            const $n: usize = 17;
+            $body
+        } else {
+            const $n: usize = $crate::spline::MAX_KNOTS;
+            $body
+        }
+    }};
+}
+
 /// The knots of one spline, computed from its raw outputs; room for
 /// `N − 1` bins (a caller that knows it needs fewer, such as the trainer's
 /// wide dual numbers, picks a smaller `N`).
@@ -277,6 +304,39 @@ mod tests {
                     "x {x0} raw {j}: {got_inv} vs {fd_inv}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn every_knot_capacity_holds_its_bins_and_gives_the_full_capacitys_bits() {
+        for bins in 2..=MAX_BINS {
+            let r = raw(bins, bins as u32, 3.0);
+            let full = Spline::<f32>::new(&r, bins, 2.0).unwrap();
+            let knots = crate::with_spline_knots!(bins, |N| {
+                let small =
+                    Spline::<f32, N>::new(&r, bins, 2.0).expect("the capacity holds its bins");
+                for i in 0..=400 {
+                    let x = -2.5f32 + i as f32 * (5.0 / 400.0);
+                    let (a, b) = (full.forward(x), small.forward(x));
+                    assert_eq!(
+                        (a.0.to_bits(), a.1.to_bits()),
+                        (b.0.to_bits(), b.1.to_bits()),
+                        "{bins} bins, x {x}"
+                    );
+                    assert_eq!(
+                        full.inverse(x).to_bits(),
+                        small.inverse(x).to_bits(),
+                        "{bins} bins, y {x}"
+                    );
+                }
+                N
+            });
+            // The smallest of 5, 9, 17 and 33 knots that holds the bins.
+            let want = [5, 9, 17, MAX_KNOTS]
+                .into_iter()
+                .find(|&n| n > bins)
+                .unwrap();
+            assert_eq!(knots, want, "{bins} bins");
         }
     }
 

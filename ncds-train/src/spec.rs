@@ -66,9 +66,9 @@ pub const M4F_1KHZ: (usize, usize, usize, usize) = (32, 4, 8, 16);
 
 /// The coupling `--preset m4f-1khz` uses for data of dimension `dim`:
 /// splines of [`M4F_1KHZ_SPLINE_BINS`] bins in 2-D (one spline per layer:
-/// 97 k instructions per control step on Sshape, the ten shapes' mean
+/// 88 k instructions per control step on Sshape, the ten shapes' mean
 /// DTWD below the host default's), affine couplings above (a 7-DoF latent
-/// model with splines takes 220 k, past the budget; docs/mcu.md).
+/// model with splines takes 185 k, past the budget; docs/mcu.md).
 pub fn m4f_1khz_coupling(dim: usize) -> Coupling {
     if dim == 2 {
         Coupling::Spline {

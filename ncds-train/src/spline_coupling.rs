@@ -9,7 +9,7 @@
 //! `(b, θ)`, a Hessian-vector product: one inner dual direction `(u, δθ)`
 //! under outer dual directions over `(b, θ)`, taken all at once up to 8 bins.
 
-use ncds_embedded::spline::{raw_len, Spline, MAX_BINS};
+use ncds_embedded::spline::{raw_len, Spline};
 
 use ncds_embedded::Dual;
 
@@ -29,40 +29,23 @@ impl SplineShape {
     }
 }
 
-/// Runs `$body` with `N` (knots), `R` (raw outputs) and `C` (dual
-/// directions per pass of [`second_order`] and [`gradient`]) for the
-/// smallest of the capacities 4, 8, 16 or 32 bins that holds `$shape`'s.
-/// The wide dual numbers make the knot arrays the cost, so each capacity's
-/// arrays are only as long as its bins need. Up to 8 bins `C` is `1 + R`,
-/// every direction in one pass: each pass repeats the primal and inner
-/// parts, and the directions do not interact, so the results are the same
-/// to the bit whatever `C` is. Above, `C` is 16 (`1 + R` is a multiple of
-/// it) and keeps the dual numbers within a thread's stack.
+/// Runs `$body` with `N` (knots) and `R` (raw outputs) of the core's
+/// smallest spline capacity that holds `$shape`'s bins
+/// ([`ncds_embedded::with_spline_knots`]: 4, 8, 16 or 32 bins), and `C`,
+/// the dual directions per pass of [`second_order`] and [`gradient`]. The
+/// wide dual numbers make the knot arrays the cost. Up to 8 bins `C` is
+/// `1 + R`, every direction in one pass: each pass repeats the primal and
+/// inner parts, and the directions do not interact, so the results are the
+/// same to the bit whatever `C` is. Above, `C` is 16 (`1 + R` is a multiple
+/// of it) and keeps the dual numbers within a thread's stack.
 macro_rules! with_capacity {
-    ($shape:expr, |$n:ident, $r:ident, $c:ident| $body:expr) => {{
-        let bins = $shape.bins;
-        if bins <= 4 {
-            const $n: usize = 5;
-            const $r: usize = 11;
-            const $c: usize = 12;
+    ($shape:expr, |$n:ident, $r:ident, $c:ident| $body:expr) => {
+        ncds_embedded::with_spline_knots!($shape.bins, |$n| {
+            const $r: usize = raw_len($n - 1);
+            const $c: usize = if $r < 24 { $r + 1 } else { 16 };
             $body
-        } else if bins <= 8 {
-            const $n: usize = 9;
-            const $r: usize = 23;
-            const $c: usize = 24;
-            $body
-        } else if bins <= 16 {
-            const $n: usize = 17;
-            const $r: usize = 47;
-            const $c: usize = 16;
-            $body
-        } else {
-            const $n: usize = MAX_BINS + 1;
-            const $r: usize = 95;
-            const $c: usize = 16;
-            $body
-        }
-    }};
+        })
+    };
 }
 
 fn spline<T: ncds_embedded::Real, const N: usize>(shape: SplineShape, raw: &[T]) -> Spline<T, N> {
@@ -206,7 +189,7 @@ mod tests {
                 let (mut grad, mut hv) = (vec![0.0; n], vec![0.0; n]);
                 second_order(shape, &raw, &d_raw, b, 0.7, &mut grad, &mut hv);
                 let (mut grad3, mut hv3) = (vec![0.0; n], vec![0.0; n]);
-                second_order_in::<{ MAX_BINS + 1 }, 95, 3>(
+                second_order_in::<{ ncds_embedded::spline::MAX_KNOTS }, 95, 3>(
                     shape, &raw, &d_raw, b, 0.7, &mut grad3, &mut hv3,
                 );
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
