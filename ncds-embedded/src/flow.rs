@@ -157,10 +157,12 @@ fn transformed(k: usize, d: usize) -> impl Iterator<Item = usize> {
     (0..d).filter(move |&i| !in_conditioning_set(k, i, d))
 }
 
-// The spline steps are kept out of line on the MCU: their knot arrays
-// then take stack only while a spline layer runs, not in every `f(x)`
+// The spline steps are kept out of line on the MCU, one function per knot
+// capacity (`with_spline_knots!`): their knot arrays then take stack only
+// while a spline layer runs, and only its capacity's, not in every `f(x)`
 // frame (measured: 1.0 KB of stack for an affine model's `f(x)` this way,
-// 3.4 KB with them inlined).
+// 3.4 KB with them inlined; 1.3 KB for a 4-bin model's, 4.0 KB with
+// every capacity's steps in one function).
 
 /// `(g(b), g'(b))` for the spline of transformed coordinate `j`, from a
 /// layer's raw outputs `o` (`(b, 1)` if the settings are invalid, which
