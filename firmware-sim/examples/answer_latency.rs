@@ -16,12 +16,12 @@ mod common;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use common::thread_cpu;
+use common::{flag, middle, state_frames, thread_cpu};
 use embedded_can::{Frame, StandardId};
 use firmware_sim::clock::SleepClock;
 use firmware_sim::loopback::{LoopError, LoopFrame};
 use firmware_sim::realtime::schedule_loop_thread;
-use firmware_sim::{run, Config, Controller, ModelPolicy, Policy};
+use firmware_sim::{run, Config, Controller, ModelPolicy};
 use ncds_embedded::blob::AlignedBytes;
 use ncds_embedded::can::{Bus, Layout, Message};
 use ncds_embedded::Model;
@@ -75,13 +75,8 @@ impl embedded_can::nb::Can for Host {
             self.sent_states += 1;
             let seq = (self.sent_states % 256) as u8;
             self.arrived[seq as usize] = self.sent_states * HOST_PERIOD_NS;
-            let id = StandardId::new(Message::State.id(BASE)).expect("id");
-            for p in 0..self.layout.parts() {
-                let mut buf = [0u8; 64];
-                let data = self.layout.encode(seq, p, &self.x, &mut buf).expect("part");
-                self.pending
-                    .push_back(LoopFrame::new(id, data).expect("frame"));
-            }
+            self.pending
+                .extend(state_frames(&self.layout, BASE, seq, &self.x));
         }
         self.pending.pop_front().ok_or(nb::Error::WouldBlock)
     }
@@ -91,8 +86,7 @@ impl embedded_can::nb::Can for Host {
 fn measure(blob: &[u8], rate_hz: u32, seconds: f64) -> (Vec<u64>, f64) {
     let model = Model::from_blob(blob).expect("valid blob");
     let policy = ModelPolicy::on_heap(model).expect("scratch");
-    let (lo, hi) = policy.bounds();
-    let x: Vec<f32> = lo.iter().zip(hi).map(|(a, b)| 0.5 * (a + b)).collect();
+    let x = middle(&policy);
     let bus = Bus::Classic;
     let cfg = Config {
         period_ns: 1_000_000_000 / rate_hz as u64,
@@ -115,13 +109,6 @@ fn measure(blob: &[u8], rate_hz: u32, seconds: f64) -> (Vec<u64>, f64) {
     run(&mut host, &mut clock, &mut ctl, || start.elapsed() >= end);
     let share = (thread_cpu() - cpu).as_secs_f64() / start.elapsed().as_secs_f64();
     (host.latencies_ns, share)
-}
-
-fn flag<'a>(args: &'a [String], name: &str) -> Option<&'a str> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .map(String::as_str)
 }
 
 fn main() {

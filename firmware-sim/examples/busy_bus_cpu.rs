@@ -14,13 +14,12 @@ mod common;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use common::thread_cpu;
-use embedded_can::{Frame, StandardId};
+use common::{middle, state_frames, thread_cpu};
 use firmware_sim::clock::SleepClock;
 use firmware_sim::loopback::{LoopError, LoopFrame};
-use firmware_sim::{run, Config, Controller, ModelPolicy, Policy};
+use firmware_sim::{run, Config, Controller, ModelPolicy};
 use ncds_embedded::blob::AlignedBytes;
-use ncds_embedded::can::{Bus, Layout, Message};
+use ncds_embedded::can::{Bus, Layout};
 use ncds_embedded::Model;
 
 /// A bus that hands the loop one state's frames every millisecond and
@@ -60,18 +59,10 @@ fn main() {
     let bytes = AlignedBytes::new(&raw);
     let model = Model::from_blob(bytes.as_bytes()).expect("valid blob");
     let policy = ModelPolicy::on_heap(model).expect("scratch");
-    let (lo, hi) = (policy.bounds().0.to_vec(), policy.bounds().1.to_vec());
-    let mid: Vec<f32> = lo.iter().zip(&hi).map(|(a, b)| 0.5 * (a + b)).collect();
+    let mid = middle(&policy);
     let bus = Bus::Classic;
     let layout = Layout::new(mid.len(), bus).expect("dimension");
-    let id = StandardId::new(Message::State.id(0x100)).expect("id");
-    let state = (0..layout.parts())
-        .map(|p| {
-            let mut buf = [0u8; 64];
-            let data = layout.encode(0, p, &mid, &mut buf).expect("part");
-            LoopFrame::new(id, data).expect("frame")
-        })
-        .collect();
+    let state = state_frames(&layout, 0x100, 0, &mid).collect();
     let cfg = Config {
         // The host's states never stop: no hold from the input timeout.
         timeout_ns: 1_000_000_000,

@@ -3,21 +3,22 @@
 //! bus, for a trained blob: `cargo run --release -p firmware-sim --example
 //! loop_bench -- MODEL`. Prints median / p99 / max in µs.
 
+mod common;
+
 use std::time::Instant;
 
-use embedded_can::{Frame, StandardId};
+use common::{middle, state_frames};
 use firmware_sim::clock::ManualClock;
-use firmware_sim::loopback::{LoopFrame, Loopback};
+use firmware_sim::loopback::Loopback;
 use firmware_sim::{run, Config, Controller, ModelPolicy, Policy};
 use ncds_embedded::blob::AlignedBytes;
-use ncds_embedded::can::{Bus, Layout, Message};
+use ncds_embedded::can::{Bus, Layout};
 use ncds_embedded::Model;
 
 fn bench<P: Policy>(policy: P, bus: Bus) -> Vec<f64> {
     let cfg = Config::new(0x100, bus);
     let dim = policy.dim();
-    let (lo, hi) = policy.bounds();
-    let mid: Vec<f32> = lo.iter().zip(hi).map(|(a, b)| 0.5 * (a + b)).collect();
+    let mid = middle(&policy);
     let mut ctl = Controller::new(cfg, Ok(policy), None);
     let layout = Layout::new(dim, bus).expect("dimension");
     let mut can = Loopback::default();
@@ -29,13 +30,8 @@ fn bench<P: Policy>(policy: P, bus: Bus) -> Vec<f64> {
             .enumerate()
             .map(|(k, c)| c + ((n as f32 * 0.37 + k as f32) % 7.0))
             .collect();
-        for p in 0..layout.parts() {
-            let mut buf = [0u8; 64];
-            let data = layout.encode(n as u8, p, &x, &mut buf).expect("part");
-            let id = StandardId::new(Message::State.id(0x100)).expect("id");
-            can.to_controller
-                .push_back(LoopFrame::new(id, data).expect("frame"))
-                .expect("room");
+        for frame in state_frames(&layout, 0x100, n as u8, &x) {
+            can.to_controller.push_back(frame).expect("room");
         }
         let t = Instant::now();
         let mut periods = 0;

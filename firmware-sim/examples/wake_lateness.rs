@@ -8,12 +8,17 @@
 //! cargo run --release -p firmware-sim --example wake_lateness -- [--periods N] [--rounds R] [--priority P]
 //! ```
 
-use std::time::{Duration, Instant};
+mod common;
 
+use std::time::Instant;
+
+use common::flag;
+use firmware_sim::clock::{Clock, SleepClock};
 use firmware_sim::realtime::schedule_loop_thread;
 use nix::sys::mman::munlockall;
 
-const PERIOD: Duration = Duration::from_millis(1);
+/// The loop's period, 1 ms.
+const PERIOD_NS: u64 = 1_000_000;
 
 #[derive(Clone, Copy, Debug)]
 enum Mode {
@@ -45,21 +50,17 @@ impl Mode {
     }
 }
 
-/// Wake-up lateness in ns of `periods` sleeps to a 1 ms grid, as the
-/// loop's `StdClock::wait_until` sleeps.
+/// Wake-up lateness in ns of `periods` sleeps to a 1 ms grid on the clock
+/// the binary's loop waits on ([`SleepClock`]).
 fn lateness(mode: Mode, periods: usize) -> Result<Vec<u64>, String> {
     std::thread::spawn(move || {
         mode.apply()?;
-        let start = Instant::now();
-        let mut next = start + PERIOD;
+        let mut clock = SleepClock::starting_at(Instant::now());
         let mut late = Vec::with_capacity(periods);
-        for _ in 0..periods {
-            let now = Instant::now();
-            if next > now {
-                std::thread::sleep(next - now);
-            }
-            late.push(Instant::now().saturating_duration_since(next).as_nanos() as u64);
-            next += PERIOD;
+        for k in 1..=periods as u64 {
+            let due = k * PERIOD_NS;
+            clock.wait_until(due);
+            late.push(clock.now_ns().saturating_sub(due));
         }
         if matches!(mode, Mode::Fifo(_)) {
             // mlockall is the process's: the next modes run without it.
@@ -76,14 +77,10 @@ fn quantile(sorted: &[u64], q: f64) -> f64 {
 }
 
 fn arg(args: &[String], name: &str, default: usize) -> usize {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .map(|v| {
-            v.parse()
-                .unwrap_or_else(|_| panic!("{name}: `{v}` is not a count"))
-        })
-        .unwrap_or(default)
+    flag(args, name).map_or(default, |v| {
+        v.parse()
+            .unwrap_or_else(|_| panic!("{name}: `{v}` is not a count"))
+    })
 }
 
 fn main() {
