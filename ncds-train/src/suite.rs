@@ -31,21 +31,20 @@ pub enum Method {
     /// SEDS (Khansari-Zadeh & Billard 2011): Gaussian mixture regression
     /// with stable linear components (`train --kind seds`).
     Seds,
-    /// The default kind's latent option, `train --latent d` with
-    /// d = [`SUITE_LATENT_DIM`] (D − 1 for smaller D) and the default decay.
+    /// The default kind's latent option, `train --latent d` with d = 2
+    /// (`SUITE_LATENT_DIM`; D − 1 for smaller D) and the default decay.
     Latent,
     /// The default kind at its structure above 2-D (H = 64, Q = 8, 8
     /// affine couplings × 32; on 2-D data `train --hidden 64 --quadrature 8
     /// --flow-hidden 32 --coupling affine`).
     Affine,
-    /// [`Method::Affine`] with spline couplings of 8 bins (`train
-    /// --coupling spline` above 2-D).
+    /// `affine` with spline couplings of 8 bins (`train --coupling spline`
+    /// above 2-D).
     Spline,
-    /// The latent option with [`Method::Spline`]'s couplings, the paper's
-    /// decoder.
+    /// The latent option with `spline`'s couplings, the paper's decoder.
     LatentSpline,
-    /// The latent option with [`Method::Affine`]'s couplings (above 2-D
-    /// `train --latent 2 --coupling affine`).
+    /// The latent option with `affine`'s couplings (above 2-D `train
+    /// --latent 2 --coupling affine`).
     LatentAffine,
     /// The default kind sized for a 1 kHz loop on a Cortex-M4F (`train
     /// --preset m4f-1khz`).

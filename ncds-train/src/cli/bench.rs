@@ -6,7 +6,10 @@ use std::path::PathBuf;
 /// The arguments of `bench`.
 #[derive(clap::Args)]
 pub struct BenchArgs {
+    /// The weight blob (`train -o`).
     model: PathBuf,
+    /// Also write the timings as JSON (`f_ns_median`, `f_ns_p90`,
+    /// `jacobian_ns_median`, `f64_ns_median`, …).
     #[arg(long)]
     json: Option<PathBuf>,
 }

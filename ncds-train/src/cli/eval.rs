@@ -11,9 +11,11 @@ use std::path::PathBuf;
 /// The arguments of `eval`.
 #[derive(clap::Args)]
 pub struct EvalArgs {
+    /// The weight blob (`train -o`).
     model: PathBuf,
     #[command(flatten)]
     demos: DemoSet,
+    /// Also write every figure of the report as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
     /// Also roll out around the obstacles of this CSV (`x1..xD,r1..rD,margin`,

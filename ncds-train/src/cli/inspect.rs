@@ -9,6 +9,7 @@ use std::path::PathBuf;
 /// The arguments of `inspect`.
 #[derive(clap::Args)]
 pub struct InspectArgs {
+    /// The weight blob (`train -o`).
     model: PathBuf,
 }
 

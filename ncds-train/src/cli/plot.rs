@@ -10,6 +10,7 @@ use std::path::PathBuf;
 /// The arguments of `plot`.
 #[derive(clap::Args)]
 pub struct PlotArgs {
+    /// The weight blob (`train -o`).
     model: PathBuf,
     #[command(flatten)]
     demos: DemoSet,
@@ -25,6 +26,7 @@ pub struct PlotArgs {
     /// them.
     #[arg(long)]
     obstacles: Option<PathBuf>,
+    /// Output image (PNG).
     #[arg(short = 'o', long = "output")]
     output: PathBuf,
 }

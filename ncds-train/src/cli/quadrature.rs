@@ -9,9 +9,11 @@ use std::path::PathBuf;
 /// The arguments of `quadrature`.
 #[derive(clap::Args)]
 pub struct QuadratureArgs {
+    /// The weight blob (`train -o`).
     model: PathBuf,
     #[command(flatten)]
     demos: DemoSet,
+    /// Also write the study's rows as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
 }

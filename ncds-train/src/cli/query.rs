@@ -11,11 +11,14 @@ use std::path::PathBuf;
 /// The arguments of `query`.
 #[derive(clap::Args)]
 pub struct QueryArgs {
+    /// The weight blob (`train -o`).
     model: PathBuf,
     /// Points, CSV with header `x1..xD` (a pose model: `x,y,z,qw,qx,qy,qz`,
     /// answered as twists `vx,vy,vz,wx,wy,wz`: linear velocity and the
     /// body-frame angular velocity, rad/s).
     points: PathBuf,
+    /// Also write the exact Jacobian `∂f/∂x` of the deployed f32 model,
+    /// `j11..jDD` row-major (`jik = ∂v_i/∂x_k`).
     #[arg(long)]
     jacobian: bool,
     /// Also write `y1..yD`, the point in the flow's coordinates `ψ(x)`
@@ -30,6 +33,8 @@ pub struct QueryArgs {
     /// them set over CAN; `--jacobian` is then the modulated field's.
     #[arg(long)]
     obstacles: Option<PathBuf>,
+    /// Output CSV: `v1..vD` per point (a pose model: `vx,vy,vz,wx,wy,wz`),
+    /// then the columns `--jacobian` and `--latent` add, in that order.
     #[arg(short = 'o', long = "output")]
     output: PathBuf,
 }

@@ -16,8 +16,12 @@ use std::path::PathBuf;
 /// `--kind` / `--kinds` values.
 #[derive(Clone, Copy, ValueEnum)]
 pub(super) enum KindArg {
+    /// The default: the anchored field in the coordinates of a learned
+    /// coupling flow ψ; converges to the target from every start.
     Metric,
+    /// The paper's model, learned `x0` and `ẋ0`: no convergence guarantee.
     Ncds,
+    /// The field pinned to the target: converges at rate ε, without a flow.
     Anchored,
     /// The SEDS baseline (Gaussian mixture regression, stable components).
     Seds,
@@ -75,6 +79,8 @@ pub struct TrainArgs {
     /// Output blob.
     #[arg(short = 'o', long = "output")]
     output: PathBuf,
+    /// Seed of the initialization, the minibatch order and the corrective
+    /// noise: the same seed and flags give the same blob, byte for byte.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Hidden width of the Jacobian network [default: 32 for metric on
@@ -100,6 +106,7 @@ pub struct TrainArgs {
     /// Gaussians of the seds kind [default: 8].
     #[arg(long)]
     components: Option<usize>,
+    /// Model kind; each states its guarantee (docs/method.md).
     #[arg(long, value_enum, default_value = "metric")]
     kind: KindArg,
     /// Add the skew-symmetric part to Ĵ.
@@ -111,6 +118,7 @@ pub struct TrainArgs {
     /// Use the network output as Ĵ (ablation; no guarantee).
     #[arg(long)]
     unconstrained: bool,
+    /// Hidden activation of the Jacobian network.
     #[arg(long, value_enum, default_value = "tanh")]
     activation: ActivationArg,
     /// Field of the metric kind: network (default) or linear (contracting in the metric J_ψᵀJ_ψ).
@@ -141,6 +149,7 @@ pub struct TrainArgs {
     /// coordinates (the data span [-1, 1]); the identity outside.
     #[arg(long, default_value_t = spec::DEFAULT_SPLINE_BOUND)]
     spline_bound: f32,
+    /// Minibatch size (training pairs per gradient step).
     #[arg(long, default_value_t = 128)]
     batch: usize,
     /// Peak learning rate [default: 5e-3; 1e-2 for seds].
