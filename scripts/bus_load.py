@@ -5,7 +5,7 @@ share of a 1 Mbit/s classic bus and of a CAN FD bus (1 Mbit/s arbitration,
 of ncds-embedded/src/can/vector.rs (tested there: D=2,3,7,8,44).
 Usage: scripts/bus_load.py [RATE_HZ]  -> a Markdown table."""
 
-import sys
+import argparse
 
 HEADER, FD_MAX_PER_FRAME = 2, 15
 FD_LENGTHS = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64]
@@ -49,8 +49,19 @@ def row(dim, rate):
     )
 
 
+def rate_hz(text):
+    """A loop rate firmware-sim accepts (`--rate-hz`: 1 to 10 000 Hz)."""
+    rate = int(text)
+    if not 1 <= rate <= 10_000:
+        raise argparse.ArgumentTypeError(f"{text}: firmware-sim --rate-hz takes 1 to 10000 Hz")
+    return rate
+
+
 def main():
-    rate = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("Usage:")[0].split()))
+    ap.add_argument("rate", nargs="?", type=rate_hz, default=1000, metavar="RATE_HZ",
+                    help="the controller's loop rate, one answer per period (default 1000)")
+    rate = ap.parse_args().rate
     print(f"Loop rate {rate} Hz; STATUS adds {STATUS_FRAMES_PER_S} classic frames/s. Worst-case bit stuffing.\n")
     print("| D | classic frames per step | classic frames/s | 1 Mbit/s classic load | FD frames per step | FD frames/s | FD load (1 / 5 Mbit/s) |")
     print("|---|---|---|---|---|---|---|")
