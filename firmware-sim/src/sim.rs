@@ -249,6 +249,7 @@ pub const REPLAY_IFACE: &str = "can0";
 /// `--replay TRACE -o OUT`: the loop lock-step on a candump trace; the
 /// frames it sends are written to `out` as a candump log.
 pub fn replay(trace: &Path, out: &Path, image: &Path, a: &BusSettings) -> Result<i32> {
+    ncds_output::check_writable(out)?;
     let text = std::fs::read_to_string(trace)
         .with_context(|| format!("{}: cannot read", trace.display()))?;
     let mut frames = Vec::new();
@@ -304,4 +305,35 @@ fn replay_frames<P: Policy>(
     r.finish(out, REPLAY_IFACE)?;
     summary(r.ctl.report(), r.ctl.stats());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_replay_refuses_an_output_it_cannot_write_before_it_reads_anything() {
+        let dir = std::env::temp_dir().join(format!("firmware-sim-replay-{}", std::process::id()));
+        let out = dir.join("no-such-folder").join("out.log");
+        let settings = BusSettings {
+            base_id: 0x100,
+            rate_hz: 1000,
+            timeout_ms: 50,
+            fd: false,
+            rt_priority: None,
+        };
+        // Neither the trace nor the image exists: the output is named first.
+        let e = replay(
+            &dir.join("absent.log"),
+            &out,
+            &dir.join("absent.ncds"),
+            &settings,
+        )
+        .unwrap_err();
+        let msg = format!("{e:#}");
+        assert!(
+            msg.contains("no-such-folder/out.log: cannot create a temporary file beside it"),
+            "{msg}"
+        );
+    }
 }

@@ -4,7 +4,10 @@
 //! folder, flushes it to disk (`fsync`), renames it over the destination and
 //! flushes the folder, so a crash or a full disk never leaves a
 //! half-written blob, CSV, DBC or trace behind. A failed write removes its
-//! temporary file and leaves the destination as it was.
+//! temporary file and leaves the destination as it was. [`check_writable`]
+//! makes the same temporary file and removes it, so a command that computes
+//! for minutes before it writes can refuse a destination it could not
+//! write before it starts.
 
 use std::fmt;
 use std::io::{self, Write};
@@ -25,7 +28,10 @@ pub enum Step {
     SyncFolder,
 }
 
-/// A failed [`write_atomic`]: the destination, the step and the cause.
+/// A failed [`write_atomic`] or [`check_writable`]: the destination, the
+/// step and the cause. Its message includes the cause's, so the cause is
+/// the public [`OutputError::source`] field and not the
+/// [`std::error::Error::source`] chain, which would print it twice.
 #[derive(Debug)]
 pub struct OutputError {
     /// The destination path.
@@ -49,15 +55,11 @@ impl fmt::Display for OutputError {
     }
 }
 
-impl std::error::Error for OutputError {
-    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
-        Some(&self.source)
-    }
-}
+impl std::error::Error for OutputError {}
 
-/// Writes `bytes` to `path`: all of them or, on any error, nothing (the
-/// destination keeps its old contents and no temporary file is left).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
+/// The temporary file beside `path` that [`write_atomic`] writes, and the
+/// folder it is in.
+fn temporary_beside(path: &Path) -> Result<(tempfile::NamedTempFile, &Path), OutputError> {
     let fail = |step, source| OutputError {
         path: path.to_path_buf(),
         step,
@@ -81,9 +83,28 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
         use std::os::unix::fs::PermissionsExt;
         builder.permissions(std::fs::Permissions::from_mode(0o666));
     }
-    let mut tmp = builder
+    let tmp = builder
         .tempfile_in(folder)
         .map_err(|e| fail(Step::Create, e))?;
+    Ok((tmp, folder))
+}
+
+/// Checks that [`write_atomic`] can start on `path`: it has a file name and
+/// a temporary file can be made in its folder (made and removed again). The
+/// destination itself is not touched.
+pub fn check_writable(path: &Path) -> Result<(), OutputError> {
+    temporary_beside(path).map(drop)
+}
+
+/// Writes `bytes` to `path`: all of them or, on any error, nothing (the
+/// destination keeps its old contents and no temporary file is left).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
+    let fail = |step, source| OutputError {
+        path: path.to_path_buf(),
+        step,
+        source,
+    };
+    let (mut tmp, folder) = temporary_beside(path)?;
     tmp.write_all(bytes)
         .and_then(|()| tmp.as_file().sync_all())
         .map_err(|e| fail(Step::Write, e))?;
@@ -152,6 +173,37 @@ mod tests {
         assert_eq!(entries(&d), ["folder", "out.csv"]);
         let e = write_atomic(Path::new("/"), b"x").unwrap_err();
         assert_eq!(e.step, Step::Name);
+    }
+
+    #[test]
+    fn check_writable_refuses_what_write_atomic_would_and_leaves_nothing() {
+        let d = scratch_dir("check");
+        let p = d.join("model.ncds");
+        check_writable(&p).unwrap();
+        assert!(entries(&d).is_empty(), "{:?}", entries(&d));
+        write_atomic(&p, b"old").unwrap();
+        check_writable(&p).unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"old");
+        assert_eq!(entries(&d), ["model.ncds"]);
+        let e = check_writable(&d.join("missing/model.ncds")).unwrap_err();
+        assert_eq!(e.step, Step::Create);
+        assert_eq!(check_writable(Path::new("/")).unwrap_err().step, Step::Name);
+    }
+
+    #[test]
+    fn the_cause_is_printed_once_by_a_reporter_that_walks_the_chain() {
+        let d = scratch_dir("chain");
+        let e = write_atomic(&d.join("missing/out.csv"), b"x").unwrap_err();
+        // What `{:#}` of anyhow prints: the message, then each source's.
+        let mut report = e.to_string();
+        let mut next = std::error::Error::source(&e);
+        while let Some(s) = next {
+            report = format!("{report}: {s}");
+            next = s.source();
+        }
+        let cause = e.source.to_string();
+        assert_eq!(report.matches(&cause).count(), 1, "{report}");
+        assert!(report.starts_with(&d.join("missing/out.csv").display().to_string()));
     }
 
     #[cfg(unix)]

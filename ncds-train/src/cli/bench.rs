@@ -16,5 +16,8 @@ pub struct BenchArgs {
 
 /// Times `f(x)`, the Jacobian and the `f64` path; see [`crate::bench`].
 pub fn run(a: BenchArgs) -> Result<()> {
+    if let Some(p) = &a.json {
+        ncds_output::check_writable(p)?;
+    }
     crate::bench::run(&a.model, a.json.as_deref())
 }

@@ -36,6 +36,9 @@ struct EvalJson<'a> {
 
 /// Prints the metrics table (and writes the report as JSON).
 pub fn run(a: EvalArgs) -> Result<()> {
+    if let Some(p) = &a.json {
+        ncds_output::check_writable(p)?;
+    }
     let m = deployed::load(&a.model)?;
     let ds = a.demos.load(m.dim())?;
     let ds = match (m.header().pose, ds.pose) {

@@ -33,6 +33,7 @@ pub struct PlotArgs {
 
 /// Draws streamlines, demos and rollouts (and the overlay) into a PNG.
 pub fn run(a: PlotArgs) -> Result<()> {
+    ncds_output::check_writable(&a.output)?;
     let m = deployed::load(&a.model)?;
     let ds = a.demos.load(m.dim())?;
     if let Some(spec) = m.header().pose {

@@ -20,6 +20,9 @@ pub struct QuadratureArgs {
 
 /// Prints the study's table (and writes its rows as JSON).
 pub fn run(a: QuadratureArgs) -> Result<()> {
+    if let Some(p) = &a.json {
+        ncds_output::check_writable(p)?;
+    }
     let name = || a.model.display().to_string();
     let bytes = std::fs::read(&a.model).with_context(|| format!("{}: cannot read", name()))?;
     let dim = Blob::parse_header(&bytes).with_context(name)?.dim as usize;

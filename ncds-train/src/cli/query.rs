@@ -42,6 +42,7 @@ pub struct QueryArgs {
 /// Writes `v1..vD` (and `j11..jDD`, row-major; `y1..yD` and
 /// `manifold_dist`) for every point.
 pub fn run(a: QueryArgs) -> Result<()> {
+    ncds_output::check_writable(&a.output)?;
     let m = deployed::load(&a.model)?;
     let pose = m.header().pose.is_some();
     let obstacles = match &a.obstacles {

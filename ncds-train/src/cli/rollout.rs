@@ -46,6 +46,7 @@ pub struct RolloutArgs {
 /// Explicit Euler from every start; writes `start,t,x1..xD` (a pose
 /// model: `start,t,x,y,z,qw,qx,qy,qz`, the orientation integrated on SO(3)).
 pub fn run(a: RolloutArgs) -> Result<()> {
+    ncds_output::check_writable(&a.output)?;
     if !(a.dt.is_finite() && a.dt > 0.0) {
         bail!("--dt must be a positive number of seconds");
     }

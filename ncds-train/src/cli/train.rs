@@ -462,6 +462,7 @@ impl TrainArgs {
 /// Trains, checks that the deployed model loads, and writes the blob.
 pub fn run(a: TrainArgs) -> Result<()> {
     a.check()?;
+    ncds_output::check_writable(&a.output)?;
     let raw = a.data.raw()?;
     data::check_trainable(&raw)?;
     if let Some(w) = data::noise_warning(&raw, a.data.downsample, a.data.smooth > 0.0) {

@@ -532,6 +532,55 @@ fn outputs_replace_files_whole_and_a_failed_write_leaves_the_old_file() {
     let err =
         run_err(train_csv(&csv, &missing).args(["--epochs", "1", "--hidden", "8", "--quiet"]));
     assert!(err.contains("no-such-folder/m.ncds"), "{err}");
+    // It is refused before the work: before the model or the data is even
+    // read (here neither exists), and its cause is printed once. Each
+    // command that computes before it writes checks its output first.
+    let refused = |c: &mut Command, out: &str| {
+        let err = run_err(c);
+        let what = format!("no-such-folder/{out}: cannot create a temporary file beside it");
+        assert!(err.contains(&what), "{out}: {err}");
+        assert_eq!(err.matches("os error").count(), 1, "{out}: {err}");
+    };
+    let nowhere = |name: &str| tmp("no-such-folder").join(name);
+    let (no_model, no_csv) = (tmp("absent.ncds"), tmp("absent.csv"));
+    refused(&mut train_csv(&no_csv, &missing), "m.ncds");
+    refused(
+        bin()
+            .arg("rollout")
+            .arg(&no_model)
+            .arg("--starts")
+            .arg(&no_csv)
+            .arg("-o")
+            .arg(nowhere("r.csv")),
+        "r.csv",
+    );
+    refused(
+        bin()
+            .arg("query")
+            .arg(&no_model)
+            .arg(&no_csv)
+            .arg("-o")
+            .arg(nowhere("q.csv")),
+        "q.csv",
+    );
+    for (cmd, data) in [("eval", true), ("quadrature", true), ("bench", false)] {
+        let mut c = bin();
+        c.arg(cmd).arg(&no_model);
+        if data {
+            c.arg("--csv").arg(&no_csv);
+        }
+        refused(c.arg("--json").arg(nowhere("j.json")), "j.json");
+    }
+    refused(
+        bin()
+            .arg("plot")
+            .arg(&no_model)
+            .arg("--csv")
+            .arg(&no_csv)
+            .arg("-o")
+            .arg(nowhere("p.png")),
+        "p.png",
+    );
     // Rollout output over an existing file replaces it whole.
     let starts = tmp("whole-starts.csv");
     write(&starts, "x1,x2\n30,20\n");
