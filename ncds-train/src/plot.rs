@@ -250,8 +250,8 @@ fn draw_panel(
     }
     let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1)?;
     if framed {
-        // Plotters' own tick labels serve down to a scale of 1e-5 units;
-        // below it they read 0.0, so the ticks go scientific as `eval` does.
+        // Plotters' own tick labels serve from a scale of 1e-5 units to
+        // 1e6; outside it the ticks go scientific as `eval` does.
         let scientific = Lengths::of(ds).scientific();
         let sci = |v: &f64| format!("{v:.1e}");
         let mut mesh = chart.configure_mesh();

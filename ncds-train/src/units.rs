@@ -6,6 +6,10 @@
 /// printed in scientific notation, with the figure's own decimals.
 const MAX_EXTRA_DECIMALS: usize = 6;
 
+/// From this scale up lengths are printed in scientific notation too: a
+/// fixed-point figure would run to dozens of digits (a set at 1e30 units).
+const MIN_SCIENTIFIC_SCALE: f64 = 1e6;
+
 /// How the commands print lengths of one data set.
 #[derive(Clone, Debug)]
 pub struct Lengths {
@@ -14,6 +18,9 @@ pub struct Lengths {
     /// Decimals added to each figure's own: 0 at a scale of 10 units or
     /// more, one more per decade below.
     extra: usize,
+    /// Figures in scientific notation: a scale below 1e-5 units or from
+    /// 1e6 up.
+    scientific: bool,
 }
 
 impl Lengths {
@@ -28,6 +35,7 @@ impl Lengths {
         Self {
             suffix: unit_suffix(unit),
             extra,
+            scientific: extra > MAX_EXTRA_DECIMALS || scale >= MIN_SCIENTIFIC_SCALE,
         }
     }
 
@@ -37,7 +45,7 @@ impl Lengths {
     }
 
     /// `v` with `decimals` decimals (at a scale of 10 units; more below,
-    /// scientific below 1e-5 units) and no unit.
+    /// scientific below 1e-5 units and from 1e6 up) and no unit.
     pub fn num(&self, v: impl Into<f64>, decimals: usize) -> String {
         if self.scientific() {
             return format!("{:.*e}", decimals, v.into());
@@ -51,9 +59,9 @@ impl Lengths {
     }
 
     /// Whether figures are printed in scientific notation (a scale below
-    /// 1e-5 units).
+    /// 1e-5 units or from 1e6 up).
     pub fn scientific(&self) -> bool {
-        self.extra > MAX_EXTRA_DECIMALS
+        self.scientific
     }
 
     /// ` mm`, or nothing for unitless data.
@@ -86,6 +94,10 @@ mod tests {
         assert_eq!(Lengths::new("m", 4.2e-5).len(2.5161e-6, 3), "0.000002516 m");
         assert_eq!(Lengths::new("", 4.2e-11).len(2.5161e-12, 3), "2.516e-12");
         assert!(Lengths::new("", 4.2e-11).scientific() && !Lengths::new("m", 4.2e-5).scientific());
+        // Huge scales go scientific too; below 1e6 they stay fixed-point.
+        assert_eq!(Lengths::new("", 4.9e29).len(4.9486e28, 3), "4.949e28");
+        assert_eq!(Lengths::new("mm", 9.9e5).len(12345.678, 3), "12345.678 mm");
+        assert!(Lengths::new("", 1e6).scientific());
         // No spread (a constant demo): the figure's own decimals.
         assert_eq!(Lengths::new("", 0.0).len(0.0, 3), "0.000");
         assert_eq!(Lengths::new("mm", f64::NAN).suffix(), " mm");

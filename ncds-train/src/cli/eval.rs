@@ -300,7 +300,7 @@ fn eval_table(r: &eval::Report, l: &Lengths, latent: bool) -> String {
         .nearby_mean_dist
         .iter()
         .map(|(t, d)| {
-            if r.nearby_delta >= 0.1 {
+            if (0.1..1e6).contains(&r.nearby_delta) {
                 format!("{d:.3} @ {t:.1} s")
             } else {
                 format!("{d:.3e} @ {t:.1} s")

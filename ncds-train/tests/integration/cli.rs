@@ -85,6 +85,20 @@ fn the_unit_of_the_data_does_not_change_training() {
         let log = String::from_utf8_lossy(&o.stderr).into_owned();
         assert!(o.status.success(), "{log}");
         losses.push(reported_loss(&log).to_string());
+        // Every figure is readable at every scale: no fixed-point number
+        // runs to a dozen digits (1e12 units) or to zeros (1e-12).
+        let report = run_ok(bin().arg("eval").arg(&blob).arg("--csv").arg(&csv));
+        for text in [&log, &report] {
+            let longest = text
+                .split(|c: char| !c.is_ascii_digit())
+                .map(str::len)
+                .max()
+                .unwrap_or(0);
+            assert!(
+                longest < 12,
+                "k = {k:e}: a {longest}-digit figure in\n{text}"
+            );
+        }
     }
     assert!(losses.iter().all(|l| *l == losses[0]), "{losses:?}");
 }
