@@ -19,7 +19,7 @@ pub struct TrainingData {
     #[arg(long)]
     lasa_dir: Option<PathBuf>,
     /// Keep every N-th sample.
-    #[arg(long, default_value_t = DEFAULT_DOWNSAMPLE)]
+    #[arg(long, default_value_t = DEFAULT_DOWNSAMPLE, value_parser = super::count::<1>)]
     pub downsample: usize,
     /// Training loss: the one-step loss (forward differences) or velocity
     /// MSE against central differences.

@@ -54,6 +54,17 @@ enum Cmd {
     Suite(suite::SuiteArgs),
 }
 
+/// The parser of a count flag: a whole number from `MIN` up. Anything else
+/// is refused with a message naming the flag and the least count, not taken
+/// as the nearest count that works.
+fn count<const MIN: usize>(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n >= MIN => Ok(n),
+        Ok(_) => Err(format!("must be at least {MIN}")),
+        Err(e) => Err(format!("not a whole number: {e}")),
+    }
+}
+
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
     match cli.cmd {

@@ -48,7 +48,7 @@ pub struct SuiteArgs {
     lasa_dir: Option<PathBuf>,
     /// Epochs for every job, full-batch iterations for seds [default: each
     /// kind's default].
-    #[arg(long)]
+    #[arg(long, value_parser = super::count::<1>)]
     epochs: Option<usize>,
     /// The fit check's reference test of every network job, as `train
     /// --fit-reference` (0 = off) [default: each kind's].
@@ -75,7 +75,7 @@ pub struct SuiteArgs {
     #[arg(long)]
     merge: bool,
     /// Jobs trained at once, each on one core [default: the cores].
-    #[arg(long)]
+    #[arg(long, value_parser = super::count::<1>)]
     parallel: Option<usize>,
 }
 

@@ -85,7 +85,7 @@ pub struct TrainArgs {
     seed: u64,
     /// Hidden width of the Jacobian network [default: 32 for metric on
     /// 2-D data, 64 above, 100 for ncds and anchored].
-    #[arg(long)]
+    #[arg(long, value_parser = super::count::<1>)]
     hidden: Option<usize>,
     /// A named structure for a deployment target: `m4f-1khz`, the default
     /// kind sized for a 1 kHz loop on a 168 MHz Cortex-M4F (H = 32, Q = 4,
@@ -96,12 +96,12 @@ pub struct TrainArgs {
     preset: Option<PresetArg>,
     /// Gauss–Legendre nodes [default: 4 for metric on 2-D data, 8
     /// otherwise].
-    #[arg(long)]
+    #[arg(long, value_parser = super::count::<1>)]
     quadrature: Option<usize>,
     /// Passes over the data [default: 120 for metric on 2-D data, 480
     /// above, 300 for ncds and anchored, 2000 full-batch iterations for
     /// seds].
-    #[arg(long)]
+    #[arg(long, value_parser = super::count::<1>)]
     epochs: Option<usize>,
     /// Gaussians of the seds kind [default: 8].
     #[arg(long)]
@@ -128,11 +128,11 @@ pub struct TrainArgs {
     #[arg(long)]
     eps: Option<f32>,
     /// Coupling layers of the metric kind's flow [default: 8].
-    #[arg(long)]
+    #[arg(long, value_parser = super::count::<1>)]
     flow_layers: Option<usize>,
     /// Width of each coupling conditioner [default: 16 on 2-D data, 32
     /// above].
-    #[arg(long)]
+    #[arg(long, value_parser = super::count::<1>)]
     flow_hidden: Option<usize>,
     /// Bound on each coupling log-scale (affine couplings).
     #[arg(long, default_value_t = spec::DEFAULT_MAX_LOG_SCALE)]
@@ -149,18 +149,18 @@ pub struct TrainArgs {
     /// coordinates (the data span [-1, 1]); the identity outside.
     #[arg(long, default_value_t = spec::DEFAULT_SPLINE_BOUND)]
     spline_bound: f32,
-    /// Minibatch size (training pairs per gradient step).
-    #[arg(long, default_value_t = 128)]
+    /// Minibatch size (training pairs per gradient step, at least 2).
+    #[arg(long, default_value_t = 128, value_parser = super::count::<2>)]
     batch: usize,
     /// Peak learning rate [default: 5e-3; 1e-2 for seds].
     #[arg(long)]
     lr: Option<f64>,
     /// Restart candidates: each trains --restart-epochs epochs from its own
     /// initialization, the lowest-loss one continues (1 = no search).
-    #[arg(long, default_value_t = TrainConfig::default().restarts)]
+    #[arg(long, default_value_t = TrainConfig::default().restarts, value_parser = super::count::<1>)]
     restarts: usize,
     /// Epochs per restart candidate before the best is kept.
-    #[arg(long, default_value_t = TrainConfig::default().restart_epochs)]
+    #[arg(long, default_value_t = TrainConfig::default().restart_epochs, value_parser = super::count::<1>)]
     restart_epochs: usize,
     /// What ranks restart candidates: their training loss, or the DTWD
     /// of their rollouts from the training demos' starts.

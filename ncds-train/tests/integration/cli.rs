@@ -270,6 +270,49 @@ fn bad_input_names_file_line_and_column() {
 }
 
 #[test]
+fn a_count_below_its_least_is_refused_naming_the_flag() {
+    let csv = tmp("counts.csv");
+    write(&csv, &demo_csv());
+    let out = tmp("counts.ncds");
+    let train = |flag: &str, v: &str| {
+        let mut c = train_csv(&csv, &out);
+        c.args([flag, v]);
+        c
+    };
+    let mut cases: Vec<(Command, &str, usize)> = [
+        "--hidden",
+        "--quadrature",
+        "--epochs",
+        "--flow-layers",
+        "--flow-hidden",
+        "--restarts",
+        "--restart-epochs",
+        "--downsample",
+    ]
+    .into_iter()
+    .map(|f| (train(f, "0"), f, 1))
+    .collect();
+    cases.push((train("--batch", "1"), "--batch", 2));
+    for flag in ["--epochs", "--parallel"] {
+        let mut c = bin();
+        c.args(["suite", "--plan", "--csv"])
+            .arg(&csv)
+            .args([flag, "0", "-o"])
+            .arg(tmp("counts-suite"));
+        cases.push((c, flag, 1));
+    }
+    for (mut c, flag, least) in cases {
+        let e = run_err(&mut c);
+        assert!(
+            e.contains(&format!("for '{flag} <"))
+                && e.contains(&format!("must be at least {least}")),
+            "{flag}: {e}"
+        );
+    }
+    assert!(!out.exists(), "a refused command wrote {}", out.display());
+}
+
+#[test]
 fn data_of_a_dimension_no_model_takes_is_refused_before_training() {
     // 1 coordinate, and 65: one past the format's maximum.
     for dim in [1usize, 65] {
