@@ -13,6 +13,7 @@
 //! | [`trace`] | a candump log, replayed lock-step on the example model |
 //! | [`csv_points`] | an `x1..xD` / `start,t,x1..xD` CSV |
 //! | [`csv_demos`] | a `demo,t,x1..xD` demonstrations CSV |
+//! | [`csv_obstacles`] | an obstacles CSV (`x1..xD,r1..rD,margin`, velocities, a yaw or a quaternion), then the modulation inside and outside its obstacles |
 
 use embedded_can::{Frame, StandardId};
 use firmware_sim::clock::ManualClock;
@@ -45,6 +46,7 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("trace", trace),
     ("csv_points", csv_points),
     ("csv_demos", csv_demos),
+    ("csv_obstacles", csv_obstacles),
 ];
 
 /// A flash image from aligned memory; if it is valid, one velocity at a
@@ -302,5 +304,37 @@ pub fn csv_demos(data: &[u8]) {
         let smoothed = ncds_train::smooth::smooth(&ds, 0.05);
         let _ = ncds_train::data::noise_warning(&smoothed, 4, true);
         let _ = ncds_train::data::preprocess(&ds, 2);
+    }
+}
+
+/// An obstacles CSV read for a 2-D, a 3-D and an up to 21-D model (from the
+/// first byte); if it is valid, the modulated velocity at each obstacle's
+/// centre (inside it) and at the origin, before and after the obstacles
+/// move by their velocities.
+pub fn csv_obstacles(data: &[u8]) {
+    use ncds_embedded::obstacle::MAX_OBSTACLE_DIM;
+    let any_dim = 1 + data
+        .first()
+        .map_or(0, |&b| b as usize % (MAX_OBSTACLE_DIM + 1));
+    for dim in [2, 3, any_dim] {
+        let Ok(mut set) = ncds_train::obstacles::parse_obstacles(data, "fuzz.csv", dim) else {
+            continue;
+        };
+        let points: Vec<Vec<f32>> = set
+            .iter()
+            .map(|(_, o)| o.center().to_vec())
+            .chain([vec![0.0; dim]])
+            .collect();
+        let f = vec![1.0f32; dim];
+        let mut out = vec![0.0f32; dim];
+        for round in 0..2 {
+            for x in &points {
+                set.modulate(x, &f, &mut out)
+                    .expect("points of the obstacles' own dimension");
+            }
+            if round == 0 {
+                set.advance(0.01);
+            }
+        }
     }
 }

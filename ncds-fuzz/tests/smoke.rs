@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-/// Mutated inputs per target: 10 s for all eight targets on the reference
+/// Mutated inputs per target: 11 s for all nine targets on the reference
 /// host's two cores (`cargo test --release -p ncds-fuzz`).
 const MUTATIONS: usize = 100_000;
 
@@ -214,4 +214,9 @@ fn every_target_has_a_smoke_test_and_a_libfuzzer_binary() {
             "{name}"
         );
     }
+}
+
+#[test]
+fn csv_obstacles() {
+    smoke("csv_obstacles");
 }
