@@ -23,6 +23,7 @@ pub mod obstacles;
 pub mod ood;
 pub mod plot;
 pub mod plot_pose;
+pub mod plot_series;
 pub mod pose_data;
 pub mod quadrature;
 pub mod seds;

@@ -2,7 +2,8 @@
 //! box, the demonstrations, rollouts from the demo starts and the box
 //! corners, and optionally other trajectories (e.g. the CAN closed loop)
 //! and obstacles (the field, streamlines and rollouts then modulated,
-//! [`crate::avoid`]). 2-D models only.
+//! [`crate::avoid`]). 2-D models; [`crate::plot_series`] draws the others
+//! coordinate by coordinate.
 
 use std::path::Path;
 
@@ -49,7 +50,7 @@ pub struct Overlay<'a> {
 }
 
 /// `x1 [mm]`, or `x1` for coordinates without a unit.
-fn axis_label(name: &str, unit: &str) -> String {
+pub(crate) fn axis_label(name: &str, unit: &str) -> String {
     if unit.is_empty() {
         name.to_string()
     } else {
@@ -426,15 +427,25 @@ fn draw_obstacles(chart: &mut Chart, obstacles: &ObstacleSet, labels: bool) -> R
 /// the CAN robot records), one per value of `start`, in file order (the
 /// checks and error messages of [`read_points_csv`]).
 pub fn read_trajectories(path: &Path) -> Result<Vec<Vec<Vec<f64>>>> {
+    Ok(read_timed_trajectories(path)?
+        .into_iter()
+        .map(|t| t.into_iter().map(|(_, x)| x).collect())
+        .collect())
+}
+
+/// [`read_trajectories`] with each state's time `t`.
+pub fn read_timed_trajectories(path: &Path) -> Result<Vec<crate::plot_series::Timed>> {
     let (starts, rows) = read_points_csv(path, Some("start"))?;
-    let mut out: Vec<Vec<Vec<f64>>> = Vec::new();
+    let mut out: Vec<crate::plot_series::Timed> = Vec::new();
     let mut last: Option<&str> = None;
     for (start, row) in starts.iter().zip(rows) {
         if last != Some(start.as_str()) {
             out.push(Vec::new());
             last = Some(start);
         }
-        out.last_mut().expect("pushed").push(row[1..].to_vec());
+        out.last_mut()
+            .expect("pushed")
+            .push((row[0], row[1..].to_vec()));
     }
     Ok(out)
 }

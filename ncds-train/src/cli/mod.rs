@@ -42,7 +42,8 @@ enum Cmd {
     /// Evaluate against LASA demonstrations.
     Eval(eval::EvalArgs),
     /// The LASA figure: streamlines, demos, rollouts from the demo starts and
-    /// plot corners (2-D models), optionally other trajectories on top.
+    /// plot corners (2-D models; others: each coordinate over time),
+    /// optionally other trajectories on top.
     Plot(plot::PlotArgs),
     /// Quadrature study: the same weights with Q = 4…32 nodes, error of f
     /// against an f64 reference at Q = 32, and DTWD vs Q.

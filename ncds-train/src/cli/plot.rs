@@ -1,5 +1,6 @@
-//! `ncds-train plot`: the LASA figure of a model (a pose model: its
-//! positions in 3-D with orientation frames, [`crate::plot_pose`]).
+//! `ncds-train plot`: the LASA figure of a 2-D model; a pose model's
+//! positions in 3-D with orientation frames ([`crate::plot_pose`]); any
+//! other model's coordinates over time ([`crate::plot_series`]).
 
 use super::demo_args::DemoSet;
 use crate::deployed;
@@ -14,7 +15,8 @@ pub struct PlotArgs {
     model: PathBuf,
     #[command(flatten)]
     demos: DemoSet,
-    /// Extra trajectories to draw (`start,t,x1,x2` CSV, e.g. the CAN closed loop).
+    /// Extra trajectories to draw (`start,t,x1..xD` CSV, e.g. the CAN closed
+    /// loop or `rollout -o`).
     #[arg(long)]
     trajectories: Option<PathBuf>,
     /// Legend label of --trajectories.
@@ -31,7 +33,7 @@ pub struct PlotArgs {
     output: PathBuf,
 }
 
-/// Draws streamlines, demos and rollouts (and the overlay) into a PNG.
+/// Draws the model's figure (and the overlay) into a PNG.
 pub fn run(a: PlotArgs) -> Result<()> {
     ncds_output::check_writable(&a.output)?;
     let m = deployed::load(&a.model)?;
@@ -59,6 +61,20 @@ pub fn run(a: PlotArgs) -> Result<()> {
         eprintln!("wrote {}", a.output.display());
         return Ok(());
     }
+    let obstacles = match &a.obstacles {
+        Some(p) => crate::obstacles::read_obstacles(p, m.dim())?,
+        None => ncds_embedded::obstacle::ObstacleSet::new(),
+    };
+    if m.dim() != 2 {
+        let extra = match &a.trajectories {
+            Some(p) => Some(plot::read_timed_trajectories(p)?),
+            None => None,
+        };
+        let overlay = extra.as_deref().map(|t| (t, a.label.as_str()));
+        crate::plot_series::plot_series(&m, &ds, overlay, &obstacles, &a.output)?;
+        eprintln!("wrote {}", a.output.display());
+        return Ok(());
+    }
     let extra = match &a.trajectories {
         Some(p) => Some(plot::read_trajectories(p)?),
         None => None,
@@ -67,10 +83,6 @@ pub fn run(a: PlotArgs) -> Result<()> {
         trajectories: t,
         label: &a.label,
     });
-    let obstacles = match &a.obstacles {
-        Some(p) => crate::obstacles::read_obstacles(p, m.dim())?,
-        None => ncds_embedded::obstacle::ObstacleSet::new(),
-    };
     plot::plot(&m, &ds, overlay, &obstacles, &a.output)?;
     eprintln!("wrote {}", a.output.display());
     Ok(())

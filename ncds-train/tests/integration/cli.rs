@@ -1780,3 +1780,72 @@ fn the_fit_reference_flag_bounds_the_fit_check_and_is_checked() {
     ]));
     assert!(e.contains("--fit-reference"), "{e}");
 }
+
+#[test]
+fn plot_draws_a_model_of_three_or_more_dimensions_coordinate_by_coordinate() {
+    use ncds_train::plot_series::{DEMO, OVERLAY, ROLLOUT};
+    let csv = tmp("series.csv");
+    write(&csv, &demo_csv_3d());
+    let model = tmp("series.ncds");
+    train_tiny(&csv, &model, &[]);
+    let starts = tmp("series-starts.csv");
+    write(&starts, "x1,x2,x3\n30,20,9\n");
+    let rolled = tmp("series-rollout.csv");
+    rollout_csv(&model, &starts, &["--steps", "100"], &rolled);
+    let png = tmp("series.png");
+    let plot = |extra: &[&Path]| {
+        let mut c = bin();
+        c.arg("plot").arg(&model).arg("--csv").arg(&csv);
+        for p in extra {
+            c.arg("--trajectories").arg(p);
+        }
+        run_ok(c.arg("-o").arg(&png));
+        image::open(&png).unwrap().to_rgb8()
+    };
+    // Three coordinates: a 2 × 2 grid of 420 × 260 panels under a 40-pixel
+    // title, the fourth cell empty.
+    let count = |img: &image::RgbImage, cell: u32, color: plotters::style::RGBColor| {
+        let (cx, cy) = (cell % 2, cell / 2);
+        let mut n = 0;
+        for y in 40 + cy * 260..40 + (cy + 1) * 260 {
+            for x in cx * 420..(cx + 1) * 420 {
+                n += usize::from(img.get_pixel(x, y).0 == [color.0, color.1, color.2]);
+            }
+        }
+        n
+    };
+    let img = plot(&[]);
+    assert_eq!(img.dimensions(), (2 * 420, 40 + 2 * 260));
+    for cell in 0..3 {
+        assert!(
+            count(&img, cell, DEMO) > 100,
+            "panel {cell}: no demonstrations"
+        );
+        assert!(
+            count(&img, cell, ROLLOUT) > 100,
+            "panel {cell}: no rollouts"
+        );
+        assert_eq!(count(&img, cell, OVERLAY), 0, "panel {cell}");
+    }
+    let white = plotters::style::RGBColor(255, 255, 255);
+    assert_eq!(count(&img, 3, white), 420 * 260, "the fourth cell is empty");
+    let img = plot(&[&rolled]);
+    for cell in 0..3 {
+        assert!(count(&img, cell, OVERLAY) > 20, "panel {cell}: no overlay");
+    }
+    // Trajectories of another dimension are refused, naming both.
+    let flat = tmp("series-2d.csv");
+    write(&flat, "start,t,x1,x2\n0,0,1,2\n0,0.1,1,2\n");
+    let e = run_err(
+        bin()
+            .arg("plot")
+            .arg(&model)
+            .arg("--csv")
+            .arg(&csv)
+            .arg("--trajectories")
+            .arg(&flat)
+            .arg("-o")
+            .arg(tmp("series-refused.png")),
+    );
+    assert!(e.contains("2 state columns, the model D = 3"), "{e}");
+}
