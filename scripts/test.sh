@@ -50,6 +50,9 @@ export NCDS_BINARIES_BUILT=1
 # the Rust tests, the emulated MCU and the data generators.
 host_checks() {
   stage cargo clippy --workspace --all-targets --release -- -D warnings || return
+  # Every doc comment's links resolve (rustdoc's lints, which clippy does
+  # not run).
+  stage env RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --release || return
   # The no_std core and the control loop must build for the Cortex-M4F: the
   # MCU image builds both for thumbv7em-none-eabihf (its own workspace, so
   # its [build] target stays there), and tests/mcu below runs it.
