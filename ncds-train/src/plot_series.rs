@@ -54,13 +54,12 @@ pub fn plot_series(
     if ds.dim() != d {
         bail!("plot: the model has D = {d}, the data D = {}", ds.dim());
     }
-    if let Some((t, _)) = overlay {
-        if let Some(bad) = t.iter().flatten().find(|(_, x)| x.len() != d) {
-            bail!(
-                "plot: --trajectories has {} state columns, the model D = {d}",
-                bad.1.len()
-            );
-        }
+    let extra: &[Timed] = overlay.map_or(&[], |(t, _)| t);
+    if let Some((_, x)) = extra.iter().flatten().find(|(_, x)| x.len() != d) {
+        bail!(
+            "plot: --trajectories has {} state columns, the model D = {d}",
+            x.len()
+        );
     }
     let horizon = HORIZON * ds.longest_duration();
     let steps = (horizon / DT).ceil() as usize;
@@ -73,15 +72,12 @@ pub fn plot_series(
     let mut lo = vec![f64::INFINITY; d];
     let mut hi = vec![f64::NEG_INFINITY; d];
     let target = ds.target();
-    let overlay_states = overlay
-        .into_iter()
-        .flat_map(|(t, _)| t.iter().flatten().map(|(_, x)| x));
     for x in ds
         .demos
         .iter()
         .flat_map(|demo| &demo.x)
         .chain(rollouts.iter().flatten())
-        .chain(overlay_states)
+        .chain(extra.iter().flatten().map(|(_, x)| x))
         .chain(std::iter::once(&target))
     {
         for k in 0..d {
@@ -91,9 +87,10 @@ pub fn plot_series(
             }
         }
     }
-    let t_end = overlay
-        .into_iter()
-        .flat_map(|(t, _)| t.iter().flatten().map(|(t, _)| *t))
+    let t_end = extra
+        .iter()
+        .flatten()
+        .map(|(t, _)| *t)
         .fold(steps as f64 * DT, f64::max);
     let labels = crate::plot::fonts_or_warn();
     let cols = columns(d);
@@ -151,7 +148,7 @@ pub fn plot_series(
                     ROLLOUT.stroke_width(1),
                 ))?;
             }
-            for traj in overlay.into_iter().flat_map(|(t, _)| t.iter()) {
+            for traj in extra {
                 chart.draw_series(
                     traj.iter()
                         .step_by(4)
