@@ -393,7 +393,7 @@ impl Manifest {
             }
             return Ok(());
         }
-        std::fs::create_dir_all(dir)?;
+        create_folder(dir)?;
         let names: String = self.jobs.iter().map(|j| format!("{}\n", j.name)).collect();
         ncds_output::write_atomic(&dir.join("jobs.txt"), names.as_bytes())?;
         let text = serde_json::to_string_pretty(self).context("manifest")?;
@@ -739,6 +739,12 @@ pub fn finished(path: &Path) -> Option<JobResult> {
 pub fn write_job(path: &Path, r: &JobResult) -> Result<()> {
     let text = serde_json::to_string_pretty(r).context("job result")?;
     Ok(ncds_output::write_atomic(path, text.as_bytes())?)
+}
+
+/// Creates `dir` and its parents (nothing if it exists); an error names it.
+pub fn create_folder(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("{}: cannot create the folder", dir.display()))
 }
 
 #[cfg(test)]

@@ -230,8 +230,8 @@ fn run_planned(
     }
     let job = planned.job()?;
     let model_dir = out.join("models");
-    std::fs::create_dir_all(&model_dir)?;
-    std::fs::create_dir_all(out.join("jobs"))?;
+    suite::create_folder(&model_dir)?;
+    suite::create_folder(&out.join("jobs"))?;
     let model = model_dir.join(format!("{}.ncds", job.name()));
     let r = suite::run_job(&job, lasa_dir, m, &model)?;
     suite::write_job(&json, &r)?;

@@ -1849,3 +1849,22 @@ fn plot_draws_a_model_of_three_or_more_dimensions_coordinate_by_coordinate() {
     );
     assert!(e.contains("2 state columns, the model D = 3"), "{e}");
 }
+
+#[test]
+fn a_suite_folder_that_cannot_be_made_is_named() {
+    // A file where a folder of the path should be: no user can make it.
+    let file = tmp("suite-parent-is-a-file");
+    write(&file, "not a folder\n");
+    let out = file.join("suite");
+    let e = run_err(
+        bin()
+            .args([
+                "suite", "--lasa", "Sshape", "--kinds", "seds", "--plan", "-o",
+            ])
+            .arg(&out),
+    );
+    assert!(
+        e.contains(&format!("{}: cannot create the folder", out.display())),
+        "{e}"
+    );
+}
