@@ -22,6 +22,12 @@ pub fn farthest_end(ds: &Dataset) -> Option<(usize, f64)> {
 /// minute (LASA's under 10 s), a set in milliseconds thousands.
 pub const MAX_PLAUSIBLE_DEMO_S: f64 = 120.0;
 
+/// The shortest the longest demonstration may last, in seconds, before the
+/// set's `t` is taken to be in another unit: 50 periods of the firmware's
+/// 1 kHz loop. A set whose demos are over within microseconds trains
+/// velocities of millions of units per second.
+pub const MIN_PLAUSIBLE_DEMO_S: f64 = 0.05;
+
 /// The warnings a set gets when it is read: demos that do not end at one
 /// point ([`end_spread_warning`]), a `t` that does not look like seconds
 /// ([`duration_warning`]), coordinates too far from 0 for `f32`
@@ -39,11 +45,13 @@ pub fn load_warnings(ds: &Dataset) -> Vec<String> {
 }
 
 /// A warning for a set whose longest demo lasts more than
-/// [`MAX_PLAUSIBLE_DEMO_S`]: `t` is read in seconds, and the rates a model
-/// has (ε, the latent decay k, the speed limit) and the steps its rollouts
-/// and the firmware's 1 kHz loop take are per second, so a set in
-/// milliseconds trains a model whose guaranteed convergence is 1 000×
-/// too fast for its demos.
+/// [`MAX_PLAUSIBLE_DEMO_S`] or less than [`MIN_PLAUSIBLE_DEMO_S`]: `t` is
+/// read in seconds, and the rates a model has (ε, the latent decay k, the
+/// speed limit) and the steps its rollouts and the firmware's 1 kHz loop
+/// take are per second, so a set in milliseconds trains a model whose
+/// guaranteed convergence is 1 000× too fast for its demos, and a set
+/// whose demos are over within a few firmware periods one the loop cannot
+/// follow.
 pub fn duration_warning(ds: &Dataset) -> Option<String> {
     let (i, longest) = ds
         .demos
@@ -51,6 +59,14 @@ pub fn duration_warning(ds: &Dataset) -> Option<String> {
         .map(Demo::duration)
         .enumerate()
         .max_by(|a, b| a.1.total_cmp(&b.1))?;
+    if longest < MIN_PLAUSIBLE_DEMO_S {
+        return Some(format!(
+            "warning: {}: the longest demo ({} of {}) lasts {longest:e} s, less than {MIN_PLAUSIBLE_DEMO_S} s: `t` is read in seconds (a model's rates, ε, the decay k and the speed limit, are per second, and the firmware steps 1 ms); if `t` is in another unit, convert it to seconds",
+            ds.source,
+            i + 1,
+            ds.demos.len(),
+        ));
+    }
     if longest <= MAX_PLAUSIBLE_DEMO_S {
         return None;
     }
@@ -205,7 +221,7 @@ mod tests {
     }
 
     #[test]
-    fn a_set_whose_demos_last_too_long_for_seconds_is_warned_of() {
+    fn a_set_whose_demos_last_too_long_or_too_short_for_seconds_is_warned_of() {
         let mut ds = demos([[0.0; 2]; 3]);
         assert_eq!(duration_warning(&ds), None, "1 s demos");
         assert!(load_warnings(&ds).is_empty());
@@ -227,6 +243,29 @@ mod tests {
             ],
         );
         assert_eq!(load_warnings(&ds), vec![w]);
+        // Over within microseconds: the longest demo is named.
+        for d in &mut ds.demos {
+            for t in &mut d.t {
+                *t *= 1e-9;
+            }
+        }
+        let w = duration_warning(&ds).expect("1.5 µs");
+        assert_says(
+            &w,
+            &[
+                "csv:ends.csv",
+                "the longest demo (3 of 3) lasts 1.5e-6 s",
+                "less than 0.05 s",
+                "convert it to seconds",
+            ],
+        );
+        // From 50 ms on nothing is said.
+        for d in &mut ds.demos {
+            for t in &mut d.t {
+                *t *= 1.01 * MIN_PLAUSIBLE_DEMO_S / 1.5e-6;
+            }
+        }
+        assert_eq!(duration_warning(&ds), None, "{:?}", ds.demos[2].t.last());
     }
 
     #[test]
