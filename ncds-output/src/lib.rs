@@ -57,14 +57,21 @@ impl fmt::Display for OutputError {
 
 impl std::error::Error for OutputError {}
 
+impl OutputError {
+    /// `step` on the way to `path` failed with `source`.
+    fn at(path: &Path, step: Step, source: io::Error) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            step,
+            source,
+        }
+    }
+}
+
 /// The temporary file beside `path` that [`write_atomic`] writes, and the
 /// folder it is in.
 fn temporary_beside(path: &Path) -> Result<(tempfile::NamedTempFile, &Path), OutputError> {
-    let fail = |step, source| OutputError {
-        path: path.to_path_buf(),
-        step,
-        source,
-    };
+    let fail = |step, source| OutputError::at(path, step, source);
     let Some(name) = path.file_name() else {
         return Err(fail(Step::Name, io::ErrorKind::InvalidInput.into()));
     };
@@ -99,11 +106,7 @@ pub fn check_writable(path: &Path) -> Result<(), OutputError> {
 /// Writes `bytes` to `path`: all of them or, on any error, nothing (the
 /// destination keeps its old contents and no temporary file is left).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
-    let fail = |step, source| OutputError {
-        path: path.to_path_buf(),
-        step,
-        source,
-    };
+    let fail = |step, source| OutputError::at(path, step, source);
     let (mut tmp, folder) = temporary_beside(path)?;
     tmp.write_all(bytes)
         .and_then(|()| tmp.as_file().sync_all())
