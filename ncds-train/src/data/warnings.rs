@@ -28,6 +28,9 @@ pub const MAX_PLAUSIBLE_DEMO_S: f64 = 120.0;
 /// velocities of millions of units per second.
 pub const MIN_PLAUSIBLE_DEMO_S: f64 = 0.05;
 
+/// What both duration warnings say about `t`.
+const SECONDS: &str = "`t` is read in seconds (a model's rates, ε, the decay k and the speed limit, are per second, and the firmware steps 1 ms)";
+
 /// The warnings a set gets when it is read: demos that do not end at one
 /// point ([`end_spread_warning`]), a `t` that does not look like seconds
 /// ([`duration_warning`]), coordinates too far from 0 for `f32`
@@ -61,7 +64,7 @@ pub fn duration_warning(ds: &Dataset) -> Option<String> {
         .max_by(|a, b| a.1.total_cmp(&b.1))?;
     if longest < MIN_PLAUSIBLE_DEMO_S {
         return Some(format!(
-            "warning: {}: the longest demo ({} of {}) lasts {longest:e} s, less than {MIN_PLAUSIBLE_DEMO_S} s: `t` is read in seconds (a model's rates, ε, the decay k and the speed limit, are per second, and the firmware steps 1 ms); if `t` is in another unit, convert it to seconds",
+            "warning: {}: the longest demo ({} of {}) lasts {longest:e} s, less than {MIN_PLAUSIBLE_DEMO_S} s: {SECONDS}; if `t` is in another unit, convert it to seconds",
             ds.source,
             i + 1,
             ds.demos.len(),
@@ -71,7 +74,7 @@ pub fn duration_warning(ds: &Dataset) -> Option<String> {
         return None;
     }
     Some(format!(
-        "warning: {}: demo {} of {} lasts {longest} s, longer than {MAX_PLAUSIBLE_DEMO_S} s: `t` is read in seconds (a model's rates, ε, the decay k and the speed limit, are per second, and the firmware steps 1 ms); if `t` is in milliseconds, divide it by 1000",
+        "warning: {}: demo {} of {} lasts {longest} s, longer than {MAX_PLAUSIBLE_DEMO_S} s: {SECONDS}; if `t` is in milliseconds, divide it by 1000",
         ds.source,
         i + 1,
         ds.demos.len(),
