@@ -58,6 +58,9 @@ pub(crate) fn axis_label(name: &str, unit: &str) -> String {
     }
 }
 
+/// Time step (s) of the rollouts the figures draw.
+pub(crate) const ROLLOUT_DT: f64 = 0.02;
+
 /// Streamline seeds per axis.
 const SEEDS: usize = 18;
 /// Points per streamline.
@@ -324,7 +327,7 @@ fn draw_content(
         }
     }
     let horizon = 3.0 * ds.longest_duration();
-    let dt = 0.02;
+    let dt = ROLLOUT_DT;
     let steps = (horizon / dt).ceil() as usize;
     let mut starts: Vec<Vec<f64>> = ds.demos.iter().map(|d| d.x[0].clone()).collect();
     for cx in [x0, x1] {

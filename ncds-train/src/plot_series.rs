@@ -23,8 +23,8 @@ pub type Timed = Vec<(f64, Vec<f64>)>;
 const PANEL: (u32, u32) = (420, 260);
 /// Height of the figure's title row.
 const TITLE: u32 = 40;
-/// Rollout time step (s), as the 2-D figure's.
-const DT: f64 = 0.02;
+/// Rollout time step (s), the 2-D figure's.
+const DT: f64 = crate::plot::ROLLOUT_DT;
 /// Rollouts run this many times the longest demonstration.
 const HORIZON: f64 = 1.5;
 
