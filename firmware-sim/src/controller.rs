@@ -531,6 +531,13 @@ impl<P: Policy> Controller<P> {
             let x = &self.to_answer.x[slot][..dim];
             policy.velocity(x, &mut v[..out_dim]);
             self.obstacles.modulate(x, &mut v[..out_dim]);
+            // A robot is never sent a NaN or infinite velocity: an answer
+            // the arithmetic overflowed is a zero one, and counted.
+            if v[..out_dim].iter().any(|c| !c.is_finite()) {
+                v[..out_dim].fill(0.0);
+                let n = &mut self.report.counters.non_finite_output;
+                *n = n.saturating_add(1);
+            }
             let ns = clock.now_ns().saturating_sub(start);
             self.stats.record(ns);
             let us = (ns / 1000).min(u16::MAX as u64) as u16;

@@ -4,7 +4,7 @@
 use embedded_can::{ExtendedId, Frame, StandardId};
 use firmware_sim::clock::ManualClock;
 use firmware_sim::loopback::{LoopFrame, Loopback};
-use firmware_sim::{run, Config, Controller, Exit};
+use firmware_sim::{run, Check, Config, Controller, Exit, ModelPolicy, Policy};
 use ncds_embedded::can::status::FaultCode;
 use ncds_embedded::can::{Bus, Command, ControllerState, Counters, Layout, Message, StatusReport};
 
@@ -20,24 +20,32 @@ fn std_frame(id: u16, data: &[u8]) -> LoopFrame {
 }
 
 /// The host side of the loopback: sends states and commands, collects answers.
-struct Rig {
+struct Rig<P: Policy = Linear> {
     bus: Loopback,
     clock: ManualClock,
-    ctl: Controller<Linear>,
+    ctl: Controller<P>,
     layout: Layout,
     report: StatusReport,
 }
 
 impl Rig {
     fn new(dim: usize, bus: Bus) -> Self {
+        Rig::with(Linear::new(dim), bus)
+    }
+}
+
+impl<P: Policy> Rig<P> {
+    /// The controller of `policy` on `bus`, 20 ms input timeout.
+    fn with(policy: P, bus: Bus) -> Self {
         let cfg = Config {
             timeout_ns: 20 * MS,
             ..Config::new(BASE, bus)
         };
+        let dim = policy.dim();
         Rig {
             bus: Loopback::default(),
             clock: ManualClock::default(),
-            ctl: Controller::new(cfg, Ok(Linear::new(dim)), None),
+            ctl: Controller::new(cfg, Ok(policy), None),
             layout: Layout::new(dim, bus).unwrap(),
             report: StatusReport::booting(),
         }
@@ -269,6 +277,124 @@ fn non_finite_and_out_of_bounds_states_are_rejected_and_counted() {
         (3, 2, 0)
     );
     assert_eq!(rig.report.state, ControllerState::Running);
+}
+
+/// The stand-in model with its velocity times `1e37`: infinite where
+/// `|f(x)|` passes 34, NaN at `x1 = 7`.
+struct Overflowing(Linear);
+
+impl Policy for Overflowing {
+    fn dim(&self) -> usize {
+        self.0.dim()
+    }
+    fn check(&self, x: &[f32]) -> Check {
+        self.0.check(x)
+    }
+    fn velocity(&mut self, x: &[f32], v: &mut [f32]) {
+        self.0.velocity(x, v);
+        v.iter_mut().for_each(|c| *c *= 1e37);
+        if x[0] == 7.0 {
+            v[1] = f32::NAN;
+        }
+    }
+    fn model_id(&self) -> u32 {
+        self.0.model_id()
+    }
+    fn bounds(&self) -> (&[f32], &[f32]) {
+        self.0.bounds()
+    }
+    fn unit(&self) -> &str {
+        self.0.unit()
+    }
+}
+
+#[test]
+fn a_non_finite_velocity_is_answered_as_zeros_and_counted_up_to_255() {
+    let mut rig = Rig::with(Overflowing(Linear::new(2)), Bus::Classic);
+    let states: [(u8, [f32; 2]); 4] = [
+        (0, [1.0, 0.0]),
+        (1, [90.0, 0.0]),
+        (2, [7.0, 1.0]),
+        (3, [0.0, -60.0]),
+    ];
+    for (seq, x) in states {
+        let f = rig.state_frames(seq, &x);
+        rig.push(f);
+        rig.step(1);
+    }
+    let answers = rig.answers();
+    let seqs: Vec<u8> = answers.iter().map(|a| a.0).collect();
+    assert_eq!(seqs, [0, 1, 2, 3], "every state answered");
+    let finite = expected_velocity(&[1.0, 0.0])
+        .iter()
+        .map(|c| c * 1e37)
+        .collect::<Vec<_>>();
+    assert_eq!(bits(&answers[0].1), bits(&finite));
+    for a in &answers[1..] {
+        assert_eq!(bits(&a.1), [0, 0], "state {}: {:?}", a.0, a.1);
+    }
+    // Finite states on, one a period, past the next STATUS burst: the
+    // controller keeps running.
+    for k in 4..110usize {
+        let f = rig.state_frames(k as u8, &[1.0, 0.0]);
+        rig.push(f);
+        rig.step(1);
+        let a = rig.answers();
+        assert_eq!((a.len(), bits(&a[0].1)), (1, bits(&finite)));
+    }
+    assert_eq!(rig.report.counters.non_finite_output, 3);
+    assert_eq!(rig.report.state, ControllerState::Running);
+    for k in 110..410usize {
+        let f = rig.state_frames(k as u8, &[90.0, 0.0]);
+        rig.push(f);
+        rig.step(1);
+        let a = rig.answers();
+        assert_eq!((a.len(), bits(&a[0].1)), (1, vec![0, 0]));
+    }
+    rig.step(100);
+    rig.answers();
+    let c = rig.report.counters;
+    assert_eq!(c.non_finite_output, 255, "saturates");
+    assert_eq!((c.tx_dropped, c.sequence_gaps), (0, 0));
+}
+
+/// A blob the core validates (finite weights, every field in range) whose
+/// arithmetic overflows: the example model with its weights times 1e30.
+/// The controller answers its states with zeros and counts them.
+#[test]
+fn a_valid_blob_whose_velocity_overflows_is_answered_with_zeros() {
+    use ncds_embedded::blob::{encode, AlignedBytes, Blob};
+    let example = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../ncds-embedded/tests/data/example.ncds"
+    ))
+    .unwrap();
+    let a = AlignedBytes::new(&example);
+    let blob = Blob::parse(a.as_bytes()).unwrap();
+    let weights: Vec<f32> = blob.weights.iter().map(|w| w * 1e30).collect();
+    let image = encode(blob.header.clone(), &weights).unwrap();
+    let image: &'static AlignedBytes = Box::leak(Box::new(AlignedBytes::new(&image)));
+    let mut policy =
+        ModelPolicy::on_heap(ncds_embedded::Model::from_blob(image.as_bytes()).unwrap()).unwrap();
+    let (lo, hi) = policy.bounds();
+    let x: Vec<f32> = lo.iter().zip(hi).map(|(l, h)| l + 0.3 * (h - l)).collect();
+    assert_eq!(policy.check(&x), Check::Accepted);
+    let mut v = vec![0.0; 2];
+    policy.velocity(&x, &mut v);
+    assert!(
+        v.iter().any(|c| !c.is_finite()),
+        "the model overflows: {v:?}"
+    );
+    let mut rig = Rig::with(policy, Bus::Classic);
+    let f = rig.state_frames(9, &x);
+    rig.push(f);
+    rig.step(1);
+    let answers = rig.answers();
+    assert_eq!(answers.len(), 1);
+    assert_eq!((answers[0].0, bits(&answers[0].1)), (9, vec![0, 0]));
+    rig.step(100);
+    rig.answers();
+    assert_eq!(rig.report.counters.non_finite_output, 1);
 }
 
 #[test]

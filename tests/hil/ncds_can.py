@@ -23,6 +23,7 @@ COUNTERS = (
     "bad_frames",
     "incomplete_vectors",
     "sequence_gaps",
+    "non_finite_output",
     "stale_input",
     "non_finite_input",
     "out_of_bounds_input",

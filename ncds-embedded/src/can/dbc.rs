@@ -282,6 +282,7 @@ pub fn write_dbc<W: Write>(w: &mut W, spec: &DbcSpec) -> fmt::Result {
         (" m4", &["overload_dropped", "tx_dropped", "rx_errors"]),
         (" m5", &["obstacle_ids", "obstacle_refused"]),
     ];
+    Signal::unsigned("non_finite_output", " m2", 8, 8).write(w, h)?;
     Signal::unsigned("obstacle_count", " m5", 8, 8).write(w, h)?;
     Signal::unsigned("obstacle_result", " m5", 48, 8).write(w, h)?;
     Signal::unsigned("obstacle_result_id", " m5", 56, 8).write(w, h)?;

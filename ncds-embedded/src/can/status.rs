@@ -2,7 +2,8 @@
 //! multiplexed by the first byte, carrying the controller's state, the model
 //! id (the blob's payload CRC-32), the error counters and the obstacle
 //! table. Counters are `u16`
-//! on the wire and wrap at 65 536.
+//! on the wire and wrap at 65 536, but for the `u8` count of non-finite
+//! outputs, which saturates at 255.
 
 use super::{FrameError, Message};
 
@@ -72,6 +73,12 @@ pub struct Counters {
     pub incomplete_vectors: u16,
     /// `seq` values skipped between consecutive complete STATE vectors.
     pub sequence_gaps: u16,
+    /// Answers whose computed velocity had a NaN or infinite component
+    /// (the model's or the modulation's arithmetic overflowed, as a valid
+    /// blob of extreme weights or scale can make it), sent as zeros
+    /// instead. A `u8` in page 2's first byte that saturates at 255
+    /// rather than wrap: any count says the model is not fit to run.
+    pub non_finite_output: u8,
     /// Times the controller went to `holding` for lack of fresh states.
     pub stale_input: u16,
     /// Complete states rejected for a NaN or infinite component.
@@ -161,10 +168,11 @@ impl core::fmt::Display for Counters {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(
             f,
-            "bad_frames={} incomplete_vectors={} sequence_gaps={} stale_input={} non_finite_input={} out_of_bounds_input={} deadline_misses={} overload_dropped={} obstacle_refused={} tx_dropped={} rx_errors={}",
+            "bad_frames={} incomplete_vectors={} sequence_gaps={} non_finite_output={} stale_input={} non_finite_input={} out_of_bounds_input={} deadline_misses={} overload_dropped={} obstacle_refused={} tx_dropped={} rx_errors={}",
             self.bad_frames,
             self.incomplete_vectors,
             self.sequence_gaps,
+            self.non_finite_output,
             self.stale_input,
             self.non_finite_input,
             self.out_of_bounds_input,
@@ -210,6 +218,7 @@ impl StatusReport {
                 bad_frames: 0,
                 incomplete_vectors: 0,
                 sequence_gaps: 0,
+                non_finite_output: 0,
                 stale_input: 0,
                 non_finite_input: 0,
                 out_of_bounds_input: 0,
@@ -246,7 +255,11 @@ impl StatusReport {
                 out
             }
             1 => words(c.bad_frames, c.incomplete_vectors, c.sequence_gaps),
-            2 => words(c.stale_input, c.non_finite_input, c.out_of_bounds_input),
+            2 => {
+                let mut out = words(c.stale_input, c.non_finite_input, c.out_of_bounds_input);
+                out[1] = c.non_finite_output;
+                out
+            }
             3 => words(c.deadline_misses, self.compute_us_last, self.compute_us_max),
             4 => words(c.overload_dropped, c.tx_dropped, c.rx_errors),
             _ => {
@@ -293,7 +306,10 @@ impl StatusReport {
                 self.model_id = u32::from_le_bytes([data[4], data[5], data[6], data[7]]);
             }
             1 => (c.bad_frames, c.incomplete_vectors, c.sequence_gaps) = (w(2), w(4), w(6)),
-            2 => (c.stale_input, c.non_finite_input, c.out_of_bounds_input) = (w(2), w(4), w(6)),
+            2 => {
+                c.non_finite_output = data[1];
+                (c.stale_input, c.non_finite_input, c.out_of_bounds_input) = (w(2), w(4), w(6));
+            }
             3 => {
                 (c.deadline_misses, self.compute_us_last, self.compute_us_max) = (w(2), w(4), w(6))
             }
@@ -330,6 +346,7 @@ mod tests {
                 bad_frames: 1,
                 incomplete_vectors: 2,
                 sequence_gaps: 65535,
+                non_finite_output: 255,
                 stale_input: 4,
                 non_finite_input: 5,
                 out_of_bounds_input: 6,
@@ -353,6 +370,7 @@ mod tests {
         }
         assert_eq!(got, report);
         assert_eq!(report.encode_page(5)[1], 4, "page 5 counts the obstacles");
+        assert_eq!(report.encode_page(2)[1], 255, "page 2's first byte");
         assert!(got
             .decode_page(&[STATUS_PAGES, 0, 0, 0, 0, 0, 0, 0])
             .is_err());
