@@ -14,7 +14,7 @@ repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 secs="${1:-60}"
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(blob can_frames can_frames_pose can_bus can_codec trace csv_points csv_demos csv_obstacles)
+[ ${#targets[@]} -gt 0 ] || targets=(blob can_frames can_frames_pose can_bus can_codec trace csv_points csv_demos csv_obstacles blob_fields)
 cargo +nightly --version >/dev/null
 command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked
 cd "$repo/ncds-fuzz"

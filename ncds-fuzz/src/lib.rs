@@ -14,6 +14,7 @@
 //! | [`csv_points`] | an `x1..xD` / `start,t,x1..xD` CSV |
 //! | [`csv_demos`] | a `demo,t,x1..xD` demonstrations CSV |
 //! | [`csv_obstacles`] | an obstacles CSV (`x1..xD,r1..rD,margin`, velocities, a yaw or a quaternion), then the modulation inside and outside its obstacles |
+//! | [`blob_fields`] | a blob header and weights, the CRCs and payload length made right: validation, then every evaluation of the model |
 
 use embedded_can::{Frame, StandardId};
 use firmware_sim::clock::ManualClock;
@@ -47,6 +48,7 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("csv_points", csv_points),
     ("csv_demos", csv_demos),
     ("csv_obstacles", csv_obstacles),
+    ("blob_fields", blob_fields),
 ];
 
 /// A flash image from aligned memory; if it is valid, one velocity at a
@@ -334,6 +336,172 @@ pub fn csv_obstacles(data: &[u8]) {
             }
             if round == 0 {
                 set.advance(0.01);
+            }
+        }
+    }
+}
+
+/// Most weights [`blob_fields`] builds a model of: larger headers are
+/// validated but not evaluated, so an input costs at most a few
+/// milliseconds.
+pub const BLOB_FIELDS_MAX_WEIGHTS: usize = 1 << 16;
+
+/// The flash image [`blob_fields`] makes of `data`, whether its header is
+/// valid and whether its weights are all finite; `None` if `data` does not start with a header. `data` is a
+/// postcard [`Header`](ncds_embedded::blob::Header), one byte `mode`, then
+/// the bytes the weights are read from, over and over: `mode % 4` 0 as
+/// little-endian `f32`s, 1 as `i8 / 16`, 2 as `i8 · 10⁶`, 3 as `i8 /
+/// 2²⁰`. The weights are as many as a valid header implies (at most 16
+/// for an invalid one); the payload length and both CRCs are computed, so
+/// what the image gets refused for, if anything, is the header's fields or
+/// the weights themselves. A committed blob's header, a 0 and its payload
+/// give that blob again, byte for byte.
+pub fn blob_from_fields(data: &[u8]) -> Option<(Vec<u8>, bool, bool)> {
+    use ncds_embedded::blob::Header;
+    let (header, rest) = postcard::take_from_bytes::<Header>(data).ok()?;
+    let (mode, bytes) = rest.split_first().map_or((0, &[][..]), |(m, b)| (*m, b));
+    let valid = header.validate().is_ok();
+    let n = if valid {
+        header.expected_payload_len() / 4
+    } else {
+        16
+    };
+    if n > BLOB_FIELDS_MAX_WEIGHTS {
+        return None;
+    }
+    let byte = |i: usize| bytes.get(i % bytes.len().max(1)).copied().unwrap_or(0);
+    let weights: Vec<f32> = (0..n)
+        .map(|i| match mode % 4 {
+            0 => f32::from_le_bytes(core::array::from_fn(|b| byte(4 * i + b))),
+            1 => f32::from(byte(i) as i8) / 16.0,
+            2 => f32::from(byte(i) as i8) * 1e6,
+            _ => f32::from(byte(i) as i8) / (1 << 20) as f32,
+        })
+        .collect();
+    let finite = weights.iter().all(|w| w.is_finite());
+    let image = ncds_embedded::blob::encode(header, &weights).ok()?;
+    Some((image, valid, finite))
+}
+
+/// A flash image of any header and weights ([`blob_from_fields`]): the
+/// CRCs and the payload length are right by construction, so each input
+/// reaches the header's validation and, if it passes, the model. Checks
+/// that `Blob::parse` accepts exactly a valid header with finite weights,
+/// that `Model::from_blob` and the firmware's `ModelPolicy` accept every
+/// blob it accepts, then evaluates `f(x)` in `f32` and `f64` at the
+/// bounds' corners, centre and a point from the input, the Jacobian (up
+/// to 8-D), `ψ` and `ψ⁻¹`, and a pose model's twist.
+pub fn blob_fields(data: &[u8]) {
+    use ncds_embedded::blob::Blob;
+    use ncds_embedded::JacobianDual;
+    let Some((image, valid, finite)) = blob_from_fields(data) else {
+        return;
+    };
+    let a = AlignedBytes::new(&image);
+    let parsed = Blob::parse(a.as_bytes());
+    assert_eq!(
+        parsed.is_ok(),
+        valid && finite,
+        "header valid {valid}, weights finite {finite}: {parsed:?}"
+    );
+    let model = Model::from_blob(a.as_bytes());
+    assert_eq!(model.is_ok(), parsed.is_ok(), "{:?}", model.as_ref().err());
+    let Ok(m) = model else {
+        return;
+    };
+    let d = m.dim();
+    let (lo, hi) = m.bounds();
+    let at = |t: &dyn Fn(usize) -> f32| -> Vec<f32> {
+        (0..d).map(|k| lo[k] + t(k) * (hi[k] - lo[k])).collect()
+    };
+    let tail = &data[data.len().saturating_sub(d)..];
+    let points = [
+        at(&|_| 0.5),
+        lo.to_vec(),
+        hi.to_vec(),
+        at(&|k| f32::from(tail.get(k).copied().unwrap_or(0)) / 255.0),
+    ];
+    let mut v = vec![0.0f32; d];
+    let mut scratch = vec![0.0f32; m.scratch_len::<f32>()];
+    let mut v64 = vec![0.0f64; d];
+    let mut scratch64 = vec![0.0f64; m.scratch_len::<f64>()];
+    for x in &points {
+        m.velocity(x, &mut v, &mut scratch)
+            .expect("sizes from the model");
+        let x64: Vec<f64> = x.iter().map(|&c| f64::from(c)).collect();
+        m.velocity(&x64, &mut v64, &mut scratch64)
+            .expect("sizes from the model");
+        let mut z = vec![0.0f32; d];
+        let mut back = vec![0.0f32; d];
+        m.to_latent(x, &mut z, &mut scratch).expect("sizes");
+        m.from_latent(&z, &mut back, &mut scratch).expect("sizes");
+    }
+    if d <= 8 {
+        let mut j = vec![0.0f32; d * d];
+        let mut js = vec![JacobianDual::constant(0.0); m.jacobian_scratch_len()];
+        m.jacobian(&points[0], &mut j, &mut js).expect("sizes");
+    }
+    if let Some(p) = m.header().pose {
+        let [w, i, j, k] = p.target;
+        for q in [p.target, [-i, w, k, -j]] {
+            let _ = m.pose_twist(
+                &[points[0][0], points[0][1], points[0][2]],
+                &q,
+                &mut scratch,
+            );
+        }
+    }
+    let policy =
+        firmware_sim::ModelPolicy::on_heap(m).expect("a heap scratch fits any valid model");
+    let pose = policy.model().header().pose.map(|p| p.target);
+    let states: Vec<Vec<f32>> = points
+        .iter()
+        .map(|x| match pose {
+            Some(q) => [&x[..3], &q[..]].concat(),
+            None => x.clone(),
+        })
+        .collect();
+    answers_are_finite(policy, &states);
+}
+
+/// Sends `states` to a controller of `policy` over CAN FD and checks that
+/// every VELOCITY it answers with is finite, whatever the model computes.
+fn answers_are_finite(policy: ModelPolicy<'_, Vec<f32>>, states: &[Vec<f32>]) {
+    use firmware_sim::Policy;
+    let base = 0x100;
+    let (dim, out_dim) = (policy.dim(), policy.out_dim());
+    let (state_layout, velocity_layout) = (
+        Layout::new(dim, Bus::Fd).expect("a valid model's dimension"),
+        Layout::new(out_dim, Bus::Fd).expect("a valid model's dimension"),
+    );
+    let mut ctl = Controller::new(Config::new(base, Bus::Fd), Ok(policy), None);
+    let mut clock = ManualClock::default();
+    let mut v = vec![0.0f32; out_dim];
+    for (seq, x) in states.iter().enumerate() {
+        for part in 0..state_layout.parts() {
+            let mut buf = [0u8; 64];
+            let data = state_layout
+                .encode(seq as u8, part, x, &mut buf)
+                .expect("a state of the layout's dimension");
+            let _ = ctl.on_frame(
+                &mut clock,
+                RxFrame {
+                    id: Message::State.id(base).into(),
+                    extended: false,
+                    remote: false,
+                    data,
+                },
+            );
+        }
+        while ctl.answer_next(&mut clock) {}
+        while let Some(f) = ctl.pop_out() {
+            if f.id == Message::Velocity.id(base) {
+                let part = f.data()[1] as usize;
+                velocity_layout.decode_components(part, f.data(), &mut v);
+                assert!(
+                    v.iter().all(|c| c.is_finite()),
+                    "a non-finite VELOCITY: {v:?}"
+                );
             }
         }
     }

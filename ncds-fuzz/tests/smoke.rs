@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-/// Mutated inputs per target: 11 s for all nine targets on the reference
+/// Mutated inputs per target: 15 s for all ten targets on the reference
 /// host's two cores (`cargo test --release -p ncds-fuzz`).
 const MUTATIONS: usize = 100_000;
 
@@ -99,6 +99,11 @@ fn run_guarded(target: &str, f: fn(&[u8]), input: &[u8], what: &str) {
 }
 
 fn smoke(target: &str) {
+    smoke_n(target, MUTATIONS);
+}
+
+/// [`smoke`] with `mutations` mutated inputs.
+fn smoke_n(target: &str, mutations: usize) {
     let f = ncds_fuzz::TARGETS
         .iter()
         .find(|(name, _)| *name == target)
@@ -110,7 +115,7 @@ fn smoke(target: &str) {
         run_guarded(target, f, bytes, &path.display().to_string());
     }
     let mut rng = Rng(0x5eed ^ target.len() as u64);
-    for n in 0..MUTATIONS {
+    for n in 0..mutations {
         let a = &seeds[rng.below(seeds.len())].1;
         let b = &seeds[rng.below(seeds.len())].1;
         let input = mutate(&mut rng, a, b);
@@ -210,7 +215,9 @@ fn every_target_has_a_smoke_test_and_a_libfuzzer_binary() {
             "{name} in fuzz/Cargo.toml"
         );
         assert!(
-            this.is_empty() || this.contains(&format!("smoke(\"{name}\")")),
+            this.is_empty()
+                || this.contains(&format!("smoke(\"{name}\")"))
+                || this.contains(&format!("smoke_n(\"{name}\",")),
             "{name}"
         );
     }
@@ -219,4 +226,42 @@ fn every_target_has_a_smoke_test_and_a_libfuzzer_binary() {
 #[test]
 fn csv_obstacles() {
     smoke("csv_obstacles");
+}
+
+/// A quarter of the mutations: each valid one evaluates a model up to
+/// 64-D at several points (5 s on the reference host).
+#[test]
+fn blob_fields() {
+    smoke_n("blob_fields", MUTATIONS / 4);
+}
+
+/// Each committed blob seed is a `blob_fields` seed too, as `header ‖ 0 ‖
+/// payload`, and comes back byte for byte, so the mutations start from
+/// the models the other targets run; the edge seeds are valid headers.
+#[test]
+fn blob_fields_seeds_give_the_committed_blobs_back() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("corpus");
+    let blobs = corpus("blob");
+    assert!(blobs.len() >= 8);
+    for (path, blob) in &blobs {
+        let name = path.file_stem().unwrap();
+        let seed = std::fs::read(dir.join("blob_fields").join(name)).unwrap();
+        let (image, valid, finite) = ncds_fuzz::blob_from_fields(&seed).unwrap();
+        assert!(valid && finite, "{name:?}");
+        assert_eq!(&image, blob, "{name:?}");
+    }
+    let edges: Vec<_> = corpus("blob_fields")
+        .into_iter()
+        .filter(|(p, _)| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("edge-")
+        })
+        .collect();
+    assert_eq!(edges.len(), 4);
+    for (path, seed) in &edges {
+        let (_, valid, finite) = ncds_fuzz::blob_from_fields(seed).unwrap();
+        assert!(valid && finite, "{}", path.display());
+    }
 }
