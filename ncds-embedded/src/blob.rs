@@ -465,7 +465,9 @@ impl<'a> Blob<'a> {
                 found: header.payload_len as usize,
             });
         }
-        let end = payload_offset + expected;
+        // Saturating: on a 32-bit target an offset near `u32::MAX` would
+        // wrap past the end of memory to a small, wrong `end`.
+        let end = payload_offset.saturating_add(expected);
         let payload = bytes.get(payload_offset..end).ok_or(BlobError::Truncated {
             part: "payload",
             needed: end,

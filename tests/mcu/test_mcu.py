@@ -243,7 +243,7 @@ def test_latent_44d_model_over_fd_on_the_same_image(out):
     assert len(_velocities(mcu, 44, 3, fd=True)) == 150
 
 
-@pytest.mark.parametrize("defect", ["payload-crc", "missing"])
+@pytest.mark.parametrize("defect", ["payload-crc", "payload-offset", "missing"])
 def test_bad_image_is_reported_and_held(out, defect):
     model = HIL / "fixture-Sshape.ncds"
     trace = make_trace(model, "Sshape", out, f"bad-{defect}", faults=False, starts=1)
@@ -253,6 +253,13 @@ def test_bad_image_is_reported_and_held(out, defect):
         blob[-3] ^= 0x40
         image.write_bytes(blob)
         detail, words = 10, "payload CRC mismatch"
+    elif defect == "payload-offset":
+        # The prefix's payload offset (no CRC covers it) near the top of
+        # the 32-bit address space: the end it implies must not wrap.
+        blob = bytearray(model.read_bytes())
+        blob[12:16] = (0xFFFF_FFF0).to_bytes(4, "little")
+        image.write_bytes(blob)
+        detail, words = 1, "blob truncated: payload needs"
     else:
         image.unlink(missing_ok=True)
         detail, words = 2, "not an NCDS blob"  # nothing flashed: erased region
@@ -263,8 +270,11 @@ def test_bad_image_is_reported_and_held(out, defect):
     assert lines and all(" 123#" in l for l in lines), "a faulted controller sends STATUS only"
     page0 = [bytes.fromhex(l.split("#")[1]) for l in lines if l.split("#")[1].startswith("00")]
     assert all(p[1] == 3 and p[2] == detail for p in page0), "state fault with the defect's code"
-    if defect == "payload-crc":
+    if defect != "missing":
         assert r_sim.returncode == 3 and sim.read_bytes() == mcu.read_bytes()
+    if defect == "payload-offset":
+        needed, found = map(int, re.search(r"needs (\d+) bytes, blob has (\d+)", r_mcu.stderr).groups())
+        assert needed > found, r_mcu.stderr
     # The fixed-rate loop boots the same way: the booting burst, then the
     # defect in every STATUS after it, and no answer.
     rt = out / f"bad-{defect}-rt.log"
