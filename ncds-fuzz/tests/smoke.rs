@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-/// Mutated inputs per target: 15 s for all ten targets on the reference
+/// Mutated inputs per target: 16 s for all ten targets on the reference
 /// host's two cores (`cargo test --release -p ncds-fuzz`).
 const MUTATIONS: usize = 100_000;
 
@@ -229,7 +229,7 @@ fn csv_obstacles() {
 }
 
 /// A quarter of the mutations: each valid one evaluates a model up to
-/// 64-D at several points (5 s on the reference host).
+/// 64-D at several points (7 s on the reference host).
 #[test]
 fn blob_fields() {
     smoke_n("blob_fields", MUTATIONS / 4);
