@@ -16,6 +16,7 @@ import re
 import struct
 import subprocess
 import sys
+import zlib
 from pathlib import Path
 
 import pytest
@@ -286,6 +287,55 @@ def test_bad_image_is_reported_and_held(out, defect):
     assert page0[0][1] == 0 and len(page0) > 1, page0
     assert all(p[1] == 3 and p[2] == detail for p in page0[1:]), "booting, then fault with the defect's code"
 
+
+
+def _varint(n: int) -> bytes:
+    """`n` as postcard writes an unsigned integer (LEB128)."""
+    out = bytearray()
+    while True:
+        out.append((n & 0x7F) | (0x80 if n > 0x7F else 0))
+        n >>= 7
+        if not n:
+            return bytes(out)
+
+
+def _scaled_weights(model: Path, dst: Path, factor: float) -> None:
+    """`model` with every weight times `factor`, written to `dst`: finite
+    weights and fields, so the core validates the blob, but f32 arithmetic
+    on them overflows. The header's payload CRC (a varint after the payload
+    length's) and the prefix's header length, CRC and payload offset are
+    made to match (docs/blob-format.md)."""
+    b = model.read_bytes()
+    hlen, offset = struct.unpack_from("<H", b, 6)[0], struct.unpack_from("<I", b, 12)[0]
+    header, payload = b[16:16 + hlen], b[offset:]
+    n = len(payload) // 4
+    scaled = struct.pack(f"<{n}f", *(w * factor for w in struct.unpack(f"<{n}f", payload)))
+    old = _varint(len(payload)) + _varint(zlib.crc32(payload))
+    assert header.count(old) == 1, "the payload length and CRC, once"
+    header = header.replace(old, _varint(len(payload)) + _varint(zlib.crc32(scaled)))
+    offset = -(-(16 + len(header)) // 16) * 16
+    prefix = b[:6] + struct.pack("<HII", len(header), zlib.crc32(header), offset)
+    dst.write_bytes((prefix + header).ljust(offset, b"\0") + scaled)
+
+
+def test_a_model_whose_arithmetic_overflows_is_answered_with_zeros(out):
+    # The Sshape fixture's weights times 1e30: a valid blob whose f(x)
+    # overflows. Neither the image nor firmware-sim sends a non-finite
+    # VELOCITY: such an answer is zeros, counted in non_finite_output.
+    model = HIL / "fixture-Sshape.ncds"
+    trace = make_trace(model, "Sshape", out, "overflow", faults=False, starts=1)
+    image = out / "overflow.ncds"
+    _scaled_weights(model, image, 1e30)
+    r_sim, r_mcu, sim, mcu = both(image, trace, out, "overflow")
+    assert r_sim.returncode == 0 and r_mcu.returncode == 0, r_mcu.stdout + r_mcu.stderr
+    assert sim.read_bytes() == mcu.read_bytes()
+    answers = _velocities(mcu, 2, 2, fd=False)
+    assert len(answers) == 150
+    zeros = sum(v == [0.0, 0.0] for _, v in answers)
+    assert all(c == c and abs(c) != float("inf") for _, v in answers for c in v)
+    c_mcu, c_sim = _counters(r_mcu.stdout), _counters(r_sim.stderr)
+    assert c_mcu["non_finite_output"] == c_sim["non_finite_output"] == zeros > 100, (zeros, c_mcu)
+    print(f"{zeros} of {len(answers)} answers overflowed:", r_mcu.stdout)
 
 
 def _answer_lines(log: Path):
