@@ -390,7 +390,9 @@ pub fn blob_from_fields(data: &[u8]) -> Option<(Vec<u8>, bool, bool)> {
 /// that `Model::from_blob` and the firmware's `ModelPolicy` accept every
 /// blob it accepts, then evaluates `f(x)` in `f32` and `f64` at the
 /// bounds' corners, centre and a point from the input, the Jacobian (up
-/// to 8-D), `ψ` and `ψ⁻¹`, and a pose model's twist.
+/// to 8-D), `ψ` and `ψ⁻¹`, and a pose model's twist; a controller of the
+/// model answers those states with finite velocities only: `f(x)` bit
+/// for bit, or zeros where it is not finite.
 pub fn blob_fields(data: &[u8]) {
     use ncds_embedded::blob::Blob;
     use ncds_embedded::JacobianDual;
@@ -425,9 +427,15 @@ pub fn blob_fields(data: &[u8]) {
     let mut scratch = vec![0.0f32; m.scratch_len::<f32>()];
     let mut v64 = vec![0.0f64; d];
     let mut scratch64 = vec![0.0f64; m.scratch_len::<f64>()];
+    // What the controller must answer at each point (a pose model's
+    // answers are twists, not checked here): f(x), or zeros where it is
+    // not finite.
+    let mut expected = Vec::new();
     for x in &points {
         m.velocity(x, &mut v, &mut scratch)
             .expect("sizes from the model");
+        let finite = v.iter().all(|c| c.is_finite());
+        expected.push(if finite { v.clone() } else { vec![0.0; d] });
         let x64: Vec<f64> = x.iter().map(|&c| f64::from(c)).collect();
         m.velocity(&x64, &mut v64, &mut scratch64)
             .expect("sizes from the model");
@@ -461,12 +469,18 @@ pub fn blob_fields(data: &[u8]) {
             None => x.clone(),
         })
         .collect();
-    answers_are_finite(policy, &states);
+    let expected = pose.is_none().then_some(&expected[..]);
+    check_answers(policy, &states, expected);
 }
 
 /// Sends `states` to a controller of `policy` over CAN FD and checks that
-/// every VELOCITY it answers with is finite, whatever the model computes.
-fn answers_are_finite(policy: ModelPolicy<'_, Vec<f32>>, states: &[Vec<f32>]) {
+/// every VELOCITY it answers with is finite, whatever the model computes,
+/// and, given `expected`, that each answer is that state's bit for bit.
+fn check_answers(
+    policy: ModelPolicy<'_, Vec<f32>>,
+    states: &[Vec<f32>],
+    expected: Option<&[Vec<f32>]>,
+) {
     use firmware_sim::Policy;
     let base = 0x100;
     let (dim, out_dim) = (policy.dim(), policy.out_dim());
@@ -494,15 +508,26 @@ fn answers_are_finite(policy: ModelPolicy<'_, Vec<f32>>, states: &[Vec<f32>]) {
             );
         }
         while ctl.answer_next(&mut clock) {}
+        let mut parts = 0;
         while let Some(f) = ctl.pop_out() {
             if f.id == Message::Velocity.id(base) {
+                assert_eq!(f.data()[0], seq as u8, "an answer to this state");
                 let part = f.data()[1] as usize;
                 velocity_layout.decode_components(part, f.data(), &mut v);
-                assert!(
-                    v.iter().all(|c| c.is_finite()),
-                    "a non-finite VELOCITY: {v:?}"
-                );
+                parts += 1;
             }
+        }
+        if parts == 0 {
+            continue; // refused (out of bounds), not answered
+        }
+        assert_eq!(parts, velocity_layout.parts(), "a whole answer");
+        assert!(
+            v.iter().all(|c| c.is_finite()),
+            "a non-finite VELOCITY: {v:?}"
+        );
+        if let Some(want) = expected {
+            let bits = |u: &[f32]| u.iter().map(|c| c.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&v), bits(&want[seq]), "the model's f(x), or zeros");
         }
     }
 }
