@@ -67,16 +67,21 @@ pub fn blob(data: &[u8]) {
     m.velocity(&x, &mut v, &mut scratch)
         .expect("sizes from the model");
     if let Some(p) = m.header().pose {
-        let [w, i, j, k] = p.target;
         let from_input: [f32; 4] = core::array::from_fn(|n| {
             let b = data.get(n * 4..n * 4 + 4).unwrap_or(&[0; 4]);
             f32::from_le_bytes([b[0], b[1], b[2], b[3]])
         });
-        // q* ⊗ (0, 1, 0, 0): half a turn about q*'s x axis.
-        for q in [p.target, [-i, w, k, -j], from_input] {
+        for q in [p.target, half_turn(p.target), from_input] {
             let _ = m.pose_twist(&[x[0], x[1], x[2]], &q, &mut scratch);
         }
     }
+}
+
+/// `q ⊗ (0, 1, 0, 0)`: half a turn about `q`'s x axis, an orientation as
+/// far from `q` as any.
+fn half_turn(q: [f32; 4]) -> [f32; 4] {
+    let [w, i, j, k] = q;
+    [-i, w, k, -j]
 }
 
 /// The example model on a fresh heap scratch; its aligned bytes are made
@@ -347,7 +352,9 @@ pub fn csv_obstacles(data: &[u8]) {
 pub const BLOB_FIELDS_MAX_WEIGHTS: usize = 1 << 16;
 
 /// The flash image [`blob_fields`] makes of `data`, whether its header is
-/// valid and whether its weights are all finite; `None` if `data` does not start with a header. `data` is a
+/// valid and whether its weights are all finite; `None` if `data` does not
+/// start with a header or its header implies more than
+/// [`BLOB_FIELDS_MAX_WEIGHTS`] weights. `data` is a
 /// postcard [`Header`](ncds_embedded::blob::Header), one byte `mode`, then
 /// the bytes the weights are read from, over and over: `mode % 4` 0 as
 /// little-endian `f32`s, 1 as `i8 / 16`, 2 as `i8 · 10⁶`, 3 as `i8 /
@@ -450,8 +457,7 @@ pub fn blob_fields(data: &[u8]) {
         m.jacobian(&points[0], &mut j, &mut js).expect("sizes");
     }
     if let Some(p) = m.header().pose {
-        let [w, i, j, k] = p.target;
-        for q in [p.target, [-i, w, k, -j]] {
+        for q in [p.target, half_turn(p.target)] {
             let _ = m.pose_twist(
                 &[points[0][0], points[0][1], points[0][2]],
                 &q,
@@ -459,8 +465,7 @@ pub fn blob_fields(data: &[u8]) {
             );
         }
     }
-    let policy =
-        firmware_sim::ModelPolicy::on_heap(m).expect("a heap scratch fits any valid model");
+    let policy = ModelPolicy::on_heap(m).expect("a heap scratch fits any valid model");
     let pose = policy.model().header().pose.map(|p| p.target);
     let states: Vec<Vec<f32>> = points
         .iter()
