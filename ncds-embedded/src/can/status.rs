@@ -63,7 +63,8 @@ impl FaultCode {
     pub const IMAGE_UNSUPPORTED_DIM: u8 = 101;
 }
 
-/// Error counters, each counting events since boot (wrapping).
+/// Error counters, each counting events since boot (wrapping, but for
+/// `non_finite_output`, which saturates).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Counters {
     /// Frames in the block rejected by the codec (length, part, reserved id,
