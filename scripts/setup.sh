@@ -22,7 +22,7 @@ command -v qemu-system-arm >/dev/null || {
   apt-get update -qq
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq qemu-system-arm >/dev/null
 }
-# systemd-analyze, which checks the shipped unit (firmware-sim/tests/systemd_unit.rs).
+# systemd-analyze, which checks the shipped unit (firmware-sim/tests/integration/systemd_unit.rs).
 command -v systemd-analyze >/dev/null || {
   apt-get update -qq
   DEBIAN_FRONTEND=noninteractive apt-get install -y -qq systemd >/dev/null

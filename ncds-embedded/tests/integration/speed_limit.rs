@@ -4,12 +4,12 @@
 //! limited field matches finite differences, f32 matches f64, and bad
 //! limits are refused.
 
-mod common;
+use crate::common;
 
 use ncds_embedded::blob::{encode, AlignedBytes, Blob, Header};
 use ncds_embedded::{BlobError, JacobianDual, Model};
 
-const EXAMPLE: &[u8] = include_bytes!("data/example.ncds");
+const EXAMPLE: &[u8] = include_bytes!("../data/example.ncds");
 
 fn example() -> (Header, Vec<f32>) {
     let a = AlignedBytes::new(EXAMPLE);

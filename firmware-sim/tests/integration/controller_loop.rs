@@ -11,9 +11,7 @@ use ncds_embedded::can::{Bus, Command, ControllerState, Counters, Layout, Messag
 const BASE: u16 = 0x240;
 const MS: u64 = 1_000_000;
 
-mod common;
-
-use common::{expected_velocity, Linear};
+use crate::common::{expected_velocity, Linear};
 
 fn std_frame(id: u16, data: &[u8]) -> LoopFrame {
     LoopFrame::new(StandardId::new(id).unwrap(), data).unwrap()

@@ -16,7 +16,7 @@ use ncds_embedded::can::vector::MAX_FRAME_LEN;
 use ncds_embedded::can::{Bus, Layout, Message, StatusReport};
 use ncds_embedded::obstacle::{Obstacle, ObstacleSet, MAX_OBSTACLES};
 
-mod common;
+use crate::common;
 
 const BASE: u16 = 0x200;
 

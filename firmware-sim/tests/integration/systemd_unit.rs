@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-const UNIT: &str = include_str!("../firmware-sim@.service");
+const UNIT: &str = include_str!("../../firmware-sim@.service");
 const INSTALLED: &str = "/usr/local/bin/firmware-sim";
 
 fn exec_start() -> &'static str {

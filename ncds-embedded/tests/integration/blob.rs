@@ -2,15 +2,15 @@
 //! decoded as `inspect` describes it, re-encoded byte for byte, read in
 //! place, and every defect its own error, never a panic.
 
+use crate::common;
 use ncds_embedded::blob::{
     encode, AlignedBytes, Blob, Coupling, FieldKind, Header, LatentSpec, ModelKind, PoseSpec,
     CRC32, PREFIX_LEN,
 };
-mod common;
 
 use ncds_embedded::{BlobError, EvalError, Model};
 
-const EXAMPLE: &[u8] = include_bytes!("data/example.ncds");
+const EXAMPLE: &[u8] = include_bytes!("../data/example.ncds");
 
 fn example() -> (Header, Vec<f32>) {
     let a = AlignedBytes::new(EXAMPLE);
@@ -42,7 +42,7 @@ fn the_example_decodes_to_what_inspect_prints() {
     assert_eq!(h.payload_crc, 0xe45a_a897);
     assert_eq!(h.shift.as_slice(), [5.0, 5.0]);
     assert_eq!(h.meta.source.as_str(), "csv:spirals.csv");
-    let inspect = include_str!("data/example.inspect.txt");
+    let inspect = include_str!("../data/example.inspect.txt");
     assert!(inspect.contains("weights         344 f32 (field 132, extras 0, flow 212), 1376 bytes"));
     assert!(inspect.contains("payload crc32   0xe45aa897"));
     let a = AlignedBytes::new(EXAMPLE);

@@ -14,9 +14,7 @@ use ncds_embedded::can::{Bus, Layout, Message, StatusReport};
 const BASE: u16 = 0x180;
 const MS: u64 = 1_000_000;
 
-mod common;
-
-use common::{expected_velocity, Linear};
+use crate::common::{expected_velocity, Linear};
 
 /// Component `i` of the trace's state `k` (within the model's ±100).
 fn component(k: usize, i: usize) -> f32 {

@@ -1,5 +1,5 @@
 //! The stand-in model the loop tests run the controller on, and its
-//! check. Each test binary uses part of it.
+//! check. Each test module uses part of it.
 #![allow(dead_code)]
 
 use firmware_sim::{Check, Policy};
