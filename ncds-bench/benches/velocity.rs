@@ -3,7 +3,7 @@
 //! H = 100 and 500 (the paper's width), Q = 8 and 16, for the `metric`
 //! kind (flow of 8 affine couplings × 32) and the flow-free `anchored` kind; plus the exact
 //! Jacobian at H = 100, Q = 8. Weights are random (timing does not depend on
-//! their values): `cargo bench -p ncds-train --bench velocity`.
+//! their values): `cargo bench -p ncds-bench --bench velocity`.
 
 use std::hint::black_box;
 
