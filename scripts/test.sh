@@ -60,9 +60,9 @@ host_checks() {
   stage env -C firmware-mcu cargo build --release || return
   # --tests: the libraries', binaries' and integration tests, without
   # building the examples and the benchmarks (ncds-bench; clippy
-  # --all-targets above checks that they compile) or running rustdoc's
-  # doctests (the crates have none).
+  # --all-targets above checks that they compile); then the doctests.
   stage cargo test --workspace --exclude ncds-bench --release --tests || return
+  stage cargo test --workspace --exclude ncds-bench --release --doc || return
   # The same loop on an emulated Cortex-M4F, against firmware-sim --replay.
   stage python3 -m pytest -p no:cacheprovider -q tests/mcu || return
   # The generators of the 7-DoF and 44-D demonstration sets.
