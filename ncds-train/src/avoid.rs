@@ -5,7 +5,7 @@
 
 use crate::data::{dist, Dataset};
 use crate::deployed::Deployed;
-use crate::eval::{max_sym_eig, random_starts, sample_box};
+use crate::eval::{max_or_nan, max_sym_eig, min_or_nan, random_starts, sample_box};
 use crate::ood::{data_scale, REACH_SHARE};
 use ncds_embedded::model::JACOBIAN_COLUMNS;
 use ncds_embedded::obstacle::ObstacleSet;
@@ -86,8 +86,8 @@ pub fn rollout(
         }
         obs.advance(dt as f32);
         let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
-        min_gamma = min_gamma.min(obs.min_gamma(&xf) as f64);
-        min_raw = min_raw.min(obs.min_gamma_without_margin(&xf) as f64);
+        min_gamma = min_or_nan(min_gamma, obs.min_gamma(&xf) as f64);
+        min_raw = min_or_nan(min_raw, obs.min_gamma_without_margin(&xf) as f64);
         states.push(x.clone());
     }
     AvoidingRollout {
@@ -399,11 +399,18 @@ pub fn evaluate(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport
     let share = |f: &dyn Fn(&(f64, f64)) -> bool| {
         eigs.iter().filter(|e| f(e)).count() as f64 / eigs.len().max(1) as f64
     };
-    let (imax, max_eig) = eigs
-        .iter()
-        .enumerate()
-        .map(|(i, e)| (i, e.0))
-        .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+    let (imax, max_eig) =
+        eigs.iter()
+            .enumerate()
+            .map(|(i, e)| (i, e.0))
+            .fold((0, f64::NEG_INFINITY), |a, b| {
+                // The first NaN eigenvalue, if any, is the largest.
+                if !a.1.is_nan() && (b.1.is_nan() || b.1 > a.1) {
+                    b
+                } else {
+                    a
+                }
+            });
     let has_v =
         m.header().flow.is_some() || m.header().kind == ncds_embedded::blob::ModelKind::Seds;
     let rates: Vec<f64> = if has_v {
@@ -416,9 +423,11 @@ pub fn evaluate(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport
     ObstacleReport {
         saddles_searched: m.dim() == 2,
         saddles: saddles(m, ds, obs),
-        v_increasing_frac: has_v
-            .then(|| rates.iter().filter(|&&r| r > 0.0).count() as f64 / rates.len().max(1) as f64),
-        v_rate_max: has_v.then(|| rates.iter().copied().fold(f64::NEG_INFINITY, f64::max)),
+        v_increasing_frac: has_v.then(|| {
+            rates.iter().filter(|&&r| r.is_nan() || r > 0.0).count() as f64
+                / rates.len().max(1) as f64
+        }),
+        v_rate_max: has_v.then(|| rates.iter().copied().fold(f64::NEG_INFINITY, max_or_nan)),
         obstacles: obs.len(),
         reach_tolerance: tol,
         starts: starts.len(),
@@ -426,22 +435,25 @@ pub fn evaluate(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport
         stalled,
         entered: runs
             .iter()
-            .filter(|r| r.min_gamma_without_margin < 1.0)
+            .filter(|r| r.min_gamma_without_margin.is_nan() || r.min_gamma_without_margin < 1.0)
             .count(),
-        entered_margin: runs.iter().filter(|r| r.min_gamma < 1.0).count(),
+        entered_margin: runs
+            .iter()
+            .filter(|r| r.min_gamma.is_nan() || r.min_gamma < 1.0)
+            .count(),
         min_gamma: runs
             .iter()
             .map(|r| r.min_gamma)
-            .fold(f64::INFINITY, f64::min),
+            .fold(f64::INFINITY, min_or_nan),
         min_gamma_without_margin: runs
             .iter()
             .map(|r| r.min_gamma_without_margin)
-            .fold(f64::INFINITY, f64::min),
+            .fold(f64::INFINITY, min_or_nan),
         dtwd_point_mean: dtwd.iter().sum::<f64>() / dtwd.len().max(1) as f64,
         grid_points: grid.len(),
         modulated_points: near.len(),
-        modulated_frac_nonneg: share(&|e| e.0 >= 0.0),
-        nominal_frac_nonneg: share(&|e| e.1 >= 0.0),
+        modulated_frac_nonneg: share(&|e| e.0.is_nan() || e.0 >= 0.0),
+        nominal_frac_nonneg: share(&|e| e.1.is_nan() || e.1 >= 0.0),
         modulated_max_eig: max_eig,
         modulated_max_eig_at: near
             .get(imax)

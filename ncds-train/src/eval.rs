@@ -11,15 +11,40 @@ use serde::Serialize;
 
 pub use crate::trajectory_metrics::{discrete_frechet, dtwd, rmse_matched};
 
+/// The larger of `a` and `b`, or NaN if either is NaN. `f64::max` returns
+/// the other operand for a NaN, so a maximum folded with it would report a
+/// model whose arithmetic overflows at some points by its finite points
+/// alone: contractive, parity 0, `V` decreasing. Every maximum a report
+/// takes is this one.
+pub fn max_or_nan(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else {
+        a.max(b)
+    }
+}
+
+/// The smaller of `a` and `b`, or NaN if either is NaN (see [`max_or_nan`]).
+pub fn min_or_nan(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() {
+        f64::NAN
+    } else {
+        a.min(b)
+    }
+}
+
 /// Largest eigenvalue of the symmetric part of a row-major `d × d` matrix.
 pub fn max_sym_eig(j: &[f32], d: usize) -> f64 {
     let m = nalgebra::DMatrix::from_fn(d, d, |r, c| {
         0.5 * (j[r * d + c] as f64 + j[c * d + r] as f64)
     });
+    if m.iter().any(|v| !v.is_finite()) {
+        return f64::NAN;
+    }
     m.symmetric_eigenvalues()
         .iter()
         .copied()
-        .fold(f64::NEG_INFINITY, f64::max)
+        .fold(f64::NEG_INFINITY, max_or_nan)
 }
 
 /// The median (`NaN` of nothing).
@@ -47,9 +72,11 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
 pub struct Contraction {
     /// Points evaluated.
     pub points: usize,
-    /// Largest eigenvalue of sym(∂f/∂x) over them (1/s).
+    /// Largest eigenvalue of sym(∂f/∂x) over them (1/s); NaN if the
+    /// Jacobian is not finite at one of them.
     pub max_eig: f64,
-    /// Fraction of points where it is ≥ 0 (not contracting in the identity metric).
+    /// Fraction of points where it is ≥ 0 or NaN (not contracting in the
+    /// identity metric).
     pub frac_nonneg: f64,
 }
 
@@ -59,7 +86,8 @@ pub struct Contraction {
 pub struct Parity {
     /// Points evaluated.
     pub points: usize,
-    /// Largest `‖f_f32(x) − f_f64(x)‖` over them (physical units/s).
+    /// Largest `‖f_f32(x) − f_f64(x)‖` over them (physical units/s); NaN
+    /// if either path is not finite at one of them.
     pub err_max: f64,
     /// Largest `‖f_f64(x)‖` over them (physical units/s).
     pub norm_max: f64,
@@ -95,7 +123,10 @@ pub fn f32_parity(m: &Deployed, pts: &[Vec<f64>]) -> Parity {
                 norm(&reference),
             )
         })
-        .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
+        .reduce(
+            || (0.0, 0.0),
+            |a, b| (max_or_nan(a.0, b.0), max_or_nan(a.1, b.1)),
+        );
     Parity {
         points: pts.len(),
         err_max,
@@ -143,8 +174,10 @@ pub fn contraction(m: &Deployed, pts: &[Vec<f64>]) -> Contraction {
         .collect();
     Contraction {
         points: pts.len(),
-        max_eig: eigs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-        frac_nonneg: eigs.iter().filter(|&&e| e >= 0.0).count() as f64 / eigs.len().max(1) as f64,
+        max_eig: eigs.iter().copied().fold(f64::NEG_INFINITY, max_or_nan),
+        // A NaN eigenvalue counts as not contractive.
+        frac_nonneg: eigs.iter().filter(|&&e| e.is_nan() || e >= 0.0).count() as f64
+            / eigs.len().max(1) as f64,
     }
 }
 
@@ -348,8 +381,8 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
             .collect()
     };
     let ends = ends_at(dt);
-    let worst = ends.iter().copied().fold(0.0, f64::max);
-    let worst_1ms = ends_at(0.001).into_iter().fold(0.0, f64::max);
+    let worst = ends.iter().copied().fold(0.0, max_or_nan);
+    let worst_1ms = ends_at(0.001).into_iter().fold(0.0, max_or_nan);
     let tol = crate::ood::REACH_SHARE * crate::ood::data_scale(ds);
     let reach_frac = ends.iter().filter(|&&d| d <= tol).count() as f64 / ends.len() as f64;
     let ood = crate::ood::evaluate_ood(m, ds);
@@ -409,16 +442,20 @@ pub fn evaluate(m: &Deployed, ds: &Dataset) -> Report {
         ood,
         f_at_target: f_t,
         v_rate_max: has_v.then(|| {
-            free_grid
+            let on_grid = free_grid
                 .par_iter()
                 .filter_map(|(x, v)| lyapunov_rate(&free, x, v))
-                .reduce(|| f64::NEG_INFINITY, f64::max)
-                .max(lyapunov_rate_max(&free, &demo_pts))
+                .reduce(|| f64::NEG_INFINITY, max_or_nan);
+            max_or_nan(on_grid, lyapunov_rate_max(&free, &demo_pts))
         }),
         speed_limit: m.header().speed_limit.map(f64::from),
-        speed_max_free: free_speeds.iter().copied().fold(0.0, f64::max),
+        speed_max_free: free_speeds.iter().copied().fold(0.0, max_or_nan),
         speed_limited_frac: m.header().speed_limit.map_or(0.0, |l| {
-            free_speeds.iter().filter(|&&v| v > l as f64).count() as f64 / free_speeds.len() as f64
+            free_speeds
+                .iter()
+                .filter(|&&v| v.is_nan() || v > l as f64)
+                .count() as f64
+                / free_speeds.len() as f64
         }),
         v_rate_bound: rate_bound(m.header()),
         contraction_box: contraction(m, &grid),
@@ -454,18 +491,19 @@ pub fn lyapunov(m: &Deployed, x: &[f64]) -> f64 {
 /// rounding of `ψ` dominates). The theorem is for continuous time; a fine
 /// step shows it, a coarse one may not.
 pub fn lyapunov_max_increase(m: &Deployed, starts: &[Vec<f64>], dt: f64, steps: usize) -> f64 {
-    // `max` ignores NaN and does not depend on the order, so a parallel
-    // reduction gives the sequential loop's value.
+    // The maximum does not depend on the order (a NaN anywhere makes it
+    // NaN), so a parallel reduction gives the sequential loop's value. A
+    // NaN `V` is kept: it is no step below 1e-8.
     starts
         .par_iter()
         .map(|s| {
             let traj = rollout(m, s, dt, steps);
             let vs: Vec<f64> = traj.iter().map(|x| lyapunov(m, x)).collect();
             vs.windows(2)
-                .filter(|w| w[0] > 1e-8)
-                .fold(f64::NEG_INFINITY, |a, w| a.max(w[1] - w[0]))
+                .filter(|w| w[0].is_nan() || w[0] > 1e-8)
+                .fold(f64::NEG_INFINITY, |a, w| max_or_nan(a, w[1] - w[0]))
         })
-        .reduce(|| f64::NEG_INFINITY, f64::max)
+        .reduce(|| f64::NEG_INFINITY, max_or_nan)
 }
 
 /// Largest `V̇/V` over `pts` (where `V > 1e-6`), with `V̇ = 2 (ψ(x) − ψ(x*))ᵀ
@@ -478,7 +516,7 @@ pub fn lyapunov_rate_max(m: &Deployed, pts: &[Vec<f64>]) -> f64 {
             let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
             lyapunov_rate(m, &xf, &m.velocity(&xf))
         })
-        .reduce(|| f64::NEG_INFINITY, f64::max)
+        .reduce(|| f64::NEG_INFINITY, max_or_nan)
 }
 
 /// `V̇/V` at `x` along the velocity `v` (the model's own, or a modulated

@@ -5,6 +5,7 @@
 
 use crate::data::Dataset;
 use crate::deployed::Deployed;
+use crate::eval::max_or_nan;
 use anyhow::{bail, Result};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use ncds_embedded::blob::PoseSpec;
@@ -297,7 +298,11 @@ pub fn evaluate_pose(m: &Deployed, ds: &Dataset) -> PoseReport {
                 .map(|(a, b)| so3::geodesic(&quaternion_of(a), &quaternion_of(b)).to_degrees())
                 .collect();
             let mean = angles.iter().sum::<f64>() / angles.len() as f64;
-            (per_point, mean, angles.iter().copied().fold(0.0, f64::max))
+            (
+                per_point,
+                mean,
+                angles.iter().copied().fold(0.0, max_or_nan),
+            )
         })
         .collect();
     let n = per_demo.len() as f64;
@@ -321,7 +326,7 @@ pub fn evaluate_pose(m: &Deployed, ds: &Dataset) -> PoseReport {
     PoseReport {
         position_dtwd_point_mean: per_demo.iter().map(|r| r.0).sum::<f64>() / n,
         rotation_error_deg_mean: per_demo.iter().map(|r| r.1).sum::<f64>() / n,
-        rotation_error_deg_max: per_demo.iter().map(|r| r.2).fold(0.0, f64::max),
+        rotation_error_deg_max: per_demo.iter().map(|r| r.2).fold(0.0, max_or_nan),
         final_position_max: finite_max(&mut ends.iter().map(|e| e.0)),
         final_angle_deg_max: finite_max(&mut ends.iter().map(|e| e.1)),
         random_max_angle_deg: RANDOM_MAX_ANGLE_DEG,

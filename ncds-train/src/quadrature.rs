@@ -72,7 +72,7 @@ pub fn study(bytes: &[u8], ds: &Dataset) -> Result<Vec<Row>> {
                 dist(&v, r)
             })
             .collect();
-        let err_max = errs.iter().cloned().fold(0.0, f64::max);
+        let err_max = errs.iter().cloned().fold(0.0, crate::eval::max_or_nan);
         let err_mean = errs.iter().sum::<f64>() / errs.len() as f64;
         let mut means = Vec::new();
         for demo in &ds.demos {

@@ -713,14 +713,21 @@ pub fn summary_md(results: &[JobResult], unit: &str) -> String {
             ),
             ("median", |v: &Vec<f64>| median(v.clone())),
             ("worst", |v: &Vec<f64>| {
-                v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                v.iter()
+                    .copied()
+                    .fold(f64::NEG_INFINITY, crate::eval::max_or_nan)
             }),
         ] {
             let mut vals: Vec<String> = cols.iter().map(|c| format!("{:.3}", f(c))).collect();
             if stat == "worst" {
                 // The worst reach is the smallest share.
                 for (i, c) in cols.iter().enumerate().skip(4) {
-                    vals[i] = format!("{:.3}", c.iter().copied().fold(f64::INFINITY, f64::min));
+                    vals[i] = format!(
+                        "{:.3}",
+                        c.iter()
+                            .copied()
+                            .fold(f64::INFINITY, crate::eval::min_or_nan)
+                    );
                 }
             }
             let _ = writeln!(s, "| {k} | {n} | {stat} | {} |", vals.join(" | "));

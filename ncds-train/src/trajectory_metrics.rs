@@ -52,7 +52,7 @@ pub fn discrete_frechet(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
                 _ => up.min(row[j - 1]).min(diag),
             };
             diag = up;
-            row[j] = best.max(d);
+            row[j] = crate::eval::max_or_nan(best, d);
         }
     }
     row[b.len() - 1]

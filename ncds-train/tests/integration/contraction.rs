@@ -65,3 +65,63 @@ fn expanding_field_is_reported_as_not_contracting() {
     assert!((c.max_eig - 2.0).abs() < 1e-5, "{}", c.max_eig);
     assert_eq!(c.frac_nonneg, 1.0);
 }
+
+/// A valid blob whose arithmetic overflows (the core's example model with
+/// its weights times 1e30: NaN and ±∞ at most points) must not read as
+/// contractive or convergent: every maximum and share `eval` reports of it
+/// is NaN or a failure, never the maximum of its finite points alone.
+#[test]
+fn a_model_whose_arithmetic_overflows_is_measured_as_nan_not_as_contractive() {
+    use ncds_embedded::blob::{encode, AlignedBytes, Blob};
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../ncds-embedded/tests/data");
+    let example = std::fs::read(format!("{dir}/example.ncds")).unwrap();
+    let a = AlignedBytes::new(&example);
+    let blob = Blob::parse(a.as_bytes()).unwrap();
+    let weights: Vec<f32> = blob.weights.iter().map(|w| w * 1e30).collect();
+    let image = encode(blob.header.clone(), &weights).unwrap();
+    let m = deployed::load_bytes(&image, "example × 1e30").unwrap();
+    let ds =
+        ncds_train::data::load_csv(std::path::Path::new(&format!("{dir}/spirals.csv"))).unwrap();
+    let x: Vec<f32> = ds.demos[0].x[0].iter().map(|&v| v as f32).collect();
+    assert!(
+        m.velocity(&x).iter().any(|v| !v.is_finite()),
+        "the model overflows at the first demo's start"
+    );
+    let r = eval::evaluate(&m, &ds);
+    let fails = |what: &str, v: f64, bound: f64| {
+        assert!(
+            v.is_nan() || v > bound,
+            "{what} = {v} reads as within {bound}"
+        );
+    };
+    fails("contraction max eig (box)", r.contraction_box.max_eig, 0.0);
+    fails(
+        "contraction max eig (demos)",
+        r.contraction_demos.max_eig,
+        0.0,
+    );
+    fails("f32 parity", r.f32_parity.err_max, 1e-3);
+    fails("dV/dt / V", r.v_rate_max.unwrap(), r.v_rate_bound);
+    fails("V step increase", r.v_max_increase.unwrap(), 0.0);
+    fails("Fréchet distance", r.frechet_mean, 1e3);
+    fails("distance after 3 durations", r.dist_after_3t_max, 1.0);
+    assert_eq!(r.reach_frac, 0.0);
+    assert!(
+        r.contraction_box.frac_nonneg > 0.5,
+        "{:?}",
+        r.contraction_box.frac_nonneg
+    );
+    // The same weights at a finite scale measure as they always did.
+    let m1 = deployed::load_bytes(&example, "example").unwrap();
+    let r1 = eval::evaluate(&m1, &ds);
+    let rate = r1.v_rate_max.unwrap();
+    assert!(
+        rate <= 0.99 * r1.v_rate_bound,
+        "dV/dt / V = {rate}, bound {}",
+        r1.v_rate_bound
+    );
+    assert!(
+        r1.contraction_box.max_eig.is_finite() && r1.f32_parity.err_max.is_finite(),
+        "{r1:?}"
+    );
+}
