@@ -14,8 +14,8 @@ pub use crate::trajectory_metrics::{discrete_frechet, dtwd, rmse_matched};
 /// The larger of `a` and `b`, or NaN if either is NaN. `f64::max` returns
 /// the other operand for a NaN, so a maximum folded with it would report a
 /// model whose arithmetic overflows at some points by its finite points
-/// alone: contractive, parity 0, `V` decreasing. Every maximum a report
-/// takes is this one.
+/// alone: contractive, parity 0, `V` decreasing. The reports take their
+/// maxima of what a model computes with this one.
 pub fn max_or_nan(a: f64, b: f64) -> f64 {
     if a.is_nan() || b.is_nan() {
         f64::NAN

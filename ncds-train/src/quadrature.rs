@@ -59,7 +59,7 @@ pub fn study(bytes: &[u8], ds: &Dataset) -> Result<Vec<Row>> {
     let scale = f_ref
         .iter()
         .map(|v| v.iter().map(|c| c * c).sum::<f64>().sqrt())
-        .fold(0.0, f64::max);
+        .fold(0.0, crate::eval::max_or_nan);
     let mut rows = Vec::new();
     for q in NODES {
         let m = with_nodes(bytes, q)?;
