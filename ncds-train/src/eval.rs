@@ -78,6 +78,9 @@ pub struct Contraction {
     /// Fraction of points where it is ≥ 0 or NaN (not contracting in the
     /// identity metric).
     pub frac_nonneg: f64,
+    /// Points where the Jacobian is not finite (their eigenvalue is NaN;
+    /// [`Self::frac_nonneg`] counts them).
+    pub non_finite: usize,
 }
 
 /// The deployed f32 field against its f64 path (the same generic core code,
@@ -178,6 +181,7 @@ pub fn contraction(m: &Deployed, pts: &[Vec<f64>]) -> Contraction {
         // A NaN eigenvalue counts as not contractive.
         frac_nonneg: eigs.iter().filter(|&&e| e.is_nan() || e >= 0.0).count() as f64
             / eigs.len().max(1) as f64,
+        non_finite: eigs.iter().filter(|e| e.is_nan()).count(),
     }
 }
 

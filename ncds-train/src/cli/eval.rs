@@ -161,6 +161,15 @@ fn obstacle_table(o: &avoid::ObstacleReport, l: &Lengths, pose: bool) -> String 
 }
 
 /// The metrics as the terminal shows them.
+/// How many of a contraction line's points have a non-finite Jacobian
+/// (counted among those `>= 0`); empty when there are none.
+fn non_finite_note(c: &eval::Contraction) -> String {
+    match c.non_finite {
+        0 => String::new(),
+        n => format!(", {n} of them with a non-finite Jacobian"),
+    }
+}
+
 fn eval_table(r: &eval::Report, l: &Lengths, latent: bool) -> String {
     let u = l.suffix();
     let mut s = String::new();
@@ -244,17 +253,19 @@ fn eval_table(r: &eval::Report, l: &Lengths, latent: bool) -> String {
     );
     let _ = writeln!(
         s,
-        "contraction, margin box        max eig sym(J) {:+.3} 1/s, {:.1} % of {} points >= 0",
+        "contraction, margin box        max eig sym(J) {:+.3} 1/s, {:.1} % of {} points >= 0{}",
         r.contraction_box.max_eig,
         100.0 * r.contraction_box.frac_nonneg,
-        r.contraction_box.points
+        r.contraction_box.points,
+        non_finite_note(&r.contraction_box)
     );
     let _ = writeln!(
         s,
-        "contraction, on demos          max eig sym(J) {:+.3} 1/s, {:.1} % of {} points >= 0",
+        "contraction, on demos          max eig sym(J) {:+.3} 1/s, {:.1} % of {} points >= 0{}",
         r.contraction_demos.max_eig,
         100.0 * r.contraction_demos.frac_nonneg,
-        r.contraction_demos.points
+        r.contraction_demos.points,
+        non_finite_note(&r.contraction_demos)
     );
     let _ = writeln!(
         s,
@@ -319,4 +330,24 @@ fn eval_table(r: &eval::Report, l: &Lengths, latent: bool) -> String {
         if r.nearby_monotone { "yes" } else { "no" }
     );
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_contraction_line_names_its_non_finite_points_only_when_there_are_some() {
+        let c = |non_finite| eval::Contraction {
+            points: 10,
+            max_eig: f64::NAN,
+            frac_nonneg: 0.3,
+            non_finite,
+        };
+        assert_eq!(non_finite_note(&c(0)), "");
+        assert_eq!(
+            non_finite_note(&c(3)),
+            ", 3 of them with a non-finite Jacobian"
+        );
+    }
 }

@@ -111,6 +111,12 @@ fn a_model_whose_arithmetic_overflows_is_measured_as_nan_not_as_contractive() {
         "{:?}",
         r.contraction_box.frac_nonneg
     );
+    // The share names its non-finite points: they are among those counted.
+    let c = &r.contraction_box;
+    assert!(
+        c.non_finite > 0 && c.non_finite as f64 <= c.frac_nonneg * c.points as f64 + 0.5,
+        "{c:?}"
+    );
     // The same weights at a finite scale measure as they always did.
     let m1 = deployed::load_bytes(&example, "example").unwrap();
     let r1 = eval::evaluate(&m1, &ds);
@@ -123,5 +129,12 @@ fn a_model_whose_arithmetic_overflows_is_measured_as_nan_not_as_contractive() {
     assert!(
         r1.contraction_box.max_eig.is_finite() && r1.f32_parity.err_max.is_finite(),
         "{r1:?}"
+    );
+    assert_eq!(
+        (
+            r1.contraction_box.non_finite,
+            r1.contraction_demos.non_finite
+        ),
+        (0, 0)
     );
 }
