@@ -160,7 +160,6 @@ fn obstacle_table(o: &avoid::ObstacleReport, l: &Lengths, pose: bool) -> String 
     s
 }
 
-/// The metrics as the terminal shows them.
 /// How many of a contraction line's points have a non-finite Jacobian
 /// (counted among those `>= 0`); empty when there are none.
 fn non_finite_note(c: &eval::Contraction) -> String {
@@ -170,6 +169,7 @@ fn non_finite_note(c: &eval::Contraction) -> String {
     }
 }
 
+/// The metrics as the terminal shows them.
 fn eval_table(r: &eval::Report, l: &Lengths, latent: bool) -> String {
     let u = l.suffix();
     let mut s = String::new();
