@@ -538,20 +538,22 @@ impl ObstacleSet {
     }
 
     /// Smallest `Γ` (with margin) over the obstacles at `x`; `+∞` when
-    /// empty.
+    /// empty, NaN where a `Γ` is NaN (a NaN state is not "far from every
+    /// obstacle").
     pub fn min_gamma(&self, x: &[f32]) -> f32 {
         self.items
             .iter()
             .map(|(_, o)| o.gamma(x))
-            .fold(f32::INFINITY, f32::min)
+            .fold(f32::INFINITY, min_or_nan)
     }
 
-    /// Smallest `Γ` without the margin: below 1 means inside an obstacle.
+    /// Smallest `Γ` without the margin: below 1 means inside an obstacle;
+    /// NaN as for [`Self::min_gamma`].
     pub fn min_gamma_without_margin(&self, x: &[f32]) -> f32 {
         self.items
             .iter()
             .map(|(_, o)| o.gamma_without_margin(x))
-            .fold(f32::INFINITY, f32::min)
+            .fold(f32::INFINITY, min_or_nan)
     }
 
     /// `out = ẋ`, the modulated velocity at `x` for the nominal velocity
@@ -751,6 +753,16 @@ impl ObstacleSet {
         for k in 0..d {
             out[k] = rel[k] - c_r * r[k] + speed * r[k] / r_norm + T::from_f32(o.velocity[k]);
         }
+    }
+}
+
+/// The smaller of `a` and `b`, NaN if either is (`f32::min` returns the
+/// other one).
+fn min_or_nan(a: f32, b: f32) -> f32 {
+    if a.is_nan() || b.is_nan() {
+        f32::NAN
+    } else {
+        a.min(b)
     }
 }
 

@@ -459,3 +459,21 @@ fn a_rotated_ellipsoid_has_gamma_one_on_its_turned_surface() {
         Err(E::Yaw)
     );
 }
+
+#[test]
+fn the_smallest_gamma_at_a_nan_state_is_nan() {
+    let s = set(&[
+        ellipse([0.0, 0.0], [1.0, 1.0], 0.1, 0.0),
+        ellipse([5.0, 0.0], [1.0, 2.0], 0.0, 0.3),
+    ]);
+    assert!(s.min_gamma(&[2.5, 0.0]) > 1.0);
+    assert!(s.min_gamma_without_margin(&[0.5, 0.0]) < 1.0);
+    for x in [[f32::NAN, 0.0], [0.0, f32::NAN]] {
+        assert!(s.min_gamma(&x).is_nan(), "{x:?}: {}", s.min_gamma(&x));
+        assert!(s.min_gamma_without_margin(&x).is_nan(), "{x:?}");
+    }
+    assert_eq!(
+        ObstacleSet::new().min_gamma(&[f32::NAN, 0.0]),
+        f32::INFINITY
+    );
+}
