@@ -212,7 +212,9 @@ pub fn saddles(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> Vec<Saddle> {
         let vals: Vec<(f64, f64)> = ts.iter().map(|&t| probe(t)).collect();
         for i in 0..SADDLE_SCAN {
             let (c0, c1) = (vals[i].0, vals[i + 1].0);
-            if c0.signum() == c1.signum() && c0 != 0.0 {
+            // A sign change of a finite field; a non-finite one has no
+            // equilibrium to find (the contraction line reports it).
+            if !(c0.is_finite() && c1.is_finite()) || (c0.signum() == c1.signum() && c0 != 0.0) {
                 continue;
             }
             let (mut lo, mut hi) = (ts[i], ts[i + 1]);
@@ -305,6 +307,11 @@ pub struct ObstacleReport {
     pub modulated_frac_nonneg: f64,
     /// The same share for the model without obstacles at those points.
     pub nominal_frac_nonneg: f64,
+    /// Of the modulated points, those where the modulated field's
+    /// Jacobian is not finite (a NaN eigenvalue: counted among those ≥ 0).
+    pub modulated_non_finite: usize,
+    /// The same count for the model without obstacles.
+    pub nominal_non_finite: usize,
     /// Largest eigenvalue of `sym(J)` over the modulated points (1/s), and
     /// where.
     pub modulated_max_eig: f64,
@@ -351,7 +358,8 @@ pub fn evaluate(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport
     for ((name, _), r) in starts.iter().zip(&runs) {
         let end = r.states.last().expect("a rollout has its start");
         let distance = dist(end, &target);
-        if distance > tol {
+        // A NaN end is not on the target.
+        if distance.is_nan() || distance > tol {
             let ef: Vec<f32> = end.iter().map(|&v| v as f32).collect();
             stalled.push(Stall {
                 start: name.clone(),
@@ -454,6 +462,8 @@ pub fn evaluate(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport
         modulated_points: near.len(),
         modulated_frac_nonneg: share(&|e| e.0.is_nan() || e.0 >= 0.0),
         nominal_frac_nonneg: share(&|e| e.1.is_nan() || e.1 >= 0.0),
+        modulated_non_finite: eigs.iter().filter(|e| e.0.is_nan()).count(),
+        nominal_non_finite: eigs.iter().filter(|e| e.1.is_nan()).count(),
         modulated_max_eig: max_eig,
         modulated_max_eig_at: near
             .get(imax)
@@ -507,42 +517,40 @@ pub fn evaluate_pose(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleR
     let q_target = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
         target[3], target[4], target[5], target[6],
     ));
-    let runs: Vec<Option<(f64, f64, [f64; 7])>> = starts
+    // As `eval` without obstacles: a rollout that leaves the finite
+    // numbers is NaN poses, which neither reach the target nor read as
+    // clear of the obstacles.
+    let avoiding = |s: &[f64], dt: f64, steps: usize| {
+        rollout_pose_avoiding(m, obs, s, dt, steps)
+            .unwrap_or_else(|_| vec![[f64::NAN; 7]; steps + 1])
+    };
+    let runs: Vec<(f64, f64, [f64; 7])> = starts
         .par_iter()
         .map(|(_, s)| {
-            let traj = rollout_pose_avoiding(m, obs, s, dt, steps).ok()?;
+            let traj = avoiding(s, dt, steps);
             let (mut g, mut raw) = (f64::INFINITY, f64::INFINITY);
             for p in &traj[1..] {
                 let pf = [p[0] as f32, p[1] as f32, p[2] as f32];
-                g = g.min(obs.min_gamma(&pf) as f64);
-                raw = raw.min(obs.min_gamma_without_margin(&pf) as f64);
+                g = min_or_nan(g, obs.min_gamma(&pf) as f64);
+                raw = min_or_nan(raw, obs.min_gamma_without_margin(&pf) as f64);
             }
-            Some((g, raw, *traj.last()?))
+            (g, raw, traj[traj.len() - 1])
         })
         .collect();
     let mut stalled = Vec::new();
     let (mut min_gamma, mut min_raw, mut entered, mut entered_margin) =
         (f64::INFINITY, f64::INFINITY, 0, 0);
-    for ((name, _), run) in starts.iter().zip(&runs) {
-        let Some((g, raw, end)) = run else {
-            stalled.push(Stall {
-                start: name.clone(),
-                end: Vec::new(),
-                distance: f64::INFINITY,
-                gamma: f64::NAN,
-            });
-            continue;
-        };
-        min_gamma = min_gamma.min(*g);
-        min_raw = min_raw.min(*raw);
-        entered += (*raw < 1.0) as usize;
-        entered_margin += (*g < 1.0) as usize;
+    for ((name, _), (g, raw, end)) in starts.iter().zip(&runs) {
+        min_gamma = min_or_nan(min_gamma, *g);
+        min_raw = min_or_nan(min_raw, *raw);
+        entered += (raw.is_nan() || *raw < 1.0) as usize;
+        entered_margin += (g.is_nan() || *g < 1.0) as usize;
         let q_end = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
             end[3], end[4], end[5], end[6],
         ));
         let distance = dist(&end[..3], &target[..3]);
         let angle = ncds_embedded::so3::geodesic(&q_end, &q_target).to_degrees();
-        if distance > tol || angle > 1.0 {
+        if distance.is_nan() || angle.is_nan() || distance > tol || angle > 1.0 {
             stalled.push(Stall {
                 start: name.clone(),
                 end: end.to_vec(),
@@ -554,21 +562,14 @@ pub fn evaluate_pose(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleR
     let dtwd: Vec<f64> = ds
         .demos
         .par_iter()
-        .filter_map(|d| {
+        .map(|d| {
             let demo: Vec<Vec<f64>> =
                 d.x.iter()
                     .map(|x| pose_of(&spec, x)[..3].to_vec())
                     .collect();
-            let traj = rollout_pose_avoiding(
-                m,
-                obs,
-                &pose_of(&spec, &d.x[0]),
-                d.mean_step(),
-                d.x.len() - 1,
-            )
-            .ok()?;
+            let traj = avoiding(&pose_of(&spec, &d.x[0]), d.mean_step(), d.x.len() - 1);
             let pos: Vec<Vec<f64>> = traj.iter().map(|p| p[..3].to_vec()).collect();
-            Some(crate::trajectory_metrics::dtwd(&pos, &demo).1)
+            crate::trajectory_metrics::dtwd(&pos, &demo).1
         })
         .collect();
     ObstacleReport {
@@ -586,6 +587,8 @@ pub fn evaluate_pose(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleR
         modulated_points: 0,
         modulated_frac_nonneg: 0.0,
         nominal_frac_nonneg: 0.0,
+        modulated_non_finite: 0,
+        nominal_non_finite: 0,
         modulated_max_eig: f64::NAN,
         modulated_max_eig_at: Vec::new(),
         v_increasing_frac: None,

@@ -128,10 +128,12 @@ fn obstacle_table(o: &avoid::ObstacleReport, l: &Lengths, pose: bool) -> String 
     }
     let _ = writeln!(
         s,
-        "  contraction where modulated  {:.1} % of {} points >= 0 (without obstacles {:.1} %); max eig sym(J) {:+.3} 1/s at {:?}",
+        "  contraction where modulated  {:.1} % of {} points >= 0{} (without obstacles {:.1} %{}); max eig sym(J) {:+.3} 1/s at {:?}",
         100.0 * o.modulated_frac_nonneg,
         o.modulated_points,
+        non_finite_note(o.modulated_non_finite),
         100.0 * o.nominal_frac_nonneg,
+        non_finite_note(o.nominal_non_finite),
         o.modulated_max_eig,
         o.modulated_max_eig_at.iter().map(|v| (v * 1000.0).round() / 1000.0).collect::<Vec<_>>()
     );
@@ -162,8 +164,8 @@ fn obstacle_table(o: &avoid::ObstacleReport, l: &Lengths, pose: bool) -> String 
 
 /// How many of a contraction line's points have a non-finite Jacobian
 /// (counted among those `>= 0`); empty when there are none.
-fn non_finite_note(c: &eval::Contraction) -> String {
-    match c.non_finite {
+fn non_finite_note(non_finite: usize) -> String {
+    match non_finite {
         0 => String::new(),
         n => format!(", {n} of them with a non-finite Jacobian"),
     }
@@ -257,7 +259,7 @@ fn eval_table(r: &eval::Report, l: &Lengths, latent: bool) -> String {
         r.contraction_box.max_eig,
         100.0 * r.contraction_box.frac_nonneg,
         r.contraction_box.points,
-        non_finite_note(&r.contraction_box)
+        non_finite_note(r.contraction_box.non_finite)
     );
     let _ = writeln!(
         s,
@@ -265,7 +267,7 @@ fn eval_table(r: &eval::Report, l: &Lengths, latent: bool) -> String {
         r.contraction_demos.max_eig,
         100.0 * r.contraction_demos.frac_nonneg,
         r.contraction_demos.points,
-        non_finite_note(&r.contraction_demos)
+        non_finite_note(r.contraction_demos.non_finite)
     );
     let _ = writeln!(
         s,
@@ -338,16 +340,7 @@ mod tests {
 
     #[test]
     fn a_contraction_line_names_its_non_finite_points_only_when_there_are_some() {
-        let c = |non_finite| eval::Contraction {
-            points: 10,
-            max_eig: f64::NAN,
-            frac_nonneg: 0.3,
-            non_finite,
-        };
-        assert_eq!(non_finite_note(&c(0)), "");
-        assert_eq!(
-            non_finite_note(&c(3)),
-            ", 3 of them with a non-finite Jacobian"
-        );
+        assert_eq!(non_finite_note(0), "");
+        assert_eq!(non_finite_note(3), ", 3 of them with a non-finite Jacobian");
     }
 }

@@ -66,12 +66,9 @@ fn expanding_field_is_reported_as_not_contracting() {
     assert_eq!(c.frac_nonneg, 1.0);
 }
 
-/// A valid blob whose arithmetic overflows (the core's example model with
-/// its weights times 1e30: NaN and ±∞ at most points) must not read as
-/// contractive or convergent: every maximum and share `eval` reports of it
-/// is NaN or a failure, never the maximum of its finite points alone.
-#[test]
-fn a_model_whose_arithmetic_overflows_is_measured_as_nan_not_as_contractive() {
+/// The core's example model with its weights times 1e30, its data set
+/// (`spirals.csv`) and the example blob itself.
+fn overflowing_example() -> (deployed::Deployed, ncds_train::data::Dataset, Vec<u8>) {
     use ncds_embedded::blob::{encode, AlignedBytes, Blob};
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../ncds-embedded/tests/data");
     let example = std::fs::read(format!("{dir}/example.ncds")).unwrap();
@@ -82,6 +79,79 @@ fn a_model_whose_arithmetic_overflows_is_measured_as_nan_not_as_contractive() {
     let m = deployed::load_bytes(&image, "example × 1e30").unwrap();
     let ds =
         ncds_train::data::load_csv(std::path::Path::new(&format!("{dir}/spirals.csv"))).unwrap();
+    (m, ds, example)
+}
+
+/// The same model modulated by an obstacle on the first demo: the shares
+/// of `eval --obstacles` count its non-finite points as failing and name
+/// how many, with and without the obstacle; the example itself has none.
+#[test]
+fn an_overflowing_model_around_an_obstacle_is_measured_as_nan_not_as_contractive() {
+    use ncds_embedded::obstacle::{Obstacle, ObstacleSet};
+    use ncds_train::avoid;
+    let (m, ds, example) = overflowing_example();
+    let scale = ncds_train::ood::data_scale(&ds);
+    let x = &ds.demos[0].x;
+    let c = &x[(x.len() - 1) * 2 / 5];
+    let r = (0.1 * scale) as f32;
+    let mut obs = ObstacleSet::new();
+    obs.push(
+        Obstacle::new(
+            &[c[0] as f32, c[1] as f32],
+            &[r, r],
+            (0.01 * scale) as f32,
+            &[0.0, 0.0],
+            0.0,
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let o = avoid::evaluate(&m, &ds, &obs);
+    // Its rollouts turn NaN: none reaches the target, each reads as
+    // entering, and the NaN surface field has no saddle to list.
+    assert_eq!(o.reached, 0, "{o:?}");
+    assert_eq!(o.entered, o.starts, "{o:?}");
+    assert!(o.min_gamma.is_nan(), "{}", o.min_gamma);
+    assert!(
+        o.saddles_searched && o.saddles.is_empty(),
+        "{:?}",
+        o.saddles
+    );
+    assert!(o.modulated_points > 0, "{o:?}");
+    assert!(o.modulated_max_eig.is_nan(), "{}", o.modulated_max_eig);
+    let counted = |n: usize, share: f64| {
+        n > 0 && n as f64 <= share * o.modulated_points as f64 + 0.5 && share > 0.5
+    };
+    assert!(
+        counted(o.modulated_non_finite, o.modulated_frac_nonneg),
+        "modulated: {} non-finite, {} of {} points >= 0",
+        o.modulated_non_finite,
+        o.modulated_frac_nonneg,
+        o.modulated_points
+    );
+    assert!(
+        counted(o.nominal_non_finite, o.nominal_frac_nonneg),
+        "without obstacles: {} non-finite, {} of {} points >= 0",
+        o.nominal_non_finite,
+        o.nominal_frac_nonneg,
+        o.modulated_points
+    );
+    let m1 = deployed::load_bytes(&example, "example").unwrap();
+    let o1 = avoid::evaluate(&m1, &ds, &obs);
+    assert!(
+        o1.modulated_points > 0 && o1.modulated_max_eig.is_finite(),
+        "{o1:?}"
+    );
+    assert_eq!((o1.modulated_non_finite, o1.nominal_non_finite), (0, 0));
+}
+
+/// A valid blob whose arithmetic overflows (the core's example model with
+/// its weights times 1e30: NaN and ±∞ at most points) must not read as
+/// contractive or convergent: every maximum and share `eval` reports of it
+/// is NaN or a failure, never the maximum of its finite points alone.
+#[test]
+fn a_model_whose_arithmetic_overflows_is_measured_as_nan_not_as_contractive() {
+    let (m, ds, example) = overflowing_example();
     let x: Vec<f32> = ds.demos[0].x[0].iter().map(|&v| v as f32).collect();
     assert!(
         m.velocity(&x).iter().any(|v| !v.is_finite()),

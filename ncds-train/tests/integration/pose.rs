@@ -639,6 +639,38 @@ fn eval_measures_a_pose_model_around_obstacles_in_its_position() {
         &flat,
     ));
     assert!(err.contains("missing column `x3`"), "{err}");
+    // The same model with its weights times 1e30 overflows: its rollouts
+    // neither reach the target nor read as clear of the sphere.
+    let overflow = tmp("pose-overflow.ncds");
+    std::fs::write(&overflow, scaled_weights(&model, 1e30)).unwrap();
+    let json = tmp("pose-overflow.json");
+    run_ok(
+        with_obstacles(
+            "eval",
+            &overflow,
+            &["--csv", csv.to_str().unwrap()],
+            &obstacles,
+        )
+        .arg("--json")
+        .arg(&json),
+    );
+    let j = read_json(&json);
+    let o = &j["obstacles"];
+    assert_eq!(o["reached"], 0, "{o}");
+    assert_eq!(o["entered"], o["starts"], "{o}");
+    assert!(o["min_gamma"].is_null(), "NaN is null in the JSON: {o}");
+    assert!(o["dtwd_point_mean"].is_null(), "{o}");
+}
+
+/// The blob at `model` with every weight times `factor`: still a valid
+/// blob (finite weights), whose f32 arithmetic overflows for a large one.
+fn scaled_weights(model: &std::path::Path, factor: f32) -> Vec<u8> {
+    use ncds_embedded::blob::{encode, AlignedBytes, Blob};
+    let bytes = std::fs::read(model).unwrap();
+    let a = AlignedBytes::new(&bytes);
+    let blob = Blob::parse(a.as_bytes()).unwrap();
+    let weights: Vec<f32> = blob.weights.iter().map(|w| w * factor).collect();
+    encode(blob.header.clone(), &weights).unwrap()
 }
 
 /// `inspect`'s lines of `model` but its `file` and `training` lines (the
