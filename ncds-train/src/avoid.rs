@@ -517,9 +517,9 @@ pub fn evaluate_pose(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleR
     let q_target = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
         target[3], target[4], target[5], target[6],
     ));
-    // As `eval` without obstacles: a rollout that leaves the finite
-    // numbers is NaN poses, which neither reach the target nor read as
-    // clear of the obstacles.
+    // As `eval` without obstacles: a rollout is NaN poses from where it
+    // leaves the finite numbers (all of them where it fails), which
+    // neither reach the target nor read as clear of the obstacles.
     let avoiding = |s: &[f64], dt: f64, steps: usize| {
         rollout_pose_avoiding(m, obs, s, dt, steps)
             .unwrap_or_else(|_| vec![[f64::NAN; 7]; steps + 1])

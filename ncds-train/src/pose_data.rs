@@ -160,7 +160,10 @@ pub fn state_of(spec: &PoseSpec, pose: &[f64]) -> Result<Vec<f64>> {
 /// A pose rollout from `start` (`x, y, z, qw, qx, qy, qz`): each step asks
 /// the model for its twist at the `f32` pose and integrates position by
 /// Euler, `p ← p + Δt v`, and orientation on SO(3), `q ← q ⊗ Exp(Δt ω)`
-/// (body-frame `ω`), in `f64`. Returns `steps + 1` poses.
+/// (body-frame `ω`), in `f64`. Returns `steps + 1` poses; from the first
+/// that is not finite (a model whose arithmetic overflows) on, every pose
+/// is NaN. An error is a start that is not a pose or a model that refuses
+/// one.
 pub fn rollout_pose(m: &Deployed, start: &[f64], dt: f64, steps: usize) -> Result<Vec<[f64; 7]>> {
     rollout_pose_avoiding(m, &ObstacleSet::new(), start, dt, steps)
 }
@@ -195,7 +198,12 @@ pub fn rollout_pose_avoiding(
         let w = Vector3::new(tw[3] as f64, tw[4] as f64, tw[5] as f64);
         q = UnitQuaternion::new_normalize((q * so3::exp(&(w * dt))).into_inner());
         obs.advance(dt as f32);
-        out.push(row(&p, &q));
+        let next = row(&p, &q);
+        if next.iter().any(|v| !v.is_finite()) {
+            out.resize(steps + 1, [f64::NAN; 7]);
+            break;
+        }
+        out.push(next);
     }
     Ok(out)
 }
@@ -271,8 +279,8 @@ fn quaternion_of(p: &[f64]) -> UnitQuaternion<f64> {
     UnitQuaternion::new_normalize(Quaternion::new(p[3], p[4], p[5], p[6]))
 }
 
-/// [`rollout_pose`], or NaN poses where the rollout left the finite
-/// numbers (a diverging model): the metrics then show NaN or infinity.
+/// [`rollout_pose`] (NaN poses from where it leaves the finite numbers),
+/// or NaN poses where it fails: the metrics then show NaN or infinity.
 fn rollout_or_nan(m: &Deployed, start: &[f64; 7], dt: f64, steps: usize) -> Vec<[f64; 7]> {
     rollout_pose(m, start, dt, steps).unwrap_or_else(|_| vec![[f64::NAN; 7]; steps + 1])
 }

@@ -83,7 +83,8 @@ pub fn run(a: RolloutArgs) -> Result<()> {
 }
 
 /// Writes `start,t,COLUMNS` with one row per state of each trajectory
-/// (`start` its index, `t` the step times `dt`).
+/// (`start` its index, `t` the step times `dt`), with a warning on stderr
+/// when states are not finite ([`non_finite_warning`]).
 fn write_trajectories<S: AsRef<[f64]>>(
     output: &std::path::Path,
     state_columns: impl IntoIterator<Item = String>,
@@ -93,14 +94,42 @@ fn write_trajectories<S: AsRef<[f64]>>(
     let mut header = vec!["start".to_string(), "t".to_string()];
     header.extend(state_columns);
     let mut rows = Vec::new();
+    let (mut first_non_finite, mut starts) = (Vec::new(), 0);
     for (i, states) in trajectories.enumerate() {
+        starts = i + 1;
+        if let Some(k) = states
+            .iter()
+            .position(|x| x.as_ref().iter().any(|v| !v.is_finite()))
+        {
+            first_non_finite.push((i, k));
+        }
         for (k, x) in states.iter().enumerate() {
             let mut r = vec![i.to_string(), number(k as f64 * dt)];
             r.extend(x.as_ref().iter().map(|&v| number(v)));
             rows.push(r);
         }
     }
+    if let Some(w) = non_finite_warning(output, &first_non_finite, starts, dt) {
+        eprintln!("{w}");
+    }
     write_csv(output, &header, rows.into_iter())
+}
+
+/// The warning for rollouts that leave the finite numbers: how many of
+/// the `starts`, and where the first one does (`(start, step)` pairs).
+fn non_finite_warning(
+    output: &std::path::Path,
+    first_non_finite: &[(usize, usize)],
+    starts: usize,
+    dt: f64,
+) -> Option<String> {
+    let &(i, k) = first_non_finite.first()?;
+    Some(format!(
+        "warning: {}: {} of {starts} rollouts leave the finite numbers (the first: start {i} at t = {} s); their rows from there on are NaN or infinite: the model's f32 arithmetic overflows or the step diverges (`ncds-train eval` measures the model; the firmware sends zeros for a velocity that is not finite)",
+        output.display(),
+        first_non_finite.len(),
+        number(k as f64 * dt)
+    ))
 }
 
 /// A pose model's rollouts ([`crate::pose_data::rollout_pose`]).

@@ -66,20 +66,68 @@ fn expanding_field_is_reported_as_not_contracting() {
     assert_eq!(c.frac_nonneg, 1.0);
 }
 
-/// The core's example model with its weights times 1e30, its data set
-/// (`spirals.csv`) and the example blob itself.
-fn overflowing_example() -> (deployed::Deployed, ncds_train::data::Dataset, Vec<u8>) {
+/// The core's test data: the example model and its demos.
+const CORE_DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../ncds-embedded/tests/data");
+
+/// The core's example blob and the same blob with its weights times 1e30
+/// (valid: finite weights; its f32 arithmetic overflows).
+fn example_and_overflowing_blob() -> (Vec<u8>, Vec<u8>) {
     use ncds_embedded::blob::{encode, AlignedBytes, Blob};
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../ncds-embedded/tests/data");
-    let example = std::fs::read(format!("{dir}/example.ncds")).unwrap();
+    let example = std::fs::read(format!("{CORE_DATA}/example.ncds")).unwrap();
     let a = AlignedBytes::new(&example);
     let blob = Blob::parse(a.as_bytes()).unwrap();
     let weights: Vec<f32> = blob.weights.iter().map(|w| w * 1e30).collect();
     let image = encode(blob.header.clone(), &weights).unwrap();
+    (example, image)
+}
+
+/// The overflowing example model, its data set (`spirals.csv`) and the
+/// example blob itself.
+fn overflowing_example() -> (deployed::Deployed, ncds_train::data::Dataset, Vec<u8>) {
+    let (example, image) = example_and_overflowing_blob();
     let m = deployed::load_bytes(&image, "example × 1e30").unwrap();
-    let ds =
-        ncds_train::data::load_csv(std::path::Path::new(&format!("{dir}/spirals.csv"))).unwrap();
+    let ds = ncds_train::data::load_csv(std::path::Path::new(&format!("{CORE_DATA}/spirals.csv")))
+        .unwrap();
     (m, ds, example)
+}
+
+/// `rollout` writes an overflowing model's NaN states as they are and
+/// says on stderr how many rollouts leave the finite numbers and where the
+/// first one does; the example itself rolls out without the warning.
+#[test]
+fn rollout_warns_of_the_rollouts_of_an_overflowing_model_that_leave_the_finite_numbers() {
+    let dir = std::env::temp_dir().join(format!("ncds-contraction-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (example, image) = example_and_overflowing_blob();
+    let starts = dir.join("starts.csv");
+    std::fs::write(&starts, "x1,x2\n45,5\n-30,20\n").unwrap();
+    for (name, blob, overflows) in [("example", &example, false), ("overflow", &image, true)] {
+        let model = dir.join(format!("{name}.ncds"));
+        std::fs::write(&model, blob).unwrap();
+        let out = dir.join(format!("{name}-rollout.csv"));
+        let stderr = run_ok_stderr(
+            bin()
+                .arg("rollout")
+                .arg(&model)
+                .arg("--starts")
+                .arg(&starts)
+                .args(["--steps", "50", "-o"])
+                .arg(&out),
+        );
+        let csv = std::fs::read_to_string(&out).unwrap();
+        assert_eq!(csv.lines().count(), 1 + 2 * 51, "{name}");
+        assert_eq!(csv.contains("NaN"), overflows, "{name}");
+        if overflows {
+            assert!(
+                stderr.contains(
+                    "2 of 2 rollouts leave the finite numbers (the first: start 0 at t = 0.02 s)"
+                ),
+                "{stderr}"
+            );
+        } else {
+            assert!(!stderr.contains("warning"), "{stderr}");
+        }
+    }
 }
 
 /// The same model modulated by an obstacle on the first demo: the shares

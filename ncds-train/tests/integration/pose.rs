@@ -660,6 +660,36 @@ fn eval_measures_a_pose_model_around_obstacles_in_its_position() {
     assert_eq!(o["entered"], o["starts"], "{o}");
     assert!(o["min_gamma"].is_null(), "NaN is null in the JSON: {o}");
     assert!(o["dtwd_point_mean"].is_null(), "{o}");
+    // `rollout` writes its NaN poses and says where they start.
+    let starts = tmp("pose-overflow-starts.csv");
+    let first = pose_csv()
+        .lines()
+        .nth(1)
+        .unwrap()
+        .splitn(3, ',')
+        .nth(2)
+        .unwrap()
+        .to_string();
+    std::fs::write(&starts, format!("x,y,z,qw,qx,qy,qz\n{first}\n")).unwrap();
+    let out = tmp("pose-overflow-rollout.csv");
+    let stderr = run_ok_stderr(
+        bin()
+            .arg("rollout")
+            .arg(&overflow)
+            .arg("--starts")
+            .arg(&starts)
+            .args(["--steps", "20", "-o"])
+            .arg(&out),
+    );
+    assert!(
+        stderr.contains(
+            "1 of 1 rollouts leave the finite numbers (the first: start 0 at t = 0.02 s)"
+        ),
+        "{stderr}"
+    );
+    let rows = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(rows.lines().count(), 1 + 21);
+    assert!(rows.lines().last().unwrap().contains("NaN"), "{rows}");
 }
 
 /// The blob at `model` with every weight times `factor`: still a valid
