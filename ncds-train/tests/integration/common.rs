@@ -138,24 +138,32 @@ pub fn run_err(c: &mut std::process::Command) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// `ncds-train rollout MODEL --starts STARTS FLAGS… -o OUT`, which must
-/// succeed: the CSV it wrote.
+/// `ncds-train rollout MODEL --starts STARTS FLAGS… -o OUT`, to run.
+pub fn rollout_cmd(
+    model: &std::path::Path,
+    starts: &std::path::Path,
+    flags: &[&str],
+    out: &std::path::Path,
+) -> std::process::Command {
+    let mut c = bin();
+    c.arg("rollout")
+        .arg(model)
+        .arg("--starts")
+        .arg(starts)
+        .args(flags)
+        .arg("-o")
+        .arg(out);
+    c
+}
+
+/// [`rollout_cmd`], which must succeed: the CSV it wrote.
 pub fn rollout_csv(
     model: &std::path::Path,
     starts: &std::path::Path,
     flags: &[&str],
     out: &std::path::Path,
 ) -> String {
-    run_ok(
-        bin()
-            .arg("rollout")
-            .arg(model)
-            .arg("--starts")
-            .arg(starts)
-            .args(flags)
-            .arg("-o")
-            .arg(out),
-    );
+    run_ok(&mut rollout_cmd(model, starts, flags, out));
     std::fs::read_to_string(out).unwrap()
 }
 

@@ -105,15 +105,7 @@ fn rollout_warns_of_the_rollouts_of_an_overflowing_model_that_leave_the_finite_n
         let model = dir.join(format!("{name}.ncds"));
         std::fs::write(&model, blob).unwrap();
         let out = dir.join(format!("{name}-rollout.csv"));
-        let stderr = run_ok_stderr(
-            bin()
-                .arg("rollout")
-                .arg(&model)
-                .arg("--starts")
-                .arg(&starts)
-                .args(["--steps", "50", "-o"])
-                .arg(&out),
-        );
+        let stderr = run_ok_stderr(&mut rollout_cmd(&model, &starts, &["--steps", "50"], &out));
         let csv = std::fs::read_to_string(&out).unwrap();
         assert_eq!(csv.lines().count(), 1 + 2 * 51, "{name}");
         assert_eq!(csv.contains("NaN"), overflows, "{name}");
@@ -167,23 +159,21 @@ fn an_overflowing_model_around_an_obstacle_is_measured_as_nan_not_as_contractive
     );
     assert!(o.modulated_points > 0, "{o:?}");
     assert!(o.modulated_max_eig.is_nan(), "{}", o.modulated_max_eig);
-    let counted = |n: usize, share: f64| {
-        n > 0 && n as f64 <= share * o.modulated_points as f64 + 0.5 && share > 0.5
-    };
-    assert!(
-        counted(o.modulated_non_finite, o.modulated_frac_nonneg),
-        "modulated: {} non-finite, {} of {} points >= 0",
-        o.modulated_non_finite,
-        o.modulated_frac_nonneg,
-        o.modulated_points
-    );
-    assert!(
-        counted(o.nominal_non_finite, o.nominal_frac_nonneg),
-        "without obstacles: {} non-finite, {} of {} points >= 0",
-        o.nominal_non_finite,
-        o.nominal_frac_nonneg,
-        o.modulated_points
-    );
+    // Each share names its non-finite points: they are among those counted.
+    for (field, n, share) in [
+        ("modulated", o.modulated_non_finite, o.modulated_frac_nonneg),
+        (
+            "without obstacles",
+            o.nominal_non_finite,
+            o.nominal_frac_nonneg,
+        ),
+    ] {
+        assert!(
+            n > 0 && n as f64 <= share * o.modulated_points as f64 + 0.5 && share > 0.5,
+            "{field}: {n} non-finite, {share} of {} points >= 0",
+            o.modulated_points
+        );
+    }
     let m1 = deployed::load_bytes(&example, "example").unwrap();
     let o1 = avoid::evaluate(&m1, &ds, &obs);
     assert!(

@@ -672,15 +672,12 @@ fn eval_measures_a_pose_model_around_obstacles_in_its_position() {
         .to_string();
     std::fs::write(&starts, format!("x,y,z,qw,qx,qy,qz\n{first}\n")).unwrap();
     let out = tmp("pose-overflow-rollout.csv");
-    let stderr = run_ok_stderr(
-        bin()
-            .arg("rollout")
-            .arg(&overflow)
-            .arg("--starts")
-            .arg(&starts)
-            .args(["--steps", "20", "-o"])
-            .arg(&out),
-    );
+    let stderr = run_ok_stderr(&mut rollout_cmd(
+        &overflow,
+        &starts,
+        &["--steps", "20"],
+        &out,
+    ));
     assert!(
         stderr.contains(
             "1 of 1 rollouts leave the finite numbers (the first: start 0 at t = 0.02 s)"
