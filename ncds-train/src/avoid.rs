@@ -481,7 +481,7 @@ pub fn evaluate(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport
 /// The field's contraction and saddles are not measured for poses (the
 /// report's grid and saddle fields are empty).
 pub fn evaluate_pose(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleReport {
-    use crate::pose_data::{pose_of, random_poses, rollout_pose_avoiding};
+    use crate::pose_data::{pose_of, random_poses, rollout_avoiding_or_nan};
     let spec = ds.pose.expect("a pose dataset");
     let target = pose_of(&spec, &ds.target());
     let scale = ds
@@ -517,13 +517,9 @@ pub fn evaluate_pose(m: &Deployed, ds: &Dataset, obs: &ObstacleSet) -> ObstacleR
     let q_target = nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
         target[3], target[4], target[5], target[6],
     ));
-    // As `eval` without obstacles: a rollout is NaN poses from where it
-    // leaves the finite numbers (all of them where it fails), which
-    // neither reach the target nor read as clear of the obstacles.
-    let avoiding = |s: &[f64], dt: f64, steps: usize| {
-        rollout_pose_avoiding(m, obs, s, dt, steps)
-            .unwrap_or_else(|_| vec![[f64::NAN; 7]; steps + 1])
-    };
+    // As `eval` without obstacles: NaN poses neither reach the target nor
+    // read as clear of the obstacles.
+    let avoiding = |s: &[f64], dt: f64, steps: usize| rollout_avoiding_or_nan(m, obs, s, dt, steps);
     let runs: Vec<(f64, f64, [f64; 7])> = starts
         .par_iter()
         .map(|(_, s)| {

@@ -279,10 +279,18 @@ fn quaternion_of(p: &[f64]) -> UnitQuaternion<f64> {
     UnitQuaternion::new_normalize(Quaternion::new(p[3], p[4], p[5], p[6]))
 }
 
-/// [`rollout_pose`] (NaN poses from where it leaves the finite numbers),
-/// or NaN poses where it fails: the metrics then show NaN or infinity.
-fn rollout_or_nan(m: &Deployed, start: &[f64; 7], dt: f64, steps: usize) -> Vec<[f64; 7]> {
-    rollout_pose(m, start, dt, steps).unwrap_or_else(|_| vec![[f64::NAN; 7]; steps + 1])
+/// [`rollout_pose_avoiding`] (NaN poses from where it leaves the finite
+/// numbers), or NaN poses where it fails: the metrics then show NaN or
+/// infinity, and no obstacle reads as kept clear.
+pub fn rollout_avoiding_or_nan(
+    m: &Deployed,
+    obstacles: &ObstacleSet,
+    start: &[f64],
+    dt: f64,
+    steps: usize,
+) -> Vec<[f64; 7]> {
+    rollout_pose_avoiding(m, obstacles, start, dt, steps)
+        .unwrap_or_else(|_| vec![[f64::NAN; 7]; steps + 1])
 }
 
 /// [`PoseReport`] of a pose model on its pose dataset.
@@ -297,7 +305,13 @@ pub fn evaluate_pose(m: &Deployed, ds: &Dataset) -> PoseReport {
         .par_iter()
         .map(|d| {
             let demo: Vec<[f64; 7]> = d.x.iter().map(|x| pose_of(&spec, x)).collect();
-            let traj = rollout_or_nan(m, &demo[0], d.mean_step(), d.x.len() - 1);
+            let traj = rollout_avoiding_or_nan(
+                m,
+                &ObstacleSet::new(),
+                &demo[0],
+                d.mean_step(),
+                d.x.len() - 1,
+            );
             let pos = |v: &[[f64; 7]]| v.iter().map(|p| p[..3].to_vec()).collect::<Vec<_>>();
             let (_, per_point) = dtwd(&pos(&traj), &pos(&demo));
             let angles: Vec<f64> = traj
@@ -321,7 +335,9 @@ pub fn evaluate_pose(m: &Deployed, ds: &Dataset) -> PoseReport {
     let ends: Vec<(f64, f64)> = starts
         .par_iter()
         .map(|s| {
-            let end = *rollout_or_nan(m, s, dt, steps).last().expect("non-empty");
+            let end = *rollout_avoiding_or_nan(m, &ObstacleSet::new(), s, dt, steps)
+                .last()
+                .expect("non-empty");
             let dp = crate::data::dist(&end[..3], &target[..3]);
             let da = so3::geodesic(&quaternion_of(&end), &q_target).to_degrees();
             (dp, da)
