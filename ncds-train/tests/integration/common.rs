@@ -190,3 +190,13 @@ pub fn with_obstacles(
         .arg(obstacles);
     c
 }
+
+/// `blob` with every weight times `factor`: still a valid blob (finite
+/// weights), whose f32 arithmetic overflows for a large factor.
+pub fn scaled_weights(blob: &[u8], factor: f32) -> Vec<u8> {
+    use ncds_embedded::blob::{encode, AlignedBytes, Blob};
+    let a = AlignedBytes::new(blob);
+    let b = Blob::parse(a.as_bytes()).unwrap();
+    let weights: Vec<f32> = b.weights.iter().map(|w| w * factor).collect();
+    encode(b.header.clone(), &weights).unwrap()
+}

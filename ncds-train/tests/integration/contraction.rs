@@ -72,12 +72,8 @@ const CORE_DATA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../ncds-embedded/t
 /// The core's example blob and the same blob with its weights times 1e30
 /// (valid: finite weights; its f32 arithmetic overflows).
 fn example_and_overflowing_blob() -> (Vec<u8>, Vec<u8>) {
-    use ncds_embedded::blob::{encode, AlignedBytes, Blob};
     let example = std::fs::read(format!("{CORE_DATA}/example.ncds")).unwrap();
-    let a = AlignedBytes::new(&example);
-    let blob = Blob::parse(a.as_bytes()).unwrap();
-    let weights: Vec<f32> = blob.weights.iter().map(|w| w * 1e30).collect();
-    let image = encode(blob.header.clone(), &weights).unwrap();
+    let image = scaled_weights(&example, 1e30);
     (example, image)
 }
 

@@ -642,7 +642,11 @@ fn eval_measures_a_pose_model_around_obstacles_in_its_position() {
     // The same model with its weights times 1e30 overflows: its rollouts
     // neither reach the target nor read as clear of the sphere.
     let overflow = tmp("pose-overflow.ncds");
-    std::fs::write(&overflow, scaled_weights(&model, 1e30)).unwrap();
+    std::fs::write(
+        &overflow,
+        scaled_weights(&std::fs::read(&model).unwrap(), 1e30),
+    )
+    .unwrap();
     let json = tmp("pose-overflow.json");
     run_ok(
         with_obstacles(
@@ -687,17 +691,6 @@ fn eval_measures_a_pose_model_around_obstacles_in_its_position() {
     let rows = std::fs::read_to_string(&out).unwrap();
     assert_eq!(rows.lines().count(), 1 + 21);
     assert!(rows.lines().last().unwrap().contains("NaN"), "{rows}");
-}
-
-/// The blob at `model` with every weight times `factor`: still a valid
-/// blob (finite weights), whose f32 arithmetic overflows for a large one.
-fn scaled_weights(model: &std::path::Path, factor: f32) -> Vec<u8> {
-    use ncds_embedded::blob::{encode, AlignedBytes, Blob};
-    let bytes = std::fs::read(model).unwrap();
-    let a = AlignedBytes::new(&bytes);
-    let blob = Blob::parse(a.as_bytes()).unwrap();
-    let weights: Vec<f32> = blob.weights.iter().map(|w| w * factor).collect();
-    encode(blob.header.clone(), &weights).unwrap()
 }
 
 /// `inspect`'s lines of `model` but its `file` and `training` lines (the
